@@ -1,0 +1,125 @@
+"""Command line: ``progress-pipeline run PROJECT_DIR`` and ``progress-pipeline demo``.
+
+Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from .errors import PipelineError
+
+EXPORT_POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+EXPORT_REGISTRATION_COLUMNS = ["scan_date", "points_in", "points_matched", "rmse_m"]
+
+
+def default_lake() -> Path:
+    return Path(os.environ.get("PROGRESS_PIPELINE_LAKE", "data_lake"))
+
+
+def element_by_date(poc: pd.DataFrame, column: str) -> pd.DataFrame:
+    """Element x scan date, like the report's Tables 5.4-5.6."""
+    table = poc.pivot(index="element", columns="scan_date", values=column)
+    order = list(dict.fromkeys(poc["element"]))
+    return table.loc[order]
+
+
+def format_table(table: pd.DataFrame, title: str, signed: bool = False) -> str:
+    def cell(v) -> str:
+        if pd.isna(v):
+            return "-"
+        return f"{v:+.0f}" if signed else f"{v:.0f}"
+
+    dates = [str(c)[5:].replace("-", "/") for c in table.columns]  # MM/DD as in the report
+    width = max(len(str(i)) for i in table.index)
+    lines = [title, " " * width + "".join(f"{d:>7}" for d in dates)]
+    for name, row in table.iterrows():
+        lines.append(f"{name:<{width}}" + "".join(f"{cell(v):>7}" for v in row))
+    return "\n".join(lines)
+
+
+def export(result, directory: Path) -> None:
+    from .io.tables import write_csv_atomic
+
+    directory.mkdir(parents=True, exist_ok=True)
+    poc = result.poc.copy()
+    poc["detected"] = poc["detected"].map({True: "true", False: "false"})
+    write_csv_atomic(poc, directory / "poc.csv")
+    registration = result.registration
+    write_csv_atomic(registration[EXPORT_REGISTRATION_COLUMNS + [c for c in registration.columns if c not in EXPORT_REGISTRATION_COLUMNS]], directory / "registration.csv")
+
+
+def print_result(result, out=sys.stdout) -> None:
+    print(format_table(element_by_date(result.poc, "poc"), "As-built POC (%)  [report Table 5.5]"), file=out)
+    print(file=out)
+    if result.poc["planned_poc"].notna().any():
+        print(format_table(element_by_date(result.poc, "planned_poc"), "As-planned POC (%)  [Table 5.4]"), file=out)
+        print(file=out)
+        print(format_table(element_by_date(result.poc, "difference"), "As-built - as-planned (%)  [Table 5.6]", signed=True), file=out)
+        print(file=out)
+    reg = result.registration
+    print("Registration  [Table 5.3]", file=out)
+    print(f"{'scan date':<12}{'points in':>12}{'matched':>12}{'RMSE [m]':>10}", file=out)
+    for _, r in reg.iterrows():
+        print(f"{r.scan_date:<12}{r.points_in:>12,}{r.points_matched:>12,}{r.rmse_m:>10.3f}", file=out)
+
+
+def progress_reporter():
+    """Progress on stderr only when it is a terminal: scripts and CI see just the result or the one-line error."""
+    if not sys.stderr.isatty():
+        return None
+    return lambda date: print(f"  processing scan date {date}", file=sys.stderr)
+
+
+def cmd_run(args) -> int:
+    from .io.project import load_project
+    from .pipeline import run_project
+
+    project = load_project(Path(args.project_dir))
+    result = run_project(project, method=args.method, on_date=progress_reporter())
+    print_result(result)
+    if args.export:
+        export(result, Path(args.export))
+        print(f"\nexported poc.csv and registration.csv to {args.export}", file=sys.stderr)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    from .simulate.demo import run_demo
+
+    return run_demo(lake=Path(args.lake) if args.lake else default_lake(), preset=args.preset, method=args.method)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="progress-pipeline", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="compute POC tables for a project folder")
+    run.add_argument("project_dir")
+    run.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    run.add_argument("--export", help="write poc.csv and registration.csv here")
+    run.add_argument("--method", help="spr811 (the report's method) or the default")
+    run.set_defaults(func=cmd_run)
+    demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
+    demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")
+    demo.add_argument("--method", help="spr811 or the default")
+    demo.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PipelineError as err:
+        print(f"progress-pipeline: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,410 @@
+"""Scan files: listing epochs in scans/, reading LAS/LAZ/ASCII point clouds, writing LAS/LAZ.
+
+Coordinates come back as float64 metres relative to a caller-chosen origin. Georeferenced scans
+(state plane, 10^6-10^7 ft) lose centimetres in float32, so nothing here ever goes through float32:
+LAS integers are scaled and shifted to the local origin in float64 in one step.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+import struct
+from collections.abc import Iterable
+from pathlib import Path
+
+import laspy
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+from ..model import ScanEpoch
+from ._atomic import atomic_output
+
+SCAN_SUFFIXES = (".las", ".laz", ".txt", ".xyz", ".csv")
+LAS_SUFFIXES = (".las", ".laz")
+IGNORED_SUFFIXES = (".part", ".tmp")  # uploads in progress, our own atomic temp files
+
+# COPC files are named <name>.copc.laz by convention, so allow that right after the date too.
+_NAME_RE = re.compile(r"^(\d{4})-(\d{2})-(\d{2})(?:_.*|\.copc)?\.(?:las|laz|txt|xyz|csv)$", re.IGNORECASE)
+_BAD_NAME = "cannot tell the scan date from the file name; expected YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv"
+
+# Points decoded per laspy call: large enough for lazrs to decode many LAZ chunks (50k points each) in
+# parallel, small enough that the raw record buffer stays well below the float64 output array.
+CHUNK_POINTS = 1_000_000
+
+
+def _laz_backend() -> laspy.LazBackend | None:
+    available = laspy.LazBackend.detect_available()
+    for backend in (laspy.LazBackend.LazrsParallel, laspy.LazBackend.Lazrs):
+        if backend in available:
+            return backend
+    return available[0] if available else None
+
+
+_LAZ_BACKEND = _laz_backend()
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    return text or type(err).__name__
+
+
+# ---------------------------------------------------------------------------------------------- listing
+
+
+def is_ignored(path: Path) -> bool:
+    """Hidden files and unfinished uploads / temp files are never scans (nor errors)."""
+    name = path.name
+    return name.startswith(".") or name.lower().endswith(IGNORED_SUFFIXES)
+
+
+def scan_date(path: Path) -> dt.date:
+    """The scan date encoded in the file name ``YYYY-MM-DD[_anything].ext``."""
+    path = Path(path)
+    m = _NAME_RE.match(path.name)
+    if not m:
+        raise InputError(path, _BAD_NAME)
+    try:
+        return dt.date(int(m[1]), int(m[2]), int(m[3]))
+    except ValueError:  # 2018-13-40
+        raise InputError(path, _BAD_NAME) from None
+
+
+def list_epochs(scans_dir: Path) -> tuple[ScanEpoch, ...]:
+    """Scan files of ``scans_dir`` grouped by date (passes of one epoch), sorted by date then name."""
+    scans_dir = Path(scans_dir)
+    if not scans_dir.is_dir():
+        raise InputError(scans_dir, "no scan files: folder not found")
+    by_date: dict[dt.date, list[Path]] = {}
+    for path in sorted(scans_dir.iterdir()):
+        if is_ignored(path):
+            continue
+        if path.is_dir():
+            raise InputError(path, "unexpected folder; scan files must sit directly in scans/")
+        if path.suffix.lower() not in SCAN_SUFFIXES:
+            raise InputError(path, f"unsupported scan file; expected one of {', '.join(SCAN_SUFFIXES)}")
+        by_date.setdefault(scan_date(path), []).append(path)
+    if not by_date:
+        raise InputError(scans_dir, f"no scan files ({'|'.join(SCAN_SUFFIXES)})")
+    return tuple(ScanEpoch(date, tuple(sorted(files, key=lambda p: p.name))) for date, files in sorted(by_date.items()))
+
+
+# ---------------------------------------------------------------------------------------------- reading
+
+
+def _is_las(path: Path) -> bool:
+    return path.suffix.lower() in LAS_SUFFIXES
+
+
+def _check_las_header(path: Path) -> None:
+    """Sanity-check the fixed LAS header before laspy sees it.
+
+    laspy trusts the VLR count and offsets: a corrupt header claiming 10^8 VLRs keeps it busy for
+    minutes. Every VLR header is 54 bytes, so the count is bounded by the space before the points.
+    """
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            head = f.read(375)  # the LAS 1.4 header; 1.0-1.3 headers are prefixes of it (227+ bytes)
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except OSError as err:
+        raise InputError(path, f"cannot read: {_one_line(err)}") from None
+    if len(head) == 0:
+        raise InputError(path, "not a LAS/LAZ file: the file is empty")
+    if head[:4] != b"LASF":
+        raise InputError(path, "not a LAS/LAZ file: no LASF signature")
+    if len(head) < 227:
+        raise InputError(path, f"not a LAS/LAZ file: header truncated ({len(head)} bytes)")
+    major, minor = head[24], head[25]
+    header_size, point_offset, n_vlrs = struct.unpack_from("<HII", head, 94)
+    if (major, minor) not in {(1, 0), (1, 1), (1, 2), (1, 3), (1, 4)}:
+        raise InputError(path, f"not a LAS/LAZ file: unsupported LAS version {major}.{minor}")
+    if not 227 <= header_size <= point_offset <= size or header_size + 54 * n_vlrs > point_offset:
+        raise InputError(
+            path,
+            f"corrupt LAS header: header size {header_size}, {n_vlrs} VLRs, point data at byte {point_offset}"
+            f" of {size}",
+        )
+    if minor >= 4:
+        if header_size < 375:
+            raise InputError(path, f"corrupt LAS 1.4 header: header size {header_size} < 375")
+        evlr_start, n_evlrs = struct.unpack_from("<QI", head, 235)
+        if n_evlrs and evlr_start + 60 * n_evlrs > size:  # every EVLR header is 60 bytes
+            raise InputError(path, f"corrupt LAS header: {n_evlrs} EVLRs from byte {evlr_start} of {size}")
+
+
+def _open_las(path: Path) -> laspy.LasReader:
+    _check_las_header(path)
+    try:
+        return laspy.open(path, laz_backend=_LAZ_BACKEND)
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except (laspy.errors.LaspyException, ValueError, RuntimeError, OSError, EOFError) as err:
+        raise InputError(path, f"not a LAS/LAZ file: {_one_line(err)}") from None
+
+
+def _header_transform(path: Path, header: laspy.LasHeader) -> tuple[np.ndarray, np.ndarray]:
+    scales = np.asarray(header.scales, dtype=np.float64)
+    offsets = np.asarray(header.offsets, dtype=np.float64)
+    if not (np.all(np.isfinite(scales)) and np.all(scales != 0) and np.all(np.isfinite(offsets))):
+        raise InputError(path, f"invalid LAS header scale {scales.tolist()} or offset {offsets.tolist()}")
+    return scales, offsets
+
+
+def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Decode a LAS/LAZ file chunk by chunk straight into a float64 (N, 3) array (``out`` if given)."""
+    with _open_las(path) as reader:
+        n = int(reader.header.point_count)
+        if n == 0:
+            raise InputError(path, "the scan holds no points")
+        scales, offsets = _header_transform(path, reader.header)
+        if not reader.header.are_points_compressed:
+            need = reader.header.offset_to_point_data + n * reader.header.point_format.size
+            if need > path.stat().st_size:
+                raise InputError(
+                    path, f"truncated LAS file: the header says {n} points ({need} bytes), the file has {path.stat().st_size}"
+                )
+        # Shift to the local origin in file units *before* the unit scale, all in float64:
+        # metres = (X * sx + (ox - origin / scale)) * scale keeps sub-mm at 10^7.
+        shift = offsets - np.asarray(origin, dtype=np.float64) / scale
+        if out is None:
+            try:
+                out = np.empty((n, 3), dtype=np.float64)
+            except (MemoryError, ValueError):
+                raise InputError(path, f"corrupt LAS header or scan too large: {n} points") from None
+        elif out.shape != (n, 3):
+            raise ValueError(f"output array of shape {out.shape} for {n} points")
+        i = 0
+        try:
+            for chunk in reader.chunk_iterator(CHUNK_POINTS):
+                m = len(chunk)
+                if m == 0:
+                    break
+                if i + m > n:
+                    m = n - i
+                raw = chunk.array
+                for k, name in enumerate("XYZ"):
+                    col = out[i : i + m, k]
+                    np.multiply(raw[name][:m], scales[k], out=col)
+                    col += shift[k]
+                    if scale != 1.0:
+                        col *= scale
+                i += m
+                if i >= n:
+                    break
+        except InputError:
+            raise
+        except (laspy.errors.LaspyException, ValueError, RuntimeError, OSError, EOFError) as err:
+            raise InputError(path, f"corrupt or truncated LAS/LAZ data: {_one_line(err)}") from None
+        if i != n:
+            raise InputError(path, f"truncated LAS/LAZ file: the header says {n} points, only {i} could be read")
+    return out
+
+
+def _sniff_ascii(path: Path) -> tuple[str, int]:
+    """Return (pandas separator, rows to skip) from the first non-empty line(s)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+    except FileNotFoundError:
+        raise InputError(path, "file not found") from None
+    except OSError as err:
+        raise InputError(path, f"cannot read: {_one_line(err)}") from None
+    if b"\x00" in head:
+        raise InputError(path, "not a text point file (binary data)")
+    lines = head.decode("latin-1").splitlines()
+    nonblank = [(i, ln) for i, ln in enumerate(lines) if ln.strip()]
+    if not nonblank:
+        raise InputError(path, "the scan holds no points")
+
+    def tokens(line: str) -> list[str]:
+        return [t for t in re.split(r"[,\s]+", line.strip()) if t]
+
+    def numeric(toks: list[str]) -> bool:
+        try:
+            [float(t) for t in toks[:3]]
+        except ValueError:
+            return False
+        return True
+
+    first_index, first = nonblank[0]
+    skip = 0
+    data_line = first
+    if not numeric(tokens(first)):  # a single header line such as "x y z" or "//X,Y,Z,R,G,B"
+        skip = first_index + 1
+        if len(nonblank) < 2:
+            raise InputError(path, "the scan holds no points")
+        data_line = nonblank[1][1]
+        if not numeric(tokens(data_line)):
+            raise InputError(path, f"non-numeric values in the first data line: {data_line.strip()[:60]!r}")
+    ntok = len(tokens(data_line))
+    if ntok < 3:
+        raise InputError(path, f"fewer than 3 columns (found {ntok}); expected x y z")
+    sep = "," if "," in data_line else r"\s+"
+    return sep, skip
+
+
+def _read_ascii(path: Path, scale: float, origin: np.ndarray) -> np.ndarray:
+    sep, skip = _sniff_ascii(path)
+    kwargs = dict(
+        sep=sep,
+        header=None,
+        skiprows=skip,
+        usecols=[0, 1, 2],
+        engine="c",
+        encoding="latin-1",
+        skipinitialspace=sep == ",",
+    )
+    try:
+        xyz = pd.read_csv(path, dtype=np.float64, **kwargs).to_numpy(dtype=np.float64)
+    except ValueError:
+        raise InputError(path, _non_numeric_problem(path, kwargs)) from None
+    except (pd.errors.ParserError, OSError) as err:
+        raise InputError(path, f"cannot parse the point file: {_one_line(err)}") from None
+    if len(xyz) == 0:
+        raise InputError(path, "the scan holds no points")
+    bad = ~np.isfinite(xyz).all(axis=1)
+    if bad.any():
+        row = int(np.argmax(bad)) + 1
+        raise InputError(path, f"non-finite or missing coordinate in data row {row} (of {len(xyz)})")
+    xyz -= np.asarray(origin, dtype=np.float64) / scale
+    if scale != 1.0:
+        xyz *= scale
+    return np.ascontiguousarray(xyz)
+
+
+def _non_numeric_problem(path: Path, kwargs: dict) -> str:
+    """Error path only: find the first non-numeric value to name it in the message."""
+    try:
+        raw = pd.read_csv(path, dtype=str, keep_default_na=False, **kwargs)
+        for col in raw.columns:
+            values = raw[col].str.strip()
+            num = pd.to_numeric(values, errors="coerce")
+            bad = num.isna() & (values != "") & (values.str.lower() != "nan")
+            if bad.any():
+                row = int(np.argmax(bad.to_numpy())) + 1
+                return f"non-numeric value {raw[col].iloc[row - 1]!r} in data row {row}, column {col + 1}"
+    except (ValueError, pd.errors.ParserError):
+        pass
+    return "non-numeric values in the first three columns"
+
+
+def read_scan(path: Path, scale: float, origin: np.ndarray) -> np.ndarray:
+    """Points of one scan file as float64 (N, 3) metres: file coordinates * ``scale`` - ``origin``."""
+    path = Path(path)
+    origin = np.asarray(origin, dtype=np.float64).reshape(3)
+    if _is_las(path):
+        return _read_las_into(path, float(scale), origin)
+    if path.suffix.lower() in SCAN_SUFFIXES:
+        return _read_ascii(path, float(scale), origin)
+    raise InputError(path, f"unsupported scan file; expected one of {', '.join(SCAN_SUFFIXES)}")
+
+
+def read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray) -> np.ndarray:
+    """All passes of an epoch concatenated (LAS passes are decoded straight into the result array)."""
+    files = list(epoch.files)
+    if len(files) == 1:
+        return read_scan(files[0], scale, origin)
+    origin = np.asarray(origin, dtype=np.float64).reshape(3)
+    # ASCII counts are only known after parsing; LAS counts come from the header, so LAS passes
+    # need no intermediate copy.
+    parts: dict[Path, np.ndarray | int] = {}
+    for path in files:
+        if _is_las(path):
+            with _open_las(path) as reader:
+                parts[path] = int(reader.header.point_count)
+        else:
+            parts[path] = read_scan(path, scale, origin)
+    total = sum(p if isinstance(p, int) else len(p) for p in parts.values())
+    out = np.empty((total, 3), dtype=np.float64)
+    i = 0
+    for path in files:
+        part = parts[path]
+        if isinstance(part, int):
+            if part == 0:
+                raise InputError(path, "the scan holds no points")
+            _read_las_into(path, float(scale), origin, out[i : i + part])
+            i += part
+        else:
+            out[i : i + len(part)] = part
+            i += len(part)
+    return out
+
+
+def scan_bounds(path: Path, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of a scan in metres (not origin-subtracted); LAS from the header alone."""
+    path = Path(path)
+    if _is_las(path):
+        with _open_las(path) as reader:
+            h = reader.header
+            if int(h.point_count) == 0:
+                raise InputError(path, "the scan holds no points")
+            lo = np.asarray(h.mins, dtype=np.float64)
+            hi = np.asarray(h.maxs, dtype=np.float64)
+        # Some writers leave the header box unset (zeros) or wrong; then read the points instead.
+        if np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo <= hi) and np.any(lo != hi):
+            return lo * scale, hi * scale
+    pts = read_scan(path, scale, np.zeros(3))
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+# ---------------------------------------------------------------------------------------------- writing
+
+
+def write_las(
+    path: Path,
+    points: np.ndarray,
+    origin: np.ndarray,
+    scale: float = 1.0,
+    classification: np.ndarray | None = None,
+    extra: dict[str, np.ndarray] | None = None,
+    precision: float = 0.001,
+) -> None:
+    """Write points (metres, relative to ``origin`` metres) as LAS 1.4 point format 6, LAZ if ``.laz``.
+
+    File coordinates are (points + origin) / scale in file units, stored with header scale ``precision``
+    (file units) and an offset at the rounded origin, so the integers stay small and exact.
+    """
+    path = Path(path)
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must be (N, 3), got {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise ValueError("points hold non-finite coordinates")
+    origin_units = np.asarray(origin, dtype=np.float64).reshape(3) / scale
+    offsets = np.round(origin_units)
+
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.offsets = offsets
+    header.scales = np.full(3, float(precision))
+    for name, values in (extra or {}).items():
+        values = np.asarray(values)
+        if values.shape != (len(pts),):
+            raise ValueError(f"extra dimension {name!r} must be ({len(pts)},), got {values.shape}")
+        header.add_extra_dim(laspy.ExtraBytesParams(name=name, type=values.dtype))
+
+    # Integers relative to the offset, computed from small local numbers: (p / scale + (o - offset)) / precision.
+    ints = np.round((pts / scale + (origin_units - offsets)) / precision)
+    if len(ints) and (ints.min() < np.iinfo(np.int32).min or ints.max() > np.iinfo(np.int32).max):
+        raise ValueError("points span more than the int32 range at this precision")
+
+    record = laspy.ScaleAwarePointRecord.zeros(len(pts), header=header)
+    record.X = ints[:, 0].astype(np.int32)
+    record.Y = ints[:, 1].astype(np.int32)
+    record.Z = ints[:, 2].astype(np.int32)
+    if classification is not None:
+        record.classification = np.asarray(classification, dtype=np.uint8)
+    for name, values in (extra or {}).items():
+        record[name] = np.asarray(values)
+    las = laspy.LasData(header=header, points=record)
+
+    compress = path.suffix.lower() == ".laz"
+    with atomic_output(path) as f:
+        las.write(f, do_compress=compress, laz_backend=_LAZ_BACKEND if compress else None)
+
+
+def iter_scan_files(epochs: Iterable[ScanEpoch]) -> list[Path]:
+    """All files of the given epochs, in order (for lineage hashing)."""
+    return [p for e in epochs for p in e.files]

@@ -1,0 +1,43 @@
+"""Step 4: fine registration by point-to-point ICP (Besl & McKay), as MATLAB's pcregistericp in the report:
+all closest-point pairs are used, and iterations stop when the change of the transform between two
+iterations falls below the tolerance (1e-6 in translation, metres, and rotation, degrees)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .matching import NeighbourIndex
+from .transforms import apply, rigid_fit, rotation_angle_deg
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    transform: np.ndarray  # 4x4, moving -> fixed
+    rmse: float  # metres, over the final closest-point pairs
+    iterations: int
+    converged: bool
+
+
+def point_to_point_icp(
+    moving: np.ndarray,
+    fixed: np.ndarray | NeighbourIndex,
+    tolerance: float = 1e-6,
+    max_iterations: int = 200,
+    initial: np.ndarray | None = None,
+) -> IcpResult:
+    index = fixed if isinstance(fixed, NeighbourIndex) else NeighbourIndex(fixed)
+    transform = np.eye(4) if initial is None else initial.copy()
+    converged = False
+    iterations = 0
+    for iterations in range(1, max_iterations + 1):
+        current = apply(transform, moving)
+        _, nearest = index.tree.query(current, k=1, workers=-1)
+        step = rigid_fit(current, index.points[nearest])
+        transform = step @ transform
+        if np.linalg.norm(step[:3, 3]) < tolerance and rotation_angle_deg(step) < tolerance:
+            converged = True
+            break
+    distance, _ = index.tree.query(apply(transform, moving), k=1, workers=-1)
+    return IcpResult(transform, float(np.sqrt(np.mean(distance**2))), iterations, converged)

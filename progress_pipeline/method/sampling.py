@@ -1,0 +1,99 @@
+"""Step 1: the virtual point cloud — design surfaces sampled densely, each point labelled with its element.
+
+The report used the vertices of a mesh re-tessellated to ~2.9 M triangles. Real exports are coarse (a box is
+12 triangles), so we sample every triangle's *surface* on a regular grid of the given spacing, plus its
+edges, which keeps hull outlines exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model import ElementMesh, VirtualCloud
+
+
+def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the triangles at ``spacing`` (grid inside each triangle plus its edges), with face normals.
+
+    Returns (points (N, 3), normals (N, 3)); duplicates along shared edges are removed.
+    """
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]  # (F, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    double_area = np.linalg.norm(cross, axis=1)
+    keep = double_area > 1e-12
+    tri, cross, double_area = tri[keep], cross[keep], double_area[keep]
+    normals = cross / double_area[:, None]
+
+    # Reorder each triangle so that v0 -> v1 is its longest edge; then v2 projects inside [v0, v1].
+    edge_len = np.stack([np.linalg.norm(tri[:, (k + 1) % 3] - tri[:, k], axis=1) for k in range(3)], axis=1)
+    first = np.argmax(edge_len, axis=1)
+    order = (first[:, None] + np.arange(3)[None, :]) % 3
+    tri = np.take_along_axis(tri, order[:, :, None], axis=1)
+    v0, v1, v2 = tri[:, 0], tri[:, 1], tri[:, 2]
+    length = np.linalg.norm(v1 - v0, axis=1)
+    u = (v1 - v0) / length[:, None]
+    w = v2 - v0
+    a = np.einsum("ij,ij->i", w, u)  # foot of the apex along the long edge, in [0, length]
+    h_vec = w - a[:, None] * u
+    height = np.linalg.norm(h_vec, axis=1)
+    v = h_vec / height[:, None]
+
+    # Interior grid in each triangle's own (u, v) frame: nu x nv candidates, keep those inside.
+    nu = np.maximum(np.ceil(length / spacing).astype(np.int64), 1)
+    nv = np.maximum(np.ceil(height / spacing).astype(np.int64), 1)
+    counts = (nu + 1) * (nv + 1)
+    tri_idx = np.repeat(np.arange(len(tri)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    i = local % (nu[tri_idx] + 1)
+    j = local // (nu[tri_idx] + 1)
+    x = i * (length / nu)[tri_idx]
+    y = j * (height / nv)[tri_idx]
+    t = y / height[tri_idx]
+    tol = 1e-9
+    inside = (x >= a[tri_idx] * t - tol) & (x <= length[tri_idx] - (length[tri_idx] - a[tri_idx]) * t + tol)
+    tri_idx, x, y = tri_idx[inside], x[inside], y[inside]
+    interior = v0[tri_idx] + x[:, None] * u[tri_idx] + y[:, None] * v[tri_idx]
+    interior_normals = normals[tri_idx]
+
+    # Edges at the same spacing, so outlines (and hence hull areas) are sampled exactly.
+    edge_pts, edge_normals = [], []
+    for start, end in ((v0, v1), (v1, v2), (v2, v0)):
+        seg = np.linalg.norm(end - start, axis=1)
+        n = np.maximum(np.ceil(seg / spacing).astype(np.int64), 1)
+        e_idx = np.repeat(np.arange(len(tri)), n + 1)
+        k = np.arange((n + 1).sum()) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
+        frac = (k / n[e_idx])[:, None]
+        edge_pts.append(start[e_idx] + frac * (end - start)[e_idx])
+        edge_normals.append(normals[e_idx])
+
+    points = np.concatenate([interior, *edge_pts])
+    point_normals = np.concatenate([interior_normals, *edge_normals])
+    return deduplicate(points, point_normals, spacing / 4.0)
+
+
+def deduplicate(points: np.ndarray, normals: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Drop points that fall within ``tolerance`` of an earlier one (same grid cell)."""
+    if len(points) == 0:
+        return points, normals
+    cells = np.floor((points - points.min(axis=0)) / tolerance).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]  # one int64 per cell: fast unique
+    _, first = np.unique(keys, return_index=True)
+    first.sort()
+    return points[first], normals[first]
+
+
+def virtual_cloud(elements: list[ElementMesh] | tuple[ElementMesh, ...], spacing: float) -> VirtualCloud:
+    """Sample every element's surfaces; labels index the element order given."""
+    points, normals, labels = [], [], []
+    for index, element in enumerate(elements):
+        p, n = sample_triangles(element.vertices, element.faces, spacing)
+        points.append(p)
+        normals.append(n)
+        labels.append(np.full(len(p), index, dtype=np.int32))
+    return VirtualCloud(
+        points=np.concatenate(points),
+        labels=np.concatenate(labels),
+        names=tuple(e.name for e in elements),
+        normals=np.concatenate(normals),
+    )

@@ -1,0 +1,53 @@
+"""The report's method for one scan date (SPR 811, Figures 4.4 and 4.5), step by step:
+
+    register  match the coarse-aligned virtual cloud to the scan within 7 cm, point-to-point ICP  (steps 3-4)
+    segment   each element's registered top slice matched to the subsampled virtual cloud     (step 5)
+    measure   equation 4-1 on the largest cluster of each top slice                             (step 6)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import ProjectConfig
+from ..model import ElementResult, Segments, VirtualCloud
+from .coarse import CoarseRegistration
+from .completion import percentage_of_completion, top_face_area
+from .matching import NeighbourIndex
+from .registration import Registration, check_registration, register_point_to_point
+from .segmentation import element_fragment
+from .transforms import apply
+
+NAME = "spr811"
+
+
+def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str) -> Registration:
+    t, r = config.thresholds, config.registration
+    registration = register_point_to_point(virtual.points, scan, coarse, t.match, r.icp_tolerance, r.icp_max_iterations)
+    return check_registration(registration, t.min_matches, t.max_rmse, where)
+
+
+def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig) -> Segments:
+    t = config.thresholds
+    subsampled = NeighbourIndex(apply(registration.transform, virtual.points[registration.matched_virtual]))
+    fragments, labels = [], []
+    for index in range(len(virtual.names)):
+        fragment = element_fragment(apply(registration.transform, virtual.element(index)), subsampled, t.match, t.top_slice)
+        fragments.append(fragment)
+        labels.append(np.full(len(fragment), index, dtype=np.int32))
+    return Segments(points=np.concatenate(fragments), labels=np.concatenate(labels))
+
+
+def measure(virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig) -> list[ElementResult]:
+    t = config.thresholds
+    results = []
+    for index, name in enumerate(virtual.names):
+        fragment = segments.element(index)
+        design_area = top_face_area(apply(registration.transform, virtual.element(index)), t.top_slice, t.cluster)
+        if len(fragment) == 0:
+            results.append(ElementResult(name, False, None, 0.0, design_area, 0))
+            continue
+        built_area = top_face_area(fragment, t.top_slice, t.cluster)
+        poc = percentage_of_completion(built_area, design_area)
+        results.append(ElementResult(name, True, poc, built_area, design_area, len(fragment)))
+    return results

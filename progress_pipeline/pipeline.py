@@ -1,0 +1,149 @@
+"""The method end to end for one project, in the order of the report's Figure 4.1:
+
+    virtual cloud -> coarse registration -> per scan date: ingest, register (match + ICP), segment, measure
+    -> rules across dates -> comparison with the plan.
+
+Each stage is a function here so the Dagster assets (one per stage) and the CLI compose the same code.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+import pandas as pd
+
+from .config import DEFAULT_METHOD, ProjectConfig
+from .errors import InputError
+from .io.scans import read_epoch
+from .method import coarse as coarse_step
+from .method import planning, rules, sampling, spr811
+from .method.registration import Registration, crop_to_design
+from .method.transforms import apply, rotation_angle_deg
+from .model import ElementResult, Project, ScanEpoch, Segments, VirtualCloud
+
+METHODS: dict[str, ModuleType] = {spr811.NAME: spr811}
+
+
+def method_module(name: str | None, config: ProjectConfig) -> ModuleType:
+    name = name or config.method or DEFAULT_METHOD
+    if name not in METHODS:
+        raise InputError("--method", f"unknown method '{name}'; choose one of {', '.join(METHODS)}")
+    return METHODS[name]
+
+
+@dataclass(frozen=True)
+class EpochResult:
+    date: str
+    registration: Registration
+    segments: Segments
+    elements: list[ElementResult]
+
+
+@dataclass(frozen=True)
+class ProjectResult:
+    poc: pd.DataFrame  # element, scan_date, poc, poc_raw, planned_poc, difference, detected, ...
+    registration: pd.DataFrame  # scan_date, points_in, points_matched, rmse_m, ...
+    epochs: list[EpochResult]
+
+
+def build_virtual_cloud(project: Project) -> VirtualCloud:
+    """Step 1: every element's design surfaces sampled at the configured spacing."""
+    return sampling.virtual_cloud(project.elements, project.config.sampling.spacing)
+
+
+def coarse_registration(project: Project) -> coarse_step.CoarseRegistration:
+    """Step 2: design -> scan frame from control points, or identity when both share a CRS."""
+    mode = project.config.registration.coarse
+    if mode == "none":
+        return coarse_step.identity()
+    if mode == "control-points":
+        cp = project.control_points
+        return coarse_step.absolute_orientation(cp.design, cp.scan)
+    raise InputError(project.root / "project.toml", f"registration.coarse = '{mode}' is not available in this version")
+
+
+@dataclass(frozen=True)
+class AsBuiltCloud:
+    """One date's scan: passes merged, metres relative to the scan origin, cropped to the design's surroundings."""
+
+    date: str
+    points: np.ndarray  # (N, 3) float64
+    points_read: int  # before cropping (the report's "points in original as-built point cloud")
+
+
+def ingest(project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: coarse_step.CoarseRegistration) -> AsBuiltCloud:
+    scan = read_epoch(epoch, project.config.unit_scale, project.scan_origin)
+    cropped = crop_to_design(scan, apply(coarse.transform, virtual.points), project.config.registration.crop_margin)
+    if len(cropped) == 0:
+        names = ", ".join(f.name for f in epoch.files)
+        raise InputError(names, f"none of its {len(scan)} points lies within {project.config.registration.crop_margin} m of the design")
+    return AsBuiltCloud(epoch.key, cropped, len(scan))
+
+
+def process_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str) -> EpochResult:
+    """Steps 3-6 for one scan date."""
+    registration = method.register(virtual, scan, coarse, config, where=f"scan date {date}")
+    segments = method.segment(virtual, registration, config)
+    elements = method.measure(virtual, registration, segments, config)
+    return EpochResult(date, registration, segments, elements)
+
+
+def raw_rows(date: str, elements: list[ElementResult]) -> pd.DataFrame:
+    return pd.DataFrame(
+        {
+            "element": [e.element for e in elements],
+            "scan_date": date,
+            "poc_raw": [np.nan if e.poc_raw is None else e.poc_raw for e in elements],
+            "detected": [e.detected for e in elements],
+            "status": [e.status for e in elements],
+            "confidence": [np.nan if e.confidence is None else e.confidence for e in elements],
+            "built_area_m2": [e.built_area for e in elements],
+            "design_area_m2": [e.design_area for e in elements],
+            "fragment_points": [e.fragment_points for e in elements],
+        }
+    )
+
+
+def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: coarse_step.CoarseRegistration) -> dict:
+    fine = registration.fine
+    return {
+        "scan_date": scan.date,
+        "points_in": scan.points_read,
+        "points_matched": registration.points_matched,
+        "points_near_design": registration.points_in,
+        "rmse_m": registration.rmse,
+        "icp_iterations": registration.iterations,
+        "icp_converged": registration.converged,
+        "fine_translation_m": float(np.linalg.norm(fine[:3, 3])),
+        "fine_rotation_deg": rotation_angle_deg(fine),
+        "control_rmse_m": coarse.rmse if len(coarse.residuals) else np.nan,
+        "transform": " ".join(f"{v:.9g}" for v in registration.transform.ravel()),
+    }
+
+
+def roll_up(raw: pd.DataFrame, project: Project) -> pd.DataFrame:
+    """Steps 7-8: the rules across dates, then planned POC and differences."""
+    final = rules.apply_rules(raw, project.element_names, project.precedence, project.config.thresholds.successor_complete)
+    compared = planning.compare_with_plan(final, project.schedule)
+    first = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    return compared[first + [c for c in compared.columns if c not in first]]
+
+
+def run_project(project: Project, method: str | None = None, on_date=None) -> ProjectResult:
+    """The whole method for every scan date of the project; ``on_date(date)`` is called as each date starts."""
+    chosen = method_module(method, project.config)
+    virtual = build_virtual_cloud(project)  # step 1
+    coarse = coarse_registration(project)  # step 2
+    epochs, raw, registrations = [], [], []
+    for epoch in project.epochs:
+        if on_date:
+            on_date(epoch.key)
+        scan = ingest(project, epoch, virtual, coarse)
+        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key)  # steps 3-6
+        epochs.append(result)
+        raw.append(raw_rows(epoch.key, result.elements))
+        registrations.append(registration_row(scan, result.registration, coarse))
+    poc = roll_up(pd.concat(raw, ignore_index=True), project)  # steps 7-8
+    return ProjectResult(poc=poc, registration=pd.DataFrame(registrations), epochs=epochs)

@@ -1,0 +1,19 @@
+"""Shared test settings: where the real LAS/IFC fixtures live and a marker for tests that need them."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+# ../shared/fixtures relative to the repo root (read in place, never copied into the repo).
+FIXTURES = Path(
+    os.environ.get("PROGRESS_PIPELINE_FIXTURES") or Path(__file__).resolve().parents[1].parent / "shared" / "fixtures"
+)
+LAS_FIXTURES = sorted((FIXTURES / "las").glob("*.la[sz]"))
+IFC_FIXTURES = sorted((FIXTURES / "ifc").glob("*.ifc"))
+
+requires_fixtures = pytest.mark.skipif(
+    not LAS_FIXTURES, reason="../shared/fixtures not found (real LAS/IFC test data)"
+)

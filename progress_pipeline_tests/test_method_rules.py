@@ -1,0 +1,68 @@
+"""Steps 7-8: the rules across dates on hand-worked tables, and the comparison with the plan."""
+
+import datetime as dt
+
+import numpy as np
+import pandas as pd
+
+from progress_pipeline.method.planning import compare_with_plan, planned_poc
+from progress_pipeline.method.rules import apply_rules
+
+DATES = ["2018-06-22", "2018-07-06", "2018-07-13"]
+
+
+def raw(rows):
+    return pd.DataFrame(
+        [{"element": e, "scan_date": d, "poc_raw": (np.nan if p is None else p), "detected": p is not None} for e, d, p in rows]
+    )
+
+
+def table(result, element):
+    return result[result.element == element].sort_values("scan_date")["poc"].tolist()
+
+
+def test_occluded_element_stays_complete():
+    result = apply_rules(raw([("Wall", DATES[0], 100), ("Wall", DATES[1], None), ("Wall", DATES[2], 60)]), ["Wall"], [])
+    assert table(result, "Wall") == [100, 100, 100]
+    assert result[result.scan_date == DATES[1]].detected.item() is False or not result[result.scan_date == DATES[1]].detected.item()
+
+
+def test_poc_never_decreases_and_not_detected_is_zero_until_seen():
+    result = apply_rules(raw([("Deck", DATES[0], None), ("Deck", DATES[1], 35), ("Deck", DATES[2], 31)]), ["Deck"], [])
+    assert table(result, "Deck") == [0, 35, 35]
+
+
+def test_precedence_raises_predecessors_when_successor_exceeds_80():
+    rows = [
+        ("Abutment", DATES[0], 30), ("Deck", DATES[0], 20), ("Parapet", DATES[0], None),
+        ("Abutment", DATES[1], None), ("Deck", DATES[1], 81), ("Parapet", DATES[1], None),
+        ("Abutment", DATES[2], 40), ("Deck", DATES[2], 70), ("Parapet", DATES[2], 85),
+    ]
+    precedence = [("Abutment", "Deck"), ("Deck", "Parapet")]
+    result = apply_rules(raw(rows), ["Abutment", "Deck", "Parapet"], precedence)
+    assert table(result, "Abutment") == [30, 100, 100]  # Deck at 81 > 80 completes the abutment (occluded then)
+    assert table(result, "Deck") == [20, 81, 100]  # Parapet at 85 completes the deck
+    assert table(result, "Parapet") == [0, 0, 85]
+
+
+def test_precedence_at_exactly_80_does_not_trigger_and_applies_transitively():
+    rows = [("A", DATES[0], 10), ("B", DATES[0], 10), ("C", DATES[0], 80), ("A", DATES[1], 10), ("B", DATES[1], 10), ("C", DATES[1], 90)]
+    result = apply_rules(raw(rows), ["A", "B", "C"], [("A", "B"), ("B", "C")])
+    assert table(result, "B") == [10, 100]
+    assert table(result, "A") == [10, 100]  # B completed by C completes A
+
+
+def test_planned_poc_exact_interpolated_and_before_schedule():
+    schedule = pd.DataFrame({"element": ["Deck", "Deck"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]})
+    assert planned_poc(schedule, "Deck", "2018-07-01") == 0
+    assert planned_poc(schedule, "Deck", "2018-07-06") == 50
+    assert planned_poc(schedule, "Deck", "2018-08-01") == 100
+    assert planned_poc(schedule, "Deck", "2018-06-01") is None
+    assert planned_poc(schedule, "Wall", "2018-07-06") is None
+
+
+def test_difference_is_built_minus_planned():
+    final = pd.DataFrame({"element": ["Deck"], "scan_date": ["2018-07-06"], "poc": [34.0]})
+    schedule = pd.DataFrame({"element": ["Deck"], "date": [dt.date(2018, 7, 6)], "planned_poc": [30.0]})
+    out = compare_with_plan(final, schedule)
+    assert out.difference.item() == 4 and out.planned_poc.item() == 30

@@ -19,7 +19,7 @@ EXPORT_REGISTRATION_COLUMNS = ["scan_date", "points_in", "points_matched", "rmse
 
 
 def default_lake() -> Path:
-    return Path(os.environ.get("PROGRESS_PIPELINE_LAKE", "data_lake"))
+    return Path(os.environ.get("PROGRESS_PIPELINE_LAKE") or "data_lake")
 
 
 def element_by_date(poc: pd.DataFrame, column: str) -> pd.DataFrame:
@@ -77,15 +77,55 @@ def progress_reporter():
 
 
 def cmd_run(args) -> int:
-    from .io.project import load_project
-    from .pipeline import run_project
+    """Register the folder in the lake's landing area, materialize its Dagster assets in-process for every
+    scan date, print (and export) the tables read back from the lake: the same lake contents as the UI's."""
+    from .orchestration.runner import run_in_lake
 
-    project = load_project(Path(args.project_dir))
-    result = run_project(project, method=args.method, on_date=progress_reporter())
+    lake = Path(args.lake) if args.lake else default_lake()
+    result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=progress_reporter())
     print_result(result)
     if args.export:
         export(result, Path(args.export))
         print(f"\nexported poc.csv and registration.csv to {args.export}", file=sys.stderr)
+    return 0
+
+
+def cmd_backfill(args) -> int:
+    """Replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (the UI's), one run per date."""
+    import uuid
+
+    from .errors import InputError
+    from .io.lake import Lake
+    from .orchestration.runner import materialize_project, register_project_folder
+
+    if not os.environ.get("DAGSTER_HOME"):
+        raise InputError("DAGSTER_HOME", "not set: point it at the Dagster instance the UI uses (see README, Operating it in Dagster)")
+    import dagster as dg
+
+    lake = Lake(Path(args.lake) if args.lake else default_lake())
+    target = Path(args.project)
+    if (target / "project.toml").is_file():
+        name = register_project_folder(target, lake, args.method)
+    else:
+        name = args.project
+        if name not in lake.landing_projects():
+            raise InputError(lake.landing_dir(name), "no such project in the lake's landing area (give a project folder to register it)")
+    dates = [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
+    backfill_id = uuid.uuid4().hex[:8]
+    with dg.DagsterInstance.get() as instance:
+        out = materialize_project(
+            lake, name, instance, method=args.method, dates=dates, on_date=progress_reporter(),
+            tags={"progress_pipeline/backfill": backfill_id, "progress_pipeline/project": name},
+        )
+    print(f"backfill {backfill_id} of {name}: {len(out.outcomes)} scan dates")
+    for o in out.outcomes:
+        print(f"  {o.date}  {'ok' if o.ok else 'FAILED'}  run {o.run_id}" + ("" if o.ok else f"  {o.error}"))
+    print(f"  roll-ups  {'ok' if not out.rollup_error else 'FAILED  ' + out.rollup_error}")
+    if out.failed or out.rollup_error:
+        first = out.failed[0] if out.failed else None
+        reason = f"{first.date}: {first.error}" if first else out.rollup_error
+        print(f"progress-pipeline: {len(out.failed)} of {len(out.outcomes)} scan dates failed; first {reason}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -104,6 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--export", help="write poc.csv and registration.csv here")
     run.add_argument("--method", help="spr811 (the report's method) or the default")
     run.set_defaults(func=cmd_run)
+    backfill = sub.add_parser("backfill", help="replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (one run per date)")
+    backfill.add_argument("project", help="a project name in the lake's landing area, or a project folder (registered first)")
+    backfill.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    backfill.add_argument("--dates", help="comma-separated scan dates (default: every date in landing)")
+    backfill.add_argument("--method", help="method for this backfill (default: project.toml's)")
+    backfill.set_defaults(func=cmd_backfill)
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")

@@ -6,8 +6,8 @@ from dataclasses import dataclass, field
 
 UNIT_TO_METRES = {"m": 1.0, "ft": 0.3048, "us-ft": 1200.0 / 3937.0}
 COARSE_MODES = ("control-points", "none", "auto")
-METHODS = ("spr811",)  # extended by later methods; the first entry is not necessarily the default
-DEFAULT_METHOD = "spr811"
+METHODS = ("coverage", "spr811")  # coverage: the default surface-coverage method; spr811: the report's
+DEFAULT_METHOD = "coverage"
 
 
 @dataclass(frozen=True)

@@ -18,12 +18,12 @@ from .config import DEFAULT_METHOD, ProjectConfig
 from .errors import InputError
 from .io.scans import read_epoch
 from .method import coarse as coarse_step
-from .method import planning, rules, sampling, spr811
+from .method import coverage, planning, rules, sampling, spr811
 from .method.registration import Registration, crop_to_design
 from .method.transforms import apply, rotation_angle_deg
 from .model import ElementResult, Project, ScanEpoch, Segments, VirtualCloud
 
-METHODS: dict[str, ModuleType] = {spr811.NAME: spr811}
+METHODS: dict[str, ModuleType] = {coverage.NAME: coverage, spr811.NAME: spr811}
 
 
 def method_module(name: str | None, config: ProjectConfig) -> ModuleType:
@@ -82,11 +82,34 @@ def ingest(project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: co
     return AsBuiltCloud(epoch.key, cropped, len(scan))
 
 
-def process_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str) -> EpochResult:
+def design_meshes(project: Project) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [(e.vertices, e.faces) for e in project.elements]
+
+
+def register_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str) -> Registration:
+    """Steps 3-4: match and fine-register one date's scan (fails the date loudly when untrustworthy)."""
+    return method.register(virtual, scan, coarse, config, where=f"scan date {date}")
+
+
+def segment_epoch(method: ModuleType, virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray) -> Segments:
+    """Step 5: per-element fragments of the date."""
+    return method.segment(virtual, registration, config, scan=scan)
+
+
+def measure_epoch(
+    method: ModuleType, virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig,
+    scan: np.ndarray, meshes: list[tuple[np.ndarray, np.ndarray]],
+) -> list[ElementResult]:
+    """Step 6: the day's own POC per element."""
+    return method.measure(virtual, registration, segments, config, scan=scan, meshes=meshes)
+
+
+def process_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str,
+                  meshes: list[tuple[np.ndarray, np.ndarray]]) -> EpochResult:
     """Steps 3-6 for one scan date."""
-    registration = method.register(virtual, scan, coarse, config, where=f"scan date {date}")
-    segments = method.segment(virtual, registration, config)
-    elements = method.measure(virtual, registration, segments, config)
+    registration = register_epoch(method, virtual, scan, coarse, config, date)
+    segments = segment_epoch(method, virtual, registration, config, scan)
+    elements = measure_epoch(method, virtual, registration, segments, config, scan, meshes)
     return EpochResult(date, registration, segments, elements)
 
 
@@ -141,7 +164,7 @@ def run_project(project: Project, method: str | None = None, on_date=None) -> Pr
         if on_date:
             on_date(epoch.key)
         scan = ingest(project, epoch, virtual, coarse)
-        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key)  # steps 3-6
+        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key, design_meshes(project))  # steps 3-6
         epochs.append(result)
         raw.append(raw_rows(epoch.key, result.elements))
         registrations.append(registration_row(scan, result.registration, coarse))

@@ -17,3 +17,18 @@ IFC_FIXTURES = sorted((FIXTURES / "ifc").glob("*.ifc"))
 requires_fixtures = pytest.mark.skipif(
     not LAS_FIXTURES, reason="../shared/fixtures not found (real LAS/IFC test data)"
 )
+
+
+# `progress-pipeline run` goes through a data lake (default $PROGRESS_PIPELINE_LAKE or ./data_lake): keep tests
+# out of the repository's data_lake/. Module-scoped fixtures see the session lake, each test its own.
+@pytest.fixture(scope="session", autouse=True)
+def _session_lake(tmp_path_factory):
+    patch = pytest.MonkeyPatch()
+    patch.setenv("PROGRESS_PIPELINE_LAKE", str(tmp_path_factory.mktemp("session_lake")))
+    yield
+    patch.undo()
+
+
+@pytest.fixture(autouse=True)
+def _test_lake(tmp_path, monkeypatch):
+    monkeypatch.setenv("PROGRESS_PIPELINE_LAKE", str(tmp_path / "data_lake"))

@@ -168,16 +168,27 @@ def test_write_las_classification_and_extra_dims(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["out.laz"]  # the temp file is gone
 
 
+def test_write_las_is_reproducible(tmp_path):
+    pts = np.random.default_rng(2).uniform(0, 10, (100, 3))
+    for name in ("a.las", "b.las"):
+        write_las(tmp_path / name, pts, np.zeros(3), creation_date=dt.date(2018, 6, 22))
+    assert (tmp_path / "a.las").read_bytes() == (tmp_path / "b.las").read_bytes()
+    assert laspy.open(tmp_path / "a.las").header.creation_date == dt.date(2018, 6, 22)
+
+
 def test_ascii_variants(tmp_path):
     cases = {
         "comma_space.csv": "1.5, 2.5, 3.5\n4, 5, 6\n",
         "tabs.txt": "\t1.5\t2.5\t3.5\t9\n4\t5\t6\t9\n",
         "crlf_header.xyz": "//X Y Z R G B\r\n1.5 2.5 3.5 1 2 3\r\n\r\n4 5 6 1 2 3\r\n",
         "trailing_comma.csv": "X,Y,Z,\n1.5,2.5,3.5,\n4,5,6,\n",
+        "blank_then_header.txt": "\n\n x [°]  y  z \n1.5 2.5 3.5 \n4 5 6\n\n",
+        "bom.csv": "\ufeff1.5,2.5,3.5\n4,5,6\n",
+        "bom_header.csv": "\ufeffx,y,z\n1.5,2.5,3.5\n4,5,6\n",
     }
     for name, text in cases.items():
         path = tmp_path / name
-        path.write_text(text)
+        path.write_text(text, encoding="utf-8")
         pts = read_scan(path, 2.0, np.array([1.0, 1.0, 1.0]))
         np.testing.assert_allclose(pts, [[2.0, 4.0, 6.0], [7.0, 9.0, 11.0]], err_msg=name)
         lo, hi = scan_bounds(path, 2.0)

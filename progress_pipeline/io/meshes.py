@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 import numpy as np
@@ -11,11 +10,9 @@ import trimesh
 from ..errors import InputError
 from ..model import ElementMesh
 from ._atomic import atomic_output
+from .scans import is_ignored
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
-
-# trimesh logs at WARNING for things we report ourselves as InputError.
-logging.getLogger("trimesh").setLevel(logging.ERROR)
 
 
 def _one_line(err: BaseException) -> str:
@@ -30,7 +27,7 @@ def list_design(design_dir: Path) -> list[Path]:
         raise InputError(design_dir, "design folder not found")
     found: dict[str, Path] = {}
     for path in sorted(design_dir.iterdir()):
-        if path.name.startswith(".") or path.name.lower().endswith((".part", ".tmp")):
+        if is_ignored(path):  # hidden files, unfinished uploads, our own temp files
             continue
         if path.is_dir():
             raise InputError(path, "unexpected folder; design meshes must sit directly in design/")

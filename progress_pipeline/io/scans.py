@@ -8,9 +8,9 @@ LAS integers are scaled and shifted to the local origin in float64 in one step.
 from __future__ import annotations
 
 import datetime as dt
+import itertools
 import re
 import struct
-from collections.abc import Iterable
 from pathlib import Path
 
 import laspy
@@ -194,8 +194,6 @@ def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray
                 i += m
                 if i >= n:
                     break
-        except InputError:
-            raise
         except (laspy.errors.LaspyException, ValueError, RuntimeError, OSError, EOFError) as err:
             raise InputError(path, f"corrupt or truncated LAS/LAZ data: {_one_line(err)}") from None
         if i != n:
@@ -212,10 +210,12 @@ def _sniff_ascii(path: Path) -> tuple[str, int]:
         raise InputError(path, "file not found") from None
     except OSError as err:
         raise InputError(path, f"cannot read: {_one_line(err)}") from None
+    head = head.removeprefix(b"\xef\xbb\xbf")  # UTF-8 byte-order mark (pandas drops it via utf-8-sig)
     if b"\x00" in head:
         raise InputError(path, "not a text point file (binary data)")
-    lines = head.decode("latin-1").splitlines()
-    nonblank = [(i, ln) for i, ln in enumerate(lines) if ln.strip()]
+    # Only the first two non-blank lines matter (a header, then data); split on \n as pandas counts rows.
+    lines = (ln.decode("latin-1") for ln in head.split(b"\n"))
+    nonblank = list(itertools.islice(((i, ln) for i, ln in enumerate(lines) if ln.strip()), 2))
     if not nonblank:
         raise InputError(path, "the scan holds no points")
 
@@ -254,7 +254,8 @@ def _read_ascii(path: Path, scale: float, origin: np.ndarray) -> np.ndarray:
         skiprows=skip,
         usecols=[0, 1, 2],
         engine="c",
-        encoding="latin-1",
+        encoding="utf-8-sig",
+        encoding_errors="replace",  # a degree sign in a header must not fail the file; numbers are ASCII
         skipinitialspace=sep == ",",
     )
     try:
@@ -361,11 +362,13 @@ def write_las(
     classification: np.ndarray | None = None,
     extra: dict[str, np.ndarray] | None = None,
     precision: float = 0.001,
+    creation_date: dt.date | None = None,
 ) -> None:
     """Write points (metres, relative to ``origin`` metres) as LAS 1.4 point format 6, LAZ if ``.laz``.
 
     File coordinates are (points + origin) / scale in file units, stored with header scale ``precision``
     (file units) and an offset at the rounded origin, so the integers stay small and exact.
+    ``creation_date`` goes into the header (default today); pass it for byte-identical reruns.
     """
     path = Path(path)
     pts = np.asarray(points, dtype=np.float64)
@@ -379,6 +382,8 @@ def write_las(
     header = laspy.LasHeader(point_format=6, version="1.4")
     header.offsets = offsets
     header.scales = np.full(3, float(precision))
+    if creation_date is not None:
+        header.creation_date = creation_date
     for name, values in (extra or {}).items():
         values = np.asarray(values)
         if values.shape != (len(pts),):
@@ -403,8 +408,3 @@ def write_las(
     compress = path.suffix.lower() == ".laz"
     with atomic_output(path) as f:
         las.write(f, do_compress=compress, laz_backend=_LAZ_BACKEND if compress else None)
-
-
-def iter_scan_files(epochs: Iterable[ScanEpoch]) -> list[Path]:
-    """All files of the given epochs, in order (for lineage hashing)."""
-    return [p for e in epochs for p in e.files]

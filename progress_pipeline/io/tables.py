@@ -83,7 +83,7 @@ _TABLES = {
     "registration": (
         RegistrationConfig,
         {
-            "coarse": lambda k, v, p: _choice(config.COARSE_MODES)(k, v, p),
+            "coarse": _choice(config.COARSE_MODES),
             "icp_tolerance": _positive,
             "icp_max_iterations": _positive_int,
             "crop_margin": _non_negative,

@@ -27,7 +27,8 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 
-def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig) -> Segments:
+def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None) -> Segments:
+    """(The report segments the subsampled *virtual* cloud; ``scan`` is not needed.)"""
     t = config.thresholds
     subsampled = NeighbourIndex(apply(registration.transform, virtual.points[registration.matched_virtual]))
     fragments, labels = [], []
@@ -38,7 +39,7 @@ def segment(virtual: VirtualCloud, registration: Registration, config: ProjectCo
     return Segments(points=np.concatenate(fragments), labels=np.concatenate(labels))
 
 
-def measure(virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig) -> list[ElementResult]:
+def measure(virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig, **_unused) -> list[ElementResult]:
     t = config.thresholds
     results = []
     for index, name in enumerate(virtual.names):

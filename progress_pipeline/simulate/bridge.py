@@ -68,6 +68,7 @@ class BridgeLayout:
     ground_z: float = -2.00  # natural ground away from the creek
     water_z: float = -3.70  # no lidar return from the water surface below this
     shoulder_z: float = -0.15  # embankment shoulder beside the end panels and road
+    acws_thickness: float = 0.05  # asphalt wearing surface paved over deck and end panels at the end (10/22)
 
     @property
     def tan_skew(self) -> float:

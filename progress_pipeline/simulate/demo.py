@@ -25,7 +25,7 @@ from ..io.scans import write_las
 from .bridge import ELEMENT_NAMES, BridgeLayout, control_points_design, design_elements, get_layout
 from .georef import Drift, Georef, apply, apply_relative, random_drift
 from .lidar import CATEGORY_CODES, RayScene, ScannerConfig, Trajectory, lane_trajectory, plan_azimuth_steps, simulate_pass
-from .scene import ACWS_THICKNESS, build_scene, built_volume_fraction
+from .scene import build_scene, built_volume_fraction
 from .timeline import DATES, PASSES, SITE_NOTES, as_date, date_index, precedence_pairs, schedule_table, site_state, truth_table
 
 PRESETS: dict[str, int] = {"test": 500_000, "report": 4_000_000}  # points per epoch, summed over passes
@@ -41,13 +41,14 @@ class PassResult:
     points: np.ndarray  # (N, 3) design frame, float64
     categories: np.ndarray  # (N,) uint8
     southbound: bool
+    azimuth_steps: int  # per revolution and beam, chosen for the point budget
 
 
 @dataclass(frozen=True)
 class EpochResult:
     date: dt.date
     passes: tuple[PassResult, ...]
-    scanner: ScannerConfig
+    scanner: ScannerConfig  # the configuration asked for (azimuth steps are per pass)
     drift: Drift
 
 
@@ -69,7 +70,7 @@ def date_trajectories(layout: BridgeLayout, state, n_passes: int, cfg: ScannerCo
     nb, sb = lanes(layout)
     lp = layout.end_panel_length
     x0, x1 = -lp - RUN_IN, layout.length_m + lp + RUN_IN
-    z = (ACWS_THICKNESS if state.acws else 0.0) + cfg.sensor_height
+    z = (layout.acws_thickness if state.acws else 0.0) + cfg.sensor_height
     out = []
     for k in range(n_passes):
         southbound = k % 2 == 1
@@ -96,13 +97,16 @@ def simulate_epoch(
     rays = RayScene(scene)
     trajs = date_trajectories(layout, state, passes, scanner, _stream(seed, date, 1))
     per_pass = [points_per_epoch // passes + (1 if k < points_per_epoch % passes else 0) for k in range(passes)]
-    cfg = plan_azimuth_steps(rays, [t for t, _ in trajs], scanner, max(per_pass), _stream(seed, date, 2))
     results = []
     for k, ((traj, southbound), n) in enumerate(zip(trajs, per_pass)):
+        cfg = plan_azimuth_steps(rays, [traj], scanner, n, _stream(seed, date, 20 + k))
         pts, cats = simulate_pass(rays, traj, cfg, _stream(seed, date, 10 + k), max_points=n)
-        results.append(PassResult(traj, pts, cats, southbound))
+        if len(pts) < n:  # the pilot under-estimated the returns: once more, denser
+            cfg = replace(cfg, azimuth_steps=int(np.ceil(cfg.azimuth_steps * 1.1 * n / max(len(pts), 1))))
+            pts, cats = simulate_pass(rays, traj, cfg, _stream(seed, date, 30 + k), max_points=n)
+        results.append(PassResult(traj, pts, cats, southbound, cfg.azimuth_steps))
     drift = random_drift(_stream(seed, date, 3), layout.center, drift_scale)
-    return EpochResult(date, tuple(results), cfg, drift)
+    return EpochResult(date, tuple(results), scanner, drift)
 
 
 # ------------------------------------------------------------------------------------------ writing
@@ -127,17 +131,9 @@ def _csv(df: pd.DataFrame) -> str:
 
 
 def _write_scan(path: Path, points: np.ndarray, origin: np.ndarray, date: dt.date) -> None:
-    """LAS/LAZ via io.scans.write_las, with the header's creation date set to the scan date (laspy
-    stamps today's date otherwise, which would make the files differ from day to day)."""
-    tmp = path.with_name(f".{path.name}.tmp{path.suffix}")  # hidden: scanners of scans/ ignore it
-    write_las(tmp, points, origin)
-    doy = date.timetuple().tm_yday
-    with open(tmp, "r+b") as f:  # LAS 1.x header: creation day of year at byte 90, year at 92 (uint16 LE)
-        f.seek(90)
-        f.write(int(doy).to_bytes(2, "little") + int(date.year).to_bytes(2, "little"))
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """LAS/LAZ (atomic, via io.scans.write_las), classification 0, header creation date = the scan date
+    (laspy would stamp today's date, and the files would differ from one day to the next)."""
+    write_las(path, points, origin, classification=np.zeros(len(points), dtype=np.uint8), creation_date=date)
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
@@ -266,13 +262,12 @@ def generate_demo_project(
     cp = pd.DataFrame(np.hstack([cp_design, cp_scan]), columns=["design_x", "design_y", "design_z", "scan_x", "scan_y", "scan_z"])
     _atomic_text(dest / "control_points.csv", cp.to_csv(index=False, lineterminator="\n", float_format="%.4f"))
 
-    drift_rows, traj_rows, pass_meta, azimuth = [], [], [], {}
+    drift_rows, traj_rows, pass_meta = [], [], []
     for d in chosen:
         n_passes = int(passes) if passes is not None else PASSES[date_index(d)]
         epoch = simulate_epoch(L, d, seed=seed, points_per_epoch=n_epoch, passes=n_passes, scanner=cfg, drift_scale=drift_scale)
         D = epoch.drift.matrix()
         S = G @ D
-        azimuth[d.isoformat()] = epoch.scanner.azimuth_steps
         for k, p in enumerate(epoch.passes, start=1):
             suffix = ".laz" if k % 2 == 0 else ".las"
             fname = f"{d.isoformat()}_pass{k}{suffix}"
@@ -295,6 +290,7 @@ def generate_demo_project(
                     "lane_y": float(tr.start[1]),
                     "speed_mps": float(tr.speed),
                     "sensor_z": float(tr.start[2]),
+                    "azimuth_steps": int(p.azimuth_steps),
                 }
             )
         dr = epoch.drift
@@ -338,7 +334,6 @@ def generate_demo_project(
         "dates": [d.isoformat() for d in chosen],
         "site_notes": {d.isoformat(): SITE_NOTES[date_index(d)] for d in chosen},
         "scanner": {k: v for k, v in asdict(cfg).items() if k != "azimuth_steps"},
-        "azimuth_steps": azimuth,
         "passes": pass_meta,
         "georef": {"bearing_deg": georef.bearing_deg, "origin": list(georef.origin), "design_to_scan": G.tolist()},
         "las_origin": scan_origin.tolist(),

@@ -136,7 +136,7 @@ def _ray_batch(traj: Trajectory, cfg: ScannerConfig, revs: np.ndarray, n_az: int
 
 
 def simulate_pass(
-    rays_scene: RayScene,
+    scene: Scene | RayScene,
     trajectory: Trajectory,
     cfg: ScannerConfig,
     rng: np.random.Generator,
@@ -145,7 +145,9 @@ def simulate_pass(
     """One drive past the site: (points (N, 3) float64 design frame, hit category codes (N,) uint8).
 
     Points are in acquisition order. ``max_points`` caps the count by dropping returns at random.
+    Pass a RayScene to reuse its acceleration structure across passes.
     """
+    rays_scene = scene if isinstance(scene, RayScene) else RayScene(scene)
     scene = rays_scene.scene
     elev = cfg.elevations_deg()
     n_rev = trajectory.revolutions(cfg.rotation_hz)
@@ -196,7 +198,7 @@ def plan_azimuth_steps(
     cfg: ScannerConfig,
     points_per_pass: int,
     rng: np.random.Generator,
-    margin: float = 1.06,
+    margin: float = 1.08,
 ) -> ScannerConfig:
     """Choose azimuth steps per revolution so that each pass yields about ``points_per_pass`` points
     (a little more, so that the cap in simulate_pass makes the counts exact)."""

@@ -16,11 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bridge import ELEMENT_NAMES, BridgeLayout, element_solids, get_layout, parapet_height, slab, wingwall_footprint
-from .geometry import ConvexSolid, Mesh, PrismSolid, box, formwork_skins, merge_meshes, mesh_volume
+from .geometry import Mesh, box, formwork_skins, merge_meshes, mesh_volume
 from .timeline import DIRECTION_VECTORS, DIRECTIONS, SiteState
 
 CLUTTER_CATEGORIES = ("formwork", "terrain", "fill", "road", "vehicle", "railing")
-ACWS_THICKNESS = 0.05  # asphalt wearing surface on deck and end panels (10/22)
 FORM_GAP, FORM_THICKNESS = 0.03, 0.02  # form panel faces 3 and 5 cm outside the concrete face
 
 
@@ -266,12 +265,12 @@ def terrain_meshes(layout: BridgeLayout, state: SiteState, crop: Crop, seed: int
 def _road(layout: BridgeLayout, state: SiteState, crop: Crop) -> list[Mesh]:
     L = layout
     lp, W, tp = L.end_panel_length, L.width_m, L.end_panel_thickness
-    top = ACWS_THICKNESS if state.acws else 0.0
+    top = L.acws_thickness if state.acws else 0.0
     parts = [
         slab(L, (crop.xi[0] - 2, -lp), (0.0, W), (-tp, top)),
         slab(L, (L.length_m + lp, crop.xi[1] + 2), (0.0, W), (-tp, top)),
     ]
-    if state.acws:
+    if state.acws and top > 0:
         y_sw0, _ = L.sidewalk_y
         parts += [
             slab(L, (-lp, 0.0), (0.0, W), (0.0, top)),
@@ -298,7 +297,7 @@ def _vehicle(layout: BridgeLayout, state: SiteState, seed: int) -> list[Mesh]:
         return []
     cx, cy = vehicle_spot(layout, state.vehicle)
     h_ground, _ = terrain_heights(layout, state, np.array([[cx, cy]]), seed)
-    z0 = ACWS_THICKNESS if state.acws else 0.0
+    z0 = layout.acws_thickness if state.acws else 0.0
     if layout.xi(cx, cy) > -layout.end_panel_length and layout.xi(cx, cy) < layout.length_m + layout.end_panel_length:
         z0 = float(h_ground[0])  # parked on the site, not on the road
     lo = np.array([cx - 2.8, cy - 1.0, z0])
@@ -363,6 +362,4 @@ __all__ = [
     "default_crop",
     "terrain_heights",
     "vehicle_spot",
-    "ConvexSolid",
-    "PrismSolid",
 ]

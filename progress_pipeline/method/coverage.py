@@ -1,0 +1,316 @@
+"""The default method: design-surface coverage. For one scan date:
+
+    register  robust point-to-plane ICP of the scan onto the design surfaces (after the coarse transform)
+    segment   scan points that support a design surface: within the match distance, with a normal that
+              agrees with the face's; per element
+    measure   per design-surface cell (0.25 m): covered when supported on average on the face (not a
+              formwork skin a few cm off, not fill meeting it at an angle); observed when the scanner could
+              have seen it; POC = covered / observed area of the faces that carry the element's progress
+              (top faces for slabs, side faces for walls, so lifts of a wall show); downward faces never
+              count (when built they sit on the ground, and what supports them is fill or formwork)
+
+It fixes the report's known limits: no convex hull (L-shaped and gappy pours get their true share), no
+largest-cluster step (sparse parts count), vertical progress is measured, and an element the scanner could
+not see is *occluded* (keeps its last value) instead of *not built*.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import ProjectConfig
+from ..errors import RegistrationError
+from ..model import ElementResult, Segments, VirtualCloud
+from .coarse import CoarseRegistration
+from .point_to_plane import estimate_normals, point_to_plane_icp, voxel_downsample
+from .registration import Registration, check_registration
+from .transforms import apply
+from .visibility import ScannerModel, estimate_trajectory, mesh_self_occlusion, observation_weight
+
+NAME = "coverage"
+
+CELL = 0.25  # m, design-surface cell edge
+REGISTRATION_VOXEL = 0.10  # m, scan thinning for registration
+MIN_SUPPORT = 2  # scan points a covered cell needs
+MAX_MEAN_OFFSET = 0.025  # m, |mean signed offset| of a covered cell (formwork skins stand 3-5 cm proud)
+MAX_OVERLAY = 0.08  # m, thickest layer on a top face still read as resting on built concrete
+MIN_NORMAL_AGREEMENT = 0.8  # |cos| between the scan's local normal and the face normal
+MIN_PLANARITY = 0.5
+MIN_EXPECTED_RETURNS = 8.0  # an uncovered cell counts as seen-empty only if it should have had this many
+UP, SIDE, DOWN = 0, 1, 2
+PATCH = 0.75  # m, patches over which the mean offset from the face is judged (a cell alone has too few points)
+MIN_PATCH_SUPPORT = 8
+BEARING_GAP = 0.06  # m, another element's surface this close above an upward face rests on it
+BEARING_REACH = 1.5  # m, a built element's top this close above a bearing cell proves the cell built (deck 0.9 m)
+BEARING_PLAN_REACH = 0.2  # m, in plan: the cell right above
+MIN_SEEN_FRACTION = 0.25  # below this share of its faces observed, an element with no support is occluded
+REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
+PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
+TRIM_ROUNDS = 4
+TOP_REACH = 1.0  # m, the part of an element near its seen top that anchors the last registration round
+TRIM_INITIAL = 0.03  # m: at the coarse alignment, a patch this far off its face on average is not concrete
+TRIM_OFFSET = 0.015  # m: after ICP, a patch whose support sits this far off its face on average is not trusted
+TRIM_MIN_POINTS = 5
+DESIGN_REGISTRATION_VOXEL = 0.10  # m, the design is thinned for registration: planes need no dense points
+
+
+@dataclass(frozen=True)
+class SurfaceCells:
+    """Design surfaces cut into cells: each virtual point belongs to one cell of one face orientation."""
+
+    of_point: np.ndarray  # (N,) cell index of each virtual point
+    centre: np.ndarray  # (C, 3)
+    normal: np.ndarray  # (C, 3) unit
+    area: np.ndarray  # (C,) m²
+    element: np.ndarray  # (C,) element label
+    face: np.ndarray  # (C,) UP / SIDE / DOWN
+    patch: np.ndarray  # (C,) index of the coarser patch (PATCH m) whose mean offset judges the cell
+    bearing: np.ndarray  # (C,) element resting on this upward face (deck on an abutment seat), -1 for none
+
+
+def _cell_keys(virtual: VirtualCloud, size: float) -> np.ndarray:
+    face_key = np.round(virtual.normals * 2).astype(np.int64) + 2  # separates opposite and differently oriented faces
+    voxel = np.floor((virtual.points - virtual.points.min(axis=0)) / size).astype(np.int64)
+    dims = voxel.max(axis=0) + 1
+    key = (virtual.labels.astype(np.int64) * 125 + (face_key[:, 0] * 25 + face_key[:, 1] * 5 + face_key[:, 2])) * dims[0] + voxel[:, 0]
+    return (key * dims[1] + voxel[:, 1]) * dims[2] + voxel[:, 2]
+
+
+def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> SurfaceCells:
+    _, first, of_point = np.unique(_cell_keys(virtual, cell), return_index=True, return_inverse=True)
+    of_point = of_point.ravel()
+    count = np.bincount(of_point).astype(float)
+    centre = np.stack([np.bincount(of_point, virtual.points[:, k]) for k in range(3)], axis=1) / count[:, None]
+    normal = np.stack([np.bincount(of_point, virtual.normals[:, k]) for k in range(3)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    face = np.where(normal[:, 2] > 0.7, UP, np.where(normal[:, 2] < -0.7, DOWN, SIDE))
+    _, patch = np.unique(_cell_keys(virtual, PATCH)[first], return_inverse=True)
+    element = virtual.labels[first]
+    # Bearing cells: an upward face with another element's surface right on it.
+    tree = cKDTree(virtual.points)
+    up = np.flatnonzero(face == UP)
+    nearby = tree.query_ball_point(centre[up] + [0, 0, 0.01], r=BEARING_GAP, workers=-1)
+    bearing = np.full(len(face), -1, dtype=np.int64)
+    for i, hits in zip(up, nearby):  # one list per upward cell, not per point
+        others = virtual.labels[hits][virtual.labels[hits] != element[i]] if hits else []
+        if len(others):
+            bearing[i] = np.bincount(others).argmax()
+    return SurfaceCells(of_point, centre, normal, count * spacing**2, element, face, patch.ravel(), bearing)
+
+
+def _design_tree(virtual: VirtualCloud) -> cKDTree:
+    return cKDTree(virtual.points, balanced_tree=False, compact_nodes=False)
+
+
+def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str) -> Registration:
+    """Robust point-to-plane ICP of the scan onto the design, trimmed by patches: formwork skins 3-5 cm proud
+    of a face, or fill and gravel a few cm under a slab top, pull a plain robust ICP by centimetres and tenths
+    of a degree (measured on the demo). After each round, design patches whose support sits off the face on
+    average are dropped and the scan registered again onto the rest: the built concrete is the largest
+    self-consistent part of the design."""
+    t = config.thresholds
+    design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
+    design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
+    patch_of = np.unique(_cell_keys(virtual, PATCH)[design], return_inverse=True)[1].ravel()
+    thin = scan[voxel_downsample(scan, REGISTRATION_VOXEL)]
+    normals, planarity = estimate_normals(thin)
+    planar = planarity > MIN_PLANARITY
+    moving, moving_normals = thin[planar], normals[planar]
+    to_design = np.linalg.inv(coarse.transform)
+    design_tree = cKDTree(virtual.points[design])
+
+    def patch_offsets(transform):
+        """Mean signed offset and support count of every design patch under ``transform``."""
+        current = apply(transform, moving)
+        d, j = design_tree.query(current, k=1, distance_upper_bound=REGISTRATION_STAGES[0], workers=-1)
+        near = np.isfinite(d)
+        jj = j[near]
+        offset = np.einsum("ij,ij->i", current[near] - virtual.points[design[jj]], virtual.normals[design[jj]])
+        n_patch = patch_of.max() + 1
+        count = np.bincount(patch_of[jj], minlength=n_patch)
+        return np.bincount(patch_of[jj], offset, minlength=n_patch) / np.maximum(count, 1), count
+
+    # Trim before the first ICP: at the coarse alignment (a few cm off) a form skin or gravel already sits
+    # 3-7 cm off its face, concrete within the drift; once ICP has slid onto the forms it is too late.
+    mean, count = patch_offsets(to_design)
+    usable = ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_INITIAL))[patch_of]
+    result = None
+    for _ in range(TRIM_ROUNDS):
+        kept = design[usable]
+        result = point_to_plane_icp(
+            moving, moving_normals, cKDTree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
+            initial=to_design, stages=REGISTRATION_STAGES, min_normal_agreement=0.9,
+            fixed_patches=patch_of[usable], patch_kernels=PATCH_KERNELS,
+        )
+        if not np.isfinite(result.rmse):
+            raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
+        to_design = result.transform
+        mean, count = patch_offsets(to_design)
+        new_usable = usable & ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_OFFSET))[patch_of]
+        if np.array_equal(new_usable, usable):
+            break
+        usable = new_usable
+    design_to_scan = np.linalg.inv(result.transform)
+    registration = Registration(
+        coarse=coarse.transform,
+        fine=design_to_scan @ np.linalg.inv(coarse.transform),
+        rmse=result.rmse,
+        points_in=len(scan),
+        points_matched=result.inliers,
+        iterations=result.iterations,
+        converged=result.converged,
+        matched_virtual=np.zeros(0, dtype=np.int64),
+    )
+    return check_registration(registration, t.min_matches, t.max_rmse, where)
+
+
+def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float):
+    """Scan points that support a design surface: (scan index, design point index, signed offset).
+
+    A supporting point lies within ``threshold`` of the face along its normal, over the face (its nearest
+    design point is no farther along the face than the sampling allows, so fill or road meeting the edge of
+    a narrow top does not count), and its local surface normal agrees with the face's."""
+    tree = _design_tree(virtual)
+    d, j = tree.query(scan_in_design, k=1, distance_upper_bound=threshold, workers=-1)
+    near = np.flatnonzero(np.isfinite(d))
+    normals, planarity = estimate_normals(scan_in_design)
+    n_design = virtual.normals[j[near]]
+    delta = scan_in_design[near] - virtual.points[j[near]]
+    offset = np.einsum("ij,ij->i", delta, n_design)
+    tangential = np.linalg.norm(delta - offset[:, None] * n_design, axis=1)
+    agree = np.abs(np.einsum("ij,ij->i", normals[near], n_design)) >= MIN_NORMAL_AGREEMENT
+    ok = agree & (planarity[near] > MIN_PLANARITY) & (tangential <= 0.75 * spacing + 0.005)
+    return near[ok], j[near[ok]], offset[ok]
+
+
+def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None) -> Segments:
+    """Scan points supporting each element's design surfaces (scan frame)."""
+    if scan is None:
+        raise ValueError("the coverage method segments the as-built scan; pass scan=")
+    in_design = apply(np.linalg.inv(registration.transform), scan)
+    keep, design_index, _ = support(virtual, in_design, config.thresholds.match, config.sampling.spacing)
+    return Segments(points=scan[keep], labels=virtual.labels[design_index].astype(np.int32))
+
+
+@dataclass(frozen=True)
+class CellEvidence:
+    covered: np.ndarray  # (C,) bool
+    observed: np.ndarray  # (C,) bool: covered, or should have been seen if built
+    expected: np.ndarray  # (C,) expected returns if built
+
+
+def cell_evidence(
+    virtual: VirtualCloud,
+    cells: SurfaceCells,
+    scan_in_design: np.ndarray,
+    threshold: float,
+    spacing: float,
+    meshes: list[tuple[np.ndarray, np.ndarray]] | None,
+    scanner: ScannerModel,
+    stations: np.ndarray | None = None,
+) -> CellEvidence:
+    _, design_index, offset = support(virtual, scan_in_design, threshold, spacing)
+    cell = cells.of_point[design_index]
+    n_cells = len(cells.area)
+    count = np.bincount(cell, minlength=n_cells)
+    # The face offset is judged per patch: concrete sits on the face (mean ~0), a form skin 3-5 cm proud,
+    # sub-grade gravel a few cm below a slab top. A cell alone has too few points to tell them apart.
+    patch = cells.patch[cell]
+    n_patch = cells.patch.max() + 1
+    patch_count = np.bincount(patch, minlength=n_patch)
+    patch_offset = np.bincount(patch, offset, minlength=n_patch) / np.maximum(patch_count, 1)
+    on_face = (patch_count >= MIN_PATCH_SUPPORT) & (np.abs(patch_offset) <= MAX_MEAN_OFFSET)
+    # On a top face, a layer a few cm *above* it (wearing surface, spoil) rests on concrete: still built.
+    # Beside a wall the same offset is a form skin, and below a top it is sub-grade: not built.
+    patch_up = np.bincount(cells.patch, cells.face == UP, minlength=n_patch) > 0
+    overlay = patch_up & (patch_count >= MIN_PATCH_SUPPORT) & (patch_offset > MAX_MEAN_OFFSET) & (patch_offset <= MAX_OVERLAY)
+    on_face |= overlay
+    covered = (count >= MIN_SUPPORT) & on_face[cells.patch] & (cells.face != DOWN)
+    covered |= _bearing_inferred(cells, covered)
+    # A coherent surface just off the face (a form skin outside it, sub-grade below a slab top) shows the
+    # place is not concrete yet: seen, and empty.
+    off_face = (count >= MIN_SUPPORT) & (patch_count[cells.patch] >= MIN_PATCH_SUPPORT) & ~on_face[cells.patch] & (cells.face != DOWN)
+
+    if stations is None:
+        stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
+    occluders = scan_in_design[voxel_downsample(scan_in_design, 0.05)]
+    self_occ = mesh_self_occlusion(meshes) if meshes else None
+    weight, through = observation_weight(cells.centre, cells.normal, cells.element, occluders, stations, scanner, self_occ)
+    # Calibrate returns per unit weight and area on what was seen built, then predict what an empty place
+    # would have returned had it been built, counting only beams that went past it.
+    calib = covered & (weight > 0)
+    kappa = np.median(count[calib] / (weight[calib] * cells.area[calib])) if calib.sum() >= 20 else 0.0
+    expected = kappa * through * cells.area
+    observed = covered | off_face | ((expected >= MIN_EXPECTED_RETURNS) & (cells.face != DOWN))
+    return CellEvidence(covered, observed, expected)
+
+
+def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
+    """A bearing cell is built when an element resting on it is seen built right above (the deck hides the
+    abutment seat it sits on, but cannot stand without it)."""
+    inferred = np.zeros(len(covered), dtype=bool)
+    candidates = np.flatnonzero((cells.bearing >= 0) & ~covered)
+    if len(candidates) == 0 or not covered.any():
+        return inferred
+    built = np.flatnonzero(covered & (cells.face == UP))
+    if len(built) == 0:
+        return inferred
+    tree = cKDTree(cells.centre[built, :2])  # in plan: the resting element's top right above the cell
+    hits = tree.query_ball_point(cells.centre[candidates, :2], r=BEARING_PLAN_REACH, workers=-1)
+    for c, h in zip(candidates, hits):
+        if h:
+            others = built[h]
+            above = cells.centre[others, 2] - cells.centre[c, 2]
+            inferred[c] = bool(np.any((cells.element[others] == cells.bearing[c]) & (above > 0) & (above < BEARING_REACH)))
+    return inferred
+
+
+def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name: str) -> ElementResult:
+    mine = cells.element == element
+    groups = {}
+    for f in (UP, SIDE):
+        g = mine & (cells.face == f)
+        total = cells.area[g].sum()
+        seen = cells.area[g & evidence.observed].sum()
+        built = cells.area[g & evidence.covered].sum()
+        groups[f] = (total, seen, built, bool(total > 0 and seen >= 0.25 and seen >= MIN_SEEN_FRACTION * total))
+    # Measure on the top faces when they are seen and show work (slabs, seats, parapet tops: the report's
+    # choice); on the side faces when only they show it (a wall poured in lifts has an empty top).
+    if groups[UP][3] and groups[UP][2] > 0:
+        face = UP
+    elif groups[SIDE][3] and groups[SIDE][2] > 0:
+        face = SIDE
+    elif groups[UP][3] or groups[SIDE][3]:
+        face = UP if groups[UP][1] >= groups[SIDE][1] else SIDE
+    else:  # barely seen: take what there is, with its low confidence
+        face = UP if groups[UP][2] >= groups[SIDE][2] else SIDE
+    total, seen, built, well_seen = groups[face]
+    confidence = float(seen / total) if total > 0 else 0.0
+    if built == 0 and not (groups[UP][3] or groups[SIDE][3]):
+        return ElementResult(name, False, None, 0.0, seen, 0, status="occluded", confidence=round(confidence, 3))
+    if built == 0:
+        return ElementResult(name, False, None, 0.0, seen, 0, status="not-started", confidence=round(confidence, 3))
+    poc = float(min(100.0, np.floor(100.0 * built / seen + 0.5)))
+    group = mine & (cells.face == face)
+    status = "complete" if poc >= 95 else "in-progress"
+    return ElementResult(name, True, poc, built, seen, int(np.count_nonzero(group & evidence.covered)), status, round(confidence, 3))
+
+
+def measure(
+    virtual: VirtualCloud,
+    registration: Registration,
+    segments: Segments,
+    config: ProjectConfig,
+    scan: np.ndarray | None = None,
+    meshes: list[tuple[np.ndarray, np.ndarray]] | None = None,
+    stations: np.ndarray | None = None,
+) -> list[ElementResult]:
+    if scan is None:
+        raise ValueError("the coverage method measures on the as-built scan; pass scan=")
+    cells = surface_cells(virtual, config.sampling.spacing)
+    in_design = apply(np.linalg.inv(registration.transform), scan)
+    evidence = cell_evidence(virtual, cells, in_design, config.thresholds.match, config.sampling.spacing, meshes, ScannerModel(), stations)
+    return [element_poc(cells, evidence, i, name) for i, name in enumerate(virtual.names)]

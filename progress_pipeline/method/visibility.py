@@ -1,0 +1,151 @@
+"""Which design surfaces could the scanner see on a date? Tells *not built* from *not visible*.
+
+The trajectory is recovered from the scan itself: a mobile scanner leaves its densest ground returns under
+the vehicle, so the density ridge of the scan in plan traces the drive; the sensor rides ``sensor_height``
+above it. From sensor positions along that line, a design cell counts as observed when it faces the sensor,
+lies within range and the beams' elevation span, is not hidden by its own element's other faces (ray cast
+on the design meshes), and nothing the scan saw stands in front of it (a spherical depth map of the scan
+from that position). Each cell gets a relative expected return density, sum of cos(incidence) / range^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ScannerModel:
+    sensor_height: float = 2.0  # m above the driven surface
+    elevation_max_deg: float = 2.0  # HDL-64E beam span
+    elevation_min_deg: float = -24.8
+    max_range: float = 80.0
+    station_spacing: float = 2.0  # m between sampled sensor positions along the trajectory
+    azimuth_bin_deg: float = 1.0  # coarser than the sensor's sampling, so a built surface fills its bins
+    elevation_bin_deg: float = 1.0
+    occluder_margin: float = 0.25  # m: a scan return this much closer than the cell hides it
+
+
+def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 1.0, bin_length: float = 2.0) -> np.ndarray:
+    """Sensor stations (K, 3) along the drive, from the plan density ridge of the scan (points in any frame
+    with z up). The densest cells are fitted by a line (principal axis); along it, in bins, the ridge's
+    density-weighted lateral position and ground height give the stations."""
+    xy = points[:, :2]
+    lo = xy.min(axis=0)
+    ij = np.floor((xy - lo) / cell).astype(np.int64)
+    dims = ij.max(axis=0) + 1
+    keys = ij[:, 0] * dims[1] + ij[:, 1]
+    counts = np.bincount(keys, minlength=dims[0] * dims[1])
+    occupied = np.flatnonzero(counts)
+    dense = occupied[counts[occupied] >= np.quantile(counts[occupied], 0.97)]
+    centres = np.column_stack([dense // dims[1], dense % dims[1]]) * cell + lo + cell / 2
+    weights = counts[dense].astype(float)
+    mean = np.average(centres, axis=0, weights=weights)
+    _, _, vt = np.linalg.svd((centres - mean) * np.sqrt(weights)[:, None], full_matrices=False)
+    axis = vt[0]
+    lateral_axis = np.array([-axis[1], axis[0]])
+    along_all = (xy - mean) @ axis
+    along_dense = (centres - mean) @ axis
+    stations = []
+    for start in np.arange(along_all.min(), along_all.max(), bin_length):
+        in_bin = (along_dense >= start) & (along_dense < start + bin_length)
+        if in_bin.any():
+            lateral = np.average((centres[in_bin] - mean) @ lateral_axis, weights=weights[in_bin])
+        else:
+            lateral = np.average((centres - mean) @ lateral_axis, weights=weights)
+        plan = mean + (start + bin_length / 2) * axis + lateral * lateral_axis
+        near = np.linalg.norm(xy - plan, axis=1) < 1.5
+        if near.sum() < 10:
+            continue
+        ground = np.quantile(points[near, 2], 0.5)
+        stations.append([plan[0], plan[1], ground + sensor_height])
+    return np.asarray(stations, dtype=float).reshape(-1, 3)
+
+
+def _spherical(vectors: np.ndarray, model: ScannerModel):
+    r = np.linalg.norm(vectors, axis=1)
+    az = np.degrees(np.arctan2(vectors[:, 1], vectors[:, 0]))
+    el = np.degrees(np.arcsin(np.clip(vectors[:, 2] / np.maximum(r, 1e-9), -1, 1)))
+    n_az = int(round(360 / model.azimuth_bin_deg))
+    a = np.floor((az + 180.0) / model.azimuth_bin_deg).astype(np.int64) % n_az
+    e = np.floor((el + 90.0) / model.elevation_bin_deg).astype(np.int64)
+    return r, el, a * 100000 + e
+
+
+def observation_weight(
+    cell_centres: np.ndarray,
+    cell_normals: np.ndarray,
+    cell_elements: np.ndarray,
+    scan: np.ndarray,
+    stations: np.ndarray,
+    model: ScannerModel,
+    self_occlusion=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell, two sums over stations of cos(incidence) / range^2:
+
+    - ``clear``: stations with nothing in front of the cell (a built cell there would return points);
+    - ``through``: stations whose beam in that direction went *past* the cell's place (a return farther
+      away): only these prove the place empty. No return at all proves nothing (sparse sampling, water). A cell with fill or a form flush against it has a
+      return right at its place — neither built concrete nor proof of absence.
+
+    ``self_occlusion(origins, targets, elements) -> bool mask`` (optional) tells when a ray from a station
+    to a cell first hits its own element elsewhere (a back face when the element is complete)."""
+    weight = np.zeros(len(cell_centres))
+    through = np.zeros(len(cell_centres))
+    for station in stations:
+        # Depth map of the scan seen from this station: nearest return per angular bin.
+        r_scan, _, bins = _spherical(scan - station, model)
+        order = np.lexsort((r_scan, bins))
+        first = np.ones(len(order), bool)
+        first[1:] = bins[order][1:] != bins[order][:-1]
+        depth_bins, depth = bins[order][first], r_scan[order][first]
+
+        v = cell_centres - station
+        r, el, cbins = _spherical(v, model)
+        cos_inc = -np.einsum("ij,ij->i", v, cell_normals) / np.maximum(r, 1e-9)
+        candidate = (cos_inc > 0.05) & (r < model.max_range) & (el <= model.elevation_max_deg) & (el >= model.elevation_min_deg)
+        idx = np.flatnonzero(candidate)
+        if len(idx) == 0:
+            continue
+        pos = np.searchsorted(depth_bins, cbins[idx])
+        pos_clipped = np.minimum(pos, len(depth_bins) - 1)
+        has_return = (pos < len(depth_bins)) & (depth_bins[pos_clipped] == cbins[idx])
+        blocked = has_return & (depth[pos_clipped] < r[idx] - model.occluder_margin)
+        beyond = has_return & (depth[pos_clipped] > r[idx] + model.occluder_margin)  # no return: unknown
+        idx, beyond = idx[~blocked], beyond[~blocked]
+        if self_occlusion is not None and len(idx):
+            hidden = self_occlusion(np.broadcast_to(station, (len(idx), 3)), cell_centres[idx], cell_elements[idx])
+            idx, beyond = idx[~hidden], beyond[~hidden]
+        weight[idx] += cos_inc[idx] / r[idx] ** 2
+        through[idx[beyond]] += cos_inc[idx[beyond]] / r[idx[beyond]] ** 2
+    return weight, through
+
+
+def mesh_self_occlusion(meshes: list[tuple[np.ndarray, np.ndarray]], margin: float = 0.05):
+    """A self_occlusion callable over the design meshes (one per element, index = element label), by open3d
+    ray casting: True where the first hit on the way to the cell is the same element, ``margin`` short of it."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    geometry_element = {}
+    for element, (vertices, faces) in enumerate(meshes):
+        gid = scene.add_triangles(
+            o3d.core.Tensor(np.asarray(vertices, np.float32)), o3d.core.Tensor(np.asarray(faces, np.uint32))
+        )
+        geometry_element[gid] = element
+    lookup = np.full(max(geometry_element) + 2, -1, dtype=np.int64)
+    for gid, element in geometry_element.items():
+        lookup[gid] = element
+
+    def hidden(origins: np.ndarray, targets: np.ndarray, elements: np.ndarray) -> np.ndarray:
+        direction = targets - origins
+        distance = np.linalg.norm(direction, axis=1)
+        rays = np.hstack([origins, direction / distance[:, None]]).astype(np.float32)
+        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        t = hit["t_hit"].numpy()
+        gid = hit["geometry_ids"].numpy().astype(np.int64)
+        gid = np.where(gid >= len(lookup) - 1, len(lookup) - 1, gid)
+        return (lookup[gid] == elements) & (t < distance - margin)
+
+    return hidden

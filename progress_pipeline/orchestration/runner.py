@@ -1,0 +1,139 @@
+"""Materializing a project's assets in-process: what ``progress-pipeline run`` and ``backfill`` do.
+
+The same asset definitions as the UI's, run one Dagster run per step group: the project inputs, then one
+run per scan date (a failed date does not stop the others and stays visible as that partition's failure),
+then the roll-ups over the dates that succeeded. ``run`` uses an ephemeral instance; ``backfill`` the
+persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in the UI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import dagster as dg
+
+from ..errors import InputError, PipelineError
+from ..io.lake import Lake
+from ..io.project import load_project
+from ..io.scans import list_epochs
+from ..pipeline import ProjectResult, method_module
+from .assets import project_assets
+from .resources import LakeResource, PipelineSettings
+
+QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
+
+
+class RunFailed(PipelineError):
+    """A step of the in-process materialization failed; the message is that step's one-line reason."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DateOutcome:
+    date: str
+    ok: bool
+    error: str | None
+    run_id: str
+
+
+@dataclasses.dataclass(frozen=True)
+class LakeRun:
+    project: str
+    outcomes: list[DateOutcome]
+    rollup_error: str | None
+
+    @property
+    def failed(self) -> list[DateOutcome]:
+        return [o for o in self.outcomes if not o.ok]
+
+
+def failure_message(result: dg.ExecuteInProcessResult) -> str:
+    """The first failed step's reason, on one line."""
+    for event in result.all_events:
+        if event.is_step_failure:
+            data = event.step_failure_data
+            if data.user_failure_data and data.user_failure_data.description:
+                text = data.user_failure_data.description
+            else:
+                err = data.error
+                while err.cause is not None and err.cls_name.startswith("Dagster"):
+                    err = err.cause
+                text = f"{event.step_key}: {err.message}"
+            return " ".join(text.split())
+    return "the run failed before any step ran"
+
+
+def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None) -> str:
+    """Validate a project folder (input errors surface here, before anything lands), then copy it into the
+    lake's landing area. Returns the project name."""
+    project = load_project(Path(project_dir))
+    method_module(method, project.config)
+    lake.register_project(Path(project_dir), project.config.name)
+    return project.config.name
+
+
+def materialize_project(
+    lake: Lake,
+    project: str,
+    instance: dg.DagsterInstance,
+    *,
+    method: str | None = None,
+    dates: list[str] | None = None,
+    on_date=None,
+    tags: dict[str, str] | None = None,
+) -> LakeRun:
+    pa = project_assets(project)
+    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    if dates:
+        unknown = [d for d in dates if d not in landing_dates]
+        if unknown:
+            raise InputError(lake.scans_dir(project), f"no scan files for {', '.join(unknown)}")
+    else:
+        dates = landing_dates
+    known = set(instance.get_dynamic_partitions(pa.partitions_def.name))
+    new = [d for d in landing_dates if d not in known]
+    if new:
+        instance.add_dynamic_partitions(pa.partitions_def.name, new)
+    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method=method or "")}
+
+    def run(selection, partition=None):
+        return dg.materialize(
+            pa.assets, selection=selection, partition_key=partition, instance=instance, resources=resources,
+            raise_on_error=False, run_config=QUIET, tags=tags,
+        )
+
+    inputs = run(pa.design_keys)
+    if not inputs.success:
+        raise RunFailed(None, failure_message(inputs))
+    outcomes = []
+    for date in dates:
+        if on_date:
+            on_date(date)
+        r = run(pa.date_keys, date)
+        outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
+    rollups = run(pa.rollup_keys)
+    return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+def read_result(lake: Lake, project: str) -> ProjectResult:
+    """The CLI's tables, from the lake's roll-ups."""
+    poc = lake.read_asset(lake.asset_rel(project, "poc_table")).to_pandas()
+    registration = lake.read_asset(lake.asset_rel(project, "registration_table")).to_pandas()
+    return ProjectResult(poc=poc, registration=registration, epochs=[])
+
+
+def run_in_lake(project_dir: Path, lake_root: Path, method: str | None = None, on_date=None) -> ProjectResult:
+    """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
+    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason."""
+    lake = Lake(lake_root)
+    name = register_project_folder(project_dir, lake, method)
+    instance = dg.DagsterInstance.ephemeral()
+    try:
+        out = materialize_project(lake, name, instance, method=method, on_date=on_date)
+    finally:
+        instance.dispose()
+    if out.failed:
+        raise RunFailed(None, out.failed[0].error)
+    if out.rollup_error:
+        raise RunFailed(None, out.rollup_error)
+    return read_result(lake, name)

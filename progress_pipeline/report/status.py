@@ -1,0 +1,51 @@
+"""Element status for the pictures (not started / in progress / complete / occluded), and its colours.
+
+A method that can tell the status itself fills ``ElementResult.status`` (the ``status`` column of the POC
+table); that value wins. Otherwise it is derived from the final POC (after the rules) and the day's
+detection, in this order:
+
+    not detected and POC 0        -> not-started
+    POC >= 95                     -> complete     (also when hidden today: it was seen, or inferred, complete)
+    not detected (and 0 < POC < 95) -> occluded   (built before, not seen on this date)
+    otherwise                     -> in-progress
+
+95 % is "complete" because the report reads 96-99 % on a finished slab as complete (section 5.2: the
+convex hull misses a few boundary points).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+STATUSES = ("not-started", "in-progress", "complete", "occluded")
+STATUS_LABELS = {"not-started": "not started", "in-progress": "in progress", "complete": "complete", "occluded": "occluded"}
+# grey, amber, green, blue (colour-blind safe enough with the labels next to them)
+STATUS_COLOURS = {"not-started": "#9e9e9e", "in-progress": "#ffb300", "complete": "#43a047", "occluded": "#1e88e5"}
+COMPLETE_AT = 95.0
+
+
+def derive_status(poc: float, detected: bool) -> str:
+    if poc is None or (isinstance(poc, float) and np.isnan(poc)):
+        poc = 0.0
+    if not detected and poc <= 0:
+        return "not-started"
+    if poc >= COMPLETE_AT:
+        return "complete"
+    if not detected:
+        return "occluded"
+    return "in-progress"
+
+
+def element_status(poc_df: pd.DataFrame) -> pd.Series:
+    """Status per row of the POC table (index aligned): the method's ``status`` if non-empty, else derived."""
+    given = poc_df["status"] if "status" in poc_df.columns else pd.Series("", index=poc_df.index)
+    derived = [derive_status(float(p) if pd.notna(p) else 0.0, bool(d)) for p, d in zip(poc_df["poc"], poc_df["detected"])]
+    out = [g if isinstance(g, str) and g.strip() else d for g, d in zip(given, derived)]
+    return pd.Series(out, index=poc_df.index, name="status")
+
+
+def status_rgba(status: str) -> tuple[int, int, int, int]:
+    """8-bit RGBA of a status colour (unknown statuses are dark grey)."""
+    colour = STATUS_COLOURS.get(status, "#424242").lstrip("#")
+    return (int(colour[0:2], 16), int(colour[2:4], 16), int(colour[4:6], 16), 255)

@@ -1,0 +1,186 @@
+"""The Dagster assets, materialized in-process (ephemeral instances) against temp lakes: the CLI's `run` path,
+the Parquet files and their key-value metadata, lineage rows, failed dates, the roll-up's automation."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+
+import dagster as dg
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from progress_pipeline.config import DEFAULT_METHOD
+from progress_pipeline.cli import main
+from progress_pipeline.io.lake import LINEAGE_SCHEMA, Lake
+from progress_pipeline.io.project import load_project
+from progress_pipeline.io.scans import write_las
+from progress_pipeline.orchestration import codec
+from progress_pipeline.orchestration.assets import DATE_ASSETS, DESIGN_ASSETS, ROLLUP_ASSETS, code_version, project_assets
+from progress_pipeline.orchestration.resources import LakeResource, PipelineSettings
+from progress_pipeline.orchestration.runner import QUIET, materialize_project, read_result
+from progress_pipeline.pipeline import build_virtual_cloud, run_project
+
+from .test_end_to_end import GEOREF, make_project, read_csv
+
+NAME = "tiny-bridge"
+DATES = ["2018-07-01", "2018-07-15"]
+
+
+def sha256(path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    """`progress-pipeline run PROJECT --lake LAKE --export OUT` on the tiny project, once for the module."""
+    base = tmp_path_factory.mktemp("orch")
+    root = make_project(base / "tiny")
+    lake, out = base / "lake", base / "out"
+    assert main(["run", str(root), "--lake", str(lake), "--export", str(out)]) == 0
+    return root, Lake(lake), out
+
+
+@pytest.fixture
+def lake_copy(ran, tmp_path):
+    """A private copy of the module's lake, for tests that add to it."""
+    _, lake, _ = ran
+    shutil.copytree(lake.root, tmp_path / "lake")
+    return Lake(tmp_path / "lake")
+
+
+def test_cli_output_is_the_pipelines_and_comes_from_the_lake(ran):
+    root, lake, out = ran
+    direct = run_project(load_project(root))
+    from_lake = read_result(lake, NAME)
+    pd.testing.assert_frame_equal(from_lake.poc, direct.poc)
+    pd.testing.assert_frame_equal(from_lake.registration, direct.registration)
+    rows = read_csv(out / "poc.csv")
+    assert list(rows[0])[:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    assert len(rows) == 8
+    assert [r["scan_date"] for r in read_csv(out / "registration.csv")] == DATES
+
+
+def test_landing_copy_is_byte_identical_and_every_asset_is_in_the_lake(ran):
+    root, lake, _ = ran
+    landing = lake.landing_dir(NAME)
+    for src in [p for p in root.rglob("*") if p.is_file()]:
+        assert sha256(landing / src.relative_to(root)) == sha256(src)
+    for asset in DESIGN_ASSETS + ROLLUP_ASSETS:
+        assert lake.has_asset(lake.asset_rel(NAME, asset)), asset
+    for asset in DATE_ASSETS:
+        assert lake.asset_partitions(NAME, asset) == DATES, asset
+    assert not [p for p in lake.root.rglob("*") if p.name.startswith(".") and p.name.endswith(".tmp")]  # no temp files
+
+
+def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
+    root, lake, _ = ran
+    for rel in (lake.asset_rel(NAME, "virtual_cloud"), lake.asset_rel(NAME, "segments", DATES[0]), lake.asset_rel(NAME, "registered_cloud", DATES[1])):
+        schema = pq.read_schema(lake.abspath(rel))
+        assert all(str(schema.field(c).type) == "double" for c in "xyz")
+        assert str(schema.field("label").type) == "int32" and "element" in schema.names
+        provenance = json.loads(schema.metadata[b"progress_pipeline.provenance"])
+        assert provenance["code_version"] == code_version() and provenance["run_id"]
+        assert provenance["parameters"]["method"] == DEFAULT_METHOD and provenance["parameters"]["sampling"]["spacing"] == 0.06
+        assert any(f.startswith(f"landing/{NAME}/design/") for f in provenance["sources"])
+    as_built = pq.read_schema(lake.abspath(lake.asset_rel(NAME, "as_built_cloud", DATES[0])))
+    sources = json.loads(as_built.metadata[b"progress_pipeline.provenance"])["sources"]
+    assert {f for f in sources if "/scans/" in f} == {f"landing/{NAME}/scans/2018-07-01_pass1.las", f"landing/{NAME}/scans/2018-07-01_pass2.laz"}
+    # exact round trip: the stored virtual cloud is the one the pipeline builds
+    stored = codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(NAME, "virtual_cloud")))
+    fresh = build_virtual_cloud(load_project(root))
+    assert np.array_equal(stored.points, fresh.points) and np.array_equal(stored.labels, fresh.labels)
+    assert stored.names == fresh.names and np.array_equal(stored.normals, fresh.normals)
+
+
+def test_lineage_has_one_row_per_materialization_and_answers_who_produced_the_poc(ran):
+    root, lake, _ = ran
+    lineage = pd.read_parquet(lake.root / "lineage")  # the documented one-liner's first half
+    assert list(lineage.columns) == LINEAGE_SCHEMA.names
+    assert len(lineage) == len(DESIGN_ASSETS) + len(DATES) * len(DATE_ASSETS) + len(ROLLUP_ASSETS)
+    assert set(zip(lineage.asset, lineage.partition.fillna(""))) == (
+        {(a, "") for a in DESIGN_ASSETS + ROLLUP_ASSETS} | {(a, d) for a in DATE_ASSETS for d in DATES}
+    )
+    for row in lineage.itertuples():  # every output hash is the file's
+        assert sha256(lake.abspath(row.output_file)) == row.output_hash
+    poc = lineage.query("asset_key == 'tiny_bridge/poc_table'").sort_values("materialized_at").iloc[-1]
+    scans = sorted(f for f in poc.source_files if "/scans/" in f)
+    assert scans == sorted(f"landing/{NAME}/scans/{p.name}" for p in (root / "scans").iterdir())
+    hashes = dict(zip(poc.source_files, poc.source_hashes))
+    for f in scans:
+        assert hashes[f] == sha256(lake.abspath(f))
+    assert list(poc.upstream_code_versions) == [code_version()] and poc.code_version == code_version()
+    assert json.loads(poc.parameters)["thresholds"]["match"] == 0.07
+    # a date's raw POC names the upstream files it read, with the hashes they were written with
+    raw = lineage.query("asset == 'raw_poc' and partition == '2018-07-15'").iloc[-1]
+    written = dict(zip(lineage.output_file, lineage.output_hash))
+    assert f"assets/{NAME}/segments/2018-07-15.parquet" in raw.input_files
+    for f, h in zip(raw.input_files, raw.input_hashes):
+        assert written[f] == h
+
+
+def test_landing_conflict_is_refused_with_one_line_and_landing_is_untouched(ran, tmp_path, capsys):
+    root, lake, _ = ran
+    other = tmp_path / "changed"
+    shutil.copytree(root, other)
+    (other / "schedule.csv").write_text((root / "schedule.csv").read_text().replace(",50", ",60"))
+    before = sha256(lake.landing_dir(NAME) / "schedule.csv")
+    assert main(["run", str(other), "--lake", str(lake.root)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "schedule.csv" in err and "never modified" in err
+    assert sha256(lake.landing_dir(NAME) / "schedule.csv") == before
+    assert lake.register_project(root, NAME) == []  # the same folder again adds nothing
+
+
+def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
+    lake = lake_copy
+    write_las(lake.scans_dir(NAME) / "2018-07-20.las", np.random.default_rng(0).uniform(0, 10, (5000, 3)), GEOREF[:3, 3] + [9000.0, 0, 0])
+    instance = dg.DagsterInstance.ephemeral()
+    out = materialize_project(lake, NAME, instance, dates=["2018-07-20"])
+    (failed,) = out.failed
+    assert failed.date == "2018-07-20" and "2018-07-20.las" in failed.error and "\n" not in failed.error
+    assert out.rollup_error is None
+    run = instance.get_run_by_id(failed.run_id)
+    assert run.status == dg.DagsterRunStatus.FAILURE and run.tags["dagster/partition"] == "2018-07-20"
+    stored = lake.read_asset(lake.asset_rel(NAME, "poc_table"))
+    assert stored.data["dates"] == DATES and stored.data["dates_missing"] == ["2018-07-20"]
+    assert sorted(stored.to_pandas()["scan_date"].unique()) == DATES
+    assert not lake.has_asset(lake.asset_rel(NAME, "as_built_cloud", "2018-07-20"))
+
+
+def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date(lake_copy):
+    lake = lake_copy
+    pa = project_assets(NAME)
+    defs = dg.Definitions(assets=list(pa.assets), resources={"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()})
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(pa.partitions_def.name, DATES + ["2018-07-20"])
+    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()}
+    assert dg.materialize(pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET).success
+    first = dg.evaluate_automation_conditions(defs=defs, instance=instance)
+    assert first.total_requested == 0  # the condition only reacts to updates after it starts being evaluated
+    failed = dg.materialize(pa.assets, selection=[pa.key("as_built_cloud")], partition_key="2018-07-20", instance=instance, resources=resources, raise_on_error=False, run_config=QUIET)
+    assert not failed.success  # no scan file for that date
+    second = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=first.cursor)
+    assert second.total_requested == 0
+    ok = dg.materialize(pa.assets, selection=[pa.key("raw_poc")], partition_key=DATES[0], instance=instance, resources=resources, run_config=QUIET)
+    assert ok.success
+    after = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=second.cursor)
+    assert after.get_requested_partitions(pa.key("poc_table")) == {None}
+    assert after.get_num_requested(pa.key("registration_table")) == 0  # its dependency did not update
+
+
+def test_method_override_is_captured_by_registration_settings(lake_copy):
+    lake = lake_copy
+    pa = project_assets(NAME)
+    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method="coverage")}
+    assert dg.materialize(pa.assets, selection=pa.design_keys, resources=resources, instance=dg.DagsterInstance.ephemeral(), run_config=QUIET).success
+    settings = lake.read_asset(lake.asset_rel(NAME, "registration_settings"))
+    assert settings.data["method"] == "coverage" and settings.data["config"]["method"] == "coverage"
+    resources["pipeline_settings"] = PipelineSettings(method="nope")
+    bad = dg.materialize(pa.assets, selection=pa.design_keys, resources=resources, instance=dg.DagsterInstance.ephemeral(), run_config=QUIET, raise_on_error=False)
+    assert not bad.success
+    (failure,) = [e for e in bad.all_events if e.is_step_failure]
+    assert "unknown method 'nope'" in failure.step_failure_data.user_failure_data.description

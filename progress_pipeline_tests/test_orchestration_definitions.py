@@ -1,0 +1,64 @@
+"""The code location: one asset group, partitions definition and sensor per landing project; workspace.yaml loads."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import dagster as dg
+
+from progress_pipeline.orchestration.definitions import build_definitions
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def landing_project(lake: Path, name: str) -> None:
+    folder = lake / "landing" / name
+    (folder / "scans").mkdir(parents=True)
+    (folder / "project.toml").write_text(f'name = "{name}"\n')
+
+
+def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
+    lake = tmp_path / "lake"
+    landing_project(lake, "truax-creek")
+    landing_project(lake, "bridge-2")
+    (lake / "landing" / "Not_A_Project").mkdir()  # bad name: ignored, never breaks the code location
+    (lake / "landing" / "no-toml").mkdir()
+    defs = build_definitions(lake)
+    graph = defs.resolve_asset_graph()
+    keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
+    assert {k.split("/")[0] for k in keys} == {"truax_creek", "bridge_2"}
+    assert len(keys) == 2 * 12
+    groups = {graph.get(k).group_name for k in graph.get_all_asset_keys()}
+    assert groups == {"truax_creek", "bridge_2"}
+    names = {graph.get(k).partitions_def.name for k in graph.get_all_asset_keys() if graph.get(k).partitions_def}
+    assert names == {"truax_creek_scan_dates", "bridge_2_scan_dates"}
+    raw = graph.get(dg.AssetKey(["truax_creek", "raw_poc"]))
+    assert isinstance(raw.partitions_def, dg.DynamicPartitionsDefinition)
+    assert graph.get(dg.AssetKey(["truax_creek", "poc_table"])).automation_condition is not None
+    sensors = {s.name: s for s in defs.sensors}
+    assert set(sensors) == {"truax_creek_scan_upload_sensor", "bridge_2_scan_upload_sensor", "progress_pipeline_rollups"}
+    assert all(s.default_status == dg.DefaultSensorStatus.RUNNING for s in sensors.values())
+    assert {j.name for j in defs.jobs} >= {"truax_creek_scan_dates_job", "truax_creek_project_inputs_job"}
+    assert defs.resolve_job_def("truax_creek_scan_dates_job").partitions_def.name == "truax_creek_scan_dates"
+    assert defs.resources["lake"].root == str(lake.absolute())
+
+
+def test_an_empty_lake_loads(tmp_path):
+    defs = build_definitions(tmp_path / "nothing-here")
+    assert not list(defs.resolve_asset_graph().get_all_asset_keys())
+
+
+def test_workspace_yaml_loads_with_dagster_definitions_validate(tmp_path):
+    lake = tmp_path / "lake"
+    landing_project(lake, "truax-creek")
+    home = tmp_path / "dagster_home"
+    home.mkdir()
+    (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    env = {**os.environ, "PROGRESS_PIPELINE_LAKE": str(lake), "DAGSTER_HOME": str(home)}
+    dagster = Path(sys.executable).with_name("dagster")
+    done = subprocess.run([str(dagster), "definitions", "validate", "-w", "workspace.yaml"], cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "All code locations passed validation" in done.stderr + done.stdout

@@ -1,0 +1,196 @@
+"""The reports of a real (small) run: the tiny project of test_end_to_end through run_project, then
+write_reports with the clouds. Checks what ops staff open: pictures decode at their size, the HTML is
+self-contained and shows the numbers, the LAS classes match the labels, the meshes carry status colours,
+and headless Chromium renders the index page with the table."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import laspy
+import matplotlib.image as mpimg
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+
+from progress_pipeline.io.project import load_project
+from progress_pipeline.pipeline import build_virtual_cloud, run_project
+from progress_pipeline.report import element_table, reread_scans, write_reports
+from progress_pipeline.report.clouds import CLASS_BASE
+from progress_pipeline.report.labels import label_asbuilt, label_counts
+from progress_pipeline.report.plots import S_CURVE_SIZE, grid_size
+from progress_pipeline.report.status import STATUS_COLOURS, status_rgba
+from progress_pipeline.report.views import VIEW_SIZE
+
+from .test_end_to_end import ELEMENTS, make_project
+
+DATES = ["2018-07-01", "2018-07-15"]
+IMAGE_DATA = re.compile(r"data:image/png;base64,[A-Za-z0-9+/=]+")
+
+
+@pytest.fixture(scope="module")
+def reported(tmp_path_factory):
+    root = make_project(tmp_path_factory.mktemp("project") / "tiny")
+    project = load_project(root)
+    result = run_project(project, method="spr811")
+    virtual = build_virtual_cloud(project)
+    scans = reread_scans(project, virtual)
+    out = tmp_path_factory.mktemp("export")
+    files = write_reports(result, project, out, virtual=virtual, scans=scans)
+    return project, result, virtual, scans, out / "report", files
+
+
+def test_every_file_is_written(reported):
+    _, _, _, _, report, files = reported
+    for name in ("index.html", "heat_map.png", "difference_map.png", "s_curve.png", "s_curve.csv", "schedule_variance.csv",
+                 "schedule_variance.png", "elements.csv"):  # fmt: skip
+        assert (report / name).is_file(), name
+    for date in DATES:
+        assert files[f"report:{date}"] == report / f"{date}.html"
+        for name in ("asbuilt_labelled.laz", "asbuilt_labelled.classes.json", "design_status.ply", "plan_by_element.png",
+                     "oblique_by_element.png", "plan_by_distance.png", "oblique_by_distance.png", "heat_map_so_far.png"):  # fmt: skip
+            assert (report / date / name).is_file(), (date, name)
+    assert not list(report.rglob(".*.tmp"))  # atomic writes left no temp files
+
+
+def test_pictures_decode_at_their_size(reported):
+    _, _, _, _, report, _ = reported
+    n_el, n_d = len(ELEMENTS), len(DATES)
+    sizes = {"heat_map.png": grid_size(n_el, n_d), "difference_map.png": grid_size(n_el, n_d), "schedule_variance.png": grid_size(n_el, n_d),
+             "s_curve.png": S_CURVE_SIZE, f"{DATES[0]}/plan_by_element.png": VIEW_SIZE, f"{DATES[1]}/oblique_by_distance.png": VIEW_SIZE,
+             f"{DATES[0]}/heat_map_so_far.png": grid_size(n_el, 1)}  # fmt: skip
+    for name, size in sizes.items():
+        image = mpimg.imread(str(report / name))
+        assert image.shape[1::-1] == size, name
+        assert image[..., :3].std() > 0.05, name
+
+
+def test_s_curve_and_variance_tables(reported):
+    _, result, _, _, report, _ = reported
+    s = pd.read_csv(report / "s_curve.csv")
+    assert list(s.columns) == ["scan_date", "planned_pct", "actual_pct"] and s["scan_date"].tolist() == DATES
+    assert np.all(np.diff(s["actual_pct"]) >= 0)  # the POC never decreases, so neither does the weighted sum
+    assert np.all((s[["planned_pct", "actual_pct"]] >= 0) & (s[["planned_pct", "actual_pct"]] <= 100))
+    v = pd.read_csv(report / "schedule_variance.csv")
+    assert list(v.columns)[:3] == ["element", "scan_date", "variance_days"] and len(v) == len(result.poc)
+    on_plan = result.poc["difference"].abs() <= 5
+    assert (v.loc[on_plan.to_numpy(), "variance_days"] == 0).all()
+
+
+def test_scan_reports_are_self_contained_and_show_the_numbers(reported):
+    _, result, _, _, report, _ = reported
+    for date in DATES:
+        text = (report / f"{date}.html").read_text()
+        assert text.count('src="data:image/png;base64,') >= 6  # four views, plan vs actual, heat map so far
+        bare = IMAGE_DATA.sub("", text)
+        assert not re.search(r"https?://|//cdn|<script|@import|url\(", bare, re.IGNORECASE)
+        assert all(src.startswith("data:image/png;base64,") for src in re.findall(r'src="([^"]*)"', text))  # all embedded
+        for name in ELEMENTS:
+            assert f">{name}<" in bare
+        rmse = float(result.registration.set_index("scan_date").loc[date, "rmse_m"])
+        assert f"{rmse:.3f} m" in bare
+        assert 'href="index.html"' in bare and f'href="{date}/asbuilt_labelled.laz"' in bare
+    index = (report / "index.html").read_text()
+    assert all(f'href="{d}.html"' in index for d in DATES)
+    assert not re.search(r"https?://|//cdn|<script", IMAGE_DATA.sub("", index), re.IGNORECASE)
+
+
+def test_las_classes_match_the_labels(reported):
+    project, result, virtual, scans, report, _ = reported
+    for epoch in result.epochs:
+        points = scans[epoch.date]
+        labels, distance = label_asbuilt(points, virtual, epoch.registration.transform, project.config.thresholds.match)
+        las = laspy.read(report / epoch.date / "asbuilt_labelled.laz")
+        assert len(las.points) == len(points)
+        counts = label_counts(labels, len(virtual.names))
+        classification = np.asarray(las.classification)
+        for i, n in enumerate(counts):
+            assert int(np.sum(classification == CLASS_BASE + i)) == n
+        assert int(np.sum(classification == 1)) == int(np.sum(labels < 0))
+        assert np.array_equal(np.asarray(las["element_id"]), labels)
+        assert np.allclose(np.asarray(las["distance_to_design"]), distance, atol=1e-4)
+        # georeferenced: the file holds the scan's coordinates, not the local ones
+        assert np.allclose(np.c_[las.x, las.y, las.z][:100], points[:100] + project.scan_origin, atol=0.001)
+        lookup = [v for v in las.header.vlrs if v.user_id == "LASF_Spec" and v.record_id == 0]
+        assert lookup and lookup[0].lookups[CLASS_BASE + virtual.names.index("Deck")] == "Deck"  # laspy parses the VLR
+        sidecar = json.loads((report / epoch.date / "asbuilt_labelled.classes.json").read_text())
+        assert sidecar["classification"][str(CLASS_BASE + virtual.names.index("Deck"))] == "Deck"
+        assert counts[virtual.names.index("Deck")] > 1000
+
+
+def test_status_meshes_carry_status_colours(reported):
+    project, result, _, _, report, _ = reported
+    table = element_table(result.poc, project.schedule)
+    for date in DATES:
+        mesh = trimesh.load(report / date / "design_status.ply", process=False)
+        assert len(mesh.faces) == sum(len(e.faces) for e in project.elements)
+        colours = {tuple(c) for c in np.asarray(mesh.visual.face_colors)}
+        day = table[table["scan_date"] == date]
+        assert colours == {status_rgba(s) for s in day["status"]}
+        assert set(day["status"]) <= set(STATUS_COLOURS)
+        assert np.abs(mesh.vertices).max() > 1e5  # double precision, georeferenced
+    day2 = table[table["scan_date"] == DATES[1]].set_index("element")["status"]
+    assert day2["Deck"] == "complete" and day2["Parapet_W"] == "not-started"
+
+
+def test_glb_export_loads_with_colours(reported, tmp_path):
+    from progress_pipeline.report.clouds import write_status_meshes
+
+    project, result, _, _, _, _ = reported
+    status = {e: "complete" for e in ELEMENTS}
+    path = write_status_meshes(tmp_path / "m.glb", project.elements, status, project.scan_origin, result.epochs[0].registration.transform)
+    scene = trimesh.load(path)
+    assert sorted(scene.geometry) == sorted(ELEMENTS)
+    for geom in scene.geometry.values():
+        assert tuple(np.asarray(geom.visual.face_colors)[0]) == status_rgba("complete")
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or ("/usr/bin/chromium" if Path("/usr/bin/chromium").exists() else None)
+
+
+def _chromium_cmd(binary: str, profile: Path) -> list[str]:
+    return [binary, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync", "--disable-extensions", f"--user-data-dir={profile}"]  # fmt: skip
+
+
+def test_index_renders_in_headless_chromium(reported, tmp_path):
+    binary = _chromium()
+    if binary is None:
+        pytest.skip("Chromium not installed (/usr/bin/chromium): run ./setup.sh or apt-get install -y chromium")
+    _, _, _, _, report, _ = reported
+    url = (report / "index.html").resolve().as_uri()
+    dom = subprocess.run(_chromium_cmd(binary, tmp_path / "profile") + ["--dump-dom", url], capture_output=True, text=True, timeout=120)
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    table = re.search(r'<table class="summary">.*?</table>', dom.stdout, re.DOTALL)
+    assert table, "the rendered index shows no POC table"
+    for name in ELEMENTS:
+        assert f'<td class="l">{name}</td>' in table.group(0)
+    assert all(f'href="{d}.html"' in dom.stdout for d in DATES)
+    shot = tmp_path / "index.png"
+    run = subprocess.run(_chromium_cmd(binary, tmp_path / "profile2") + ["--window-size=1280,1600", f"--screenshot={shot}", url],
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
+    image = mpimg.imread(str(shot))
+    assert image.shape[:2] == (1600, 1280)
+    rgb = image[..., :3].reshape(-1, 3)
+    assert rgb.std() > 0.1 and len(np.unique(np.round(rgb, 2), axis=0)) > 100  # text, table, embedded pictures
+
+
+def test_reports_from_tables_alone(reported, tmp_path):
+    """The lake path (``run --export`` reads the tables back, no epochs, no clouds) still gives every page."""
+    from progress_pipeline.pipeline import ProjectResult
+
+    project, result, _, _, _, _ = reported
+    files = write_reports(ProjectResult(poc=result.poc, registration=result.registration, epochs=[]), project, tmp_path)
+    report = tmp_path / "report"
+    assert files["index"] == report / "index.html"
+    for date in DATES:
+        text = (report / f"{date}.html").read_text()
+        assert ">Deck<" in text and "data:image/png;base64," in text
+        assert (report / date / "design_status.ply").is_file() and not (report / date / "asbuilt_labelled.laz").exists()

@@ -1,0 +1,203 @@
+"""Report pieces on hand-made tables: picture sizes, difference bands, S-curve, schedule variance, status,
+progress bars, Dagster metadata, HTML self-containment. No pipeline run (fast)."""
+
+from __future__ import annotations
+
+import datetime as dt
+import re
+import subprocess
+import sys
+
+import matplotlib.image as mpimg
+import numpy as np
+import pandas as pd
+import pytest
+
+from progress_pipeline.model import ElementMesh, VirtualCloud
+from progress_pipeline.report import html, plots, views
+from progress_pipeline.report.labels import label_asbuilt, label_counts
+from progress_pipeline.report.progress import DateProgress, progress
+from progress_pipeline.report.status import derive_status, element_status
+
+from .helpers import box_mesh
+
+ELEMENTS = ["Abutment_N", "Deck", "Parapet_W"]
+DATES = ["2018-07-01", "2018-07-08", "2018-07-15"]
+
+
+def poc_table() -> pd.DataFrame:
+    poc = {"Abutment_N": [50, 100, 100], "Deck": [0, 40, 90], "Parapet_W": [0, 0, 0]}
+    planned = {"Abutment_N": [40, 100, 100], "Deck": [0, 52, 100], "Parapet_W": [0, 0, np.nan]}
+    rows = []
+    for e in ELEMENTS:
+        for i, d in enumerate(DATES):
+            rows.append({"element": e, "scan_date": d, "poc": float(poc[e][i]), "poc_raw": float(poc[e][i]) if poc[e][i] else np.nan,
+                         "planned_poc": planned[e][i], "difference": poc[e][i] - planned[e][i], "detected": poc[e][i] > 0, "status": ""})
+    return pd.DataFrame(rows)
+
+
+def decoded(path) -> np.ndarray:
+    return mpimg.imread(str(path))
+
+
+def test_grid_pictures_decode_at_their_documented_size(tmp_path):
+    poc = poc_table()
+    expected = plots.grid_size(len(ELEMENTS), len(DATES))
+    for fn, name in ((plots.heat_map_png, "heat.png"), (plots.difference_map_png, "diff.png")):
+        image = decoded(fn(poc, tmp_path / name))
+        assert image.shape[1::-1] == expected  # (width, height)
+        assert image[..., :3].std() > 0.05  # not blank
+    assert plots.grid_size(12, 9) == (1210, 669)  # the report's table: 12 elements x 9 dates
+    bars = decoded(plots.plan_vs_actual_png(poc, DATES[1], tmp_path / "bars.png"))
+    assert bars.shape[1::-1] == plots.bars_size(len(ELEMENTS))
+
+
+def test_difference_bands_follow_the_evaluation_bins():
+    assert [plots.difference_band(v) for v in (0, 5, -5, 5.5, -10, 10.5, -30, np.nan)] == [
+        "close", "close", "close", "check", "check", "unacceptable", "unacceptable", "none"
+    ]  # fmt: skip
+
+
+def test_pictures_are_deterministic(tmp_path):
+    poc = poc_table()
+    a = plots.heat_map_png(poc, tmp_path / "a.png").read_bytes()
+    b = plots.heat_map_png(poc, tmp_path / "b.png").read_bytes()
+    assert a == b
+
+
+def test_s_curve_weights_by_area_and_table():
+    elements = [ElementMesh(n, *box_mesh((0, 0, 0), size)) for n, size in zip(ELEMENTS, [(1, 1, 1), (2, 1, 1), (1, 1, 2)])]
+    weights = plots.element_weights(elements)
+    assert weights == pytest.approx({"Abutment_N": 6.0, "Deck": 10.0, "Parapet_W": 10.0})
+    volumes = plots.element_weights(elements, by="volume")
+    assert volumes == pytest.approx({"Abutment_N": 1.0, "Deck": 2.0, "Parapet_W": 2.0})
+    table = plots.s_curve_table(poc_table(), weights)
+    assert list(table.columns) == ["scan_date", "planned_pct", "actual_pct"]
+    assert table["actual_pct"].tolist() == pytest.approx([(6 * 50) / 26, (6 * 100 + 10 * 40) / 26, (6 * 100 + 10 * 90) / 26])
+    assert table["planned_pct"].iloc[2] == pytest.approx((6 * 100 + 10 * 100) / 26)  # missing plan counts as 0
+    assert np.all(np.diff(table["actual_pct"]) >= 0)
+    with pytest.raises(ValueError, match="Parapet_W"):
+        plots.s_curve_table(poc_table(), {"Abutment_N": 1.0, "Deck": 1.0})
+
+
+def test_s_curve_png_size(tmp_path):
+    schedule = pd.DataFrame({"element": ELEMENTS * 2, "date": [dt.date(2018, 7, 1)] * 3 + [dt.date(2018, 7, 15)] * 3,
+                             "planned_poc": [40.0, 0.0, 0.0, 100.0, 100.0, 0.0]})
+    weights = {e: 1.0 for e in ELEMENTS}
+    image = decoded(plots.s_curve_png(poc_table(), weights, tmp_path / "s.png", schedule=schedule))
+    assert image.shape[1::-1] == plots.S_CURVE_SIZE
+    planned = plots.planned_overall(schedule, weights, np.array([dt.date(2018, 7, d).toordinal() for d in (1, 8, 15)], float))
+    assert planned == pytest.approx([40 / 3, 120 / 3, 200 / 3])
+
+
+def test_schedule_variance_hand_worked_example():
+    # plan 0 % on 07-01 -> 100 % on 07-11 (10 % a day); as-built 50 % on 07-01 is where the plan is on 07-06
+    schedule = pd.DataFrame({"element": ["E", "E"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]})
+    poc = pd.DataFrame({"element": "E", "scan_date": ["2018-07-01", "2018-07-06", "2018-07-06", "2018-07-06", "2018-06-20", "2018-07-20"],
+                        "poc": [50.0, 20.0, 100.0, 53.0, 0.0, 100.0], "planned_poc": [0.0, 50.0, 50.0, 50.0, np.nan, 100.0]})
+    v = plots.schedule_variance(poc, schedule)
+    assert list(v.columns)[:3] == ["element", "scan_date", "variance_days"]
+    assert v["variance_days"].tolist() == [5.0, -3.0, 5.0, 0.0, 0.0, 0.0]
+    assert v["note"].iloc[3].startswith("within")  # 53 vs 50: close enough counts as on schedule
+    assert plots.schedule_variance(poc, schedule, tolerance=0)["variance_days"].iloc[3] == pytest.approx(0.3)
+
+
+def test_schedule_variance_edge_cases():
+    schedule = pd.DataFrame({"element": ["A", "A", "B", "B"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)] * 2,
+                             "planned_poc": [30.0, 90.0, 30.0, 30.0]})
+    poc = pd.DataFrame({"element": ["A", "A", "B", "C"], "scan_date": ["2018-07-20", "2018-07-01", "2018-07-05", "2018-07-05"],
+                        "poc": [100.0, 0.0, 36.0, 10.0], "planned_poc": [90.0, 30.0, 30.0, np.nan]})
+    v = plots.schedule_variance(poc, schedule).set_index(["element", "scan_date"])
+    assert np.isnan(v.loc[("A", "2018-07-20"), "variance_days"]) and v.loc[("A", "2018-07-20"), "note"] == "beyond the plan"
+    assert np.isnan(v.loc[("A", "2018-07-01"), "variance_days"]) and v.loc[("A", "2018-07-01"), "note"] == "behind since the plan starts"
+    assert np.isnan(v.loc[("B", "2018-07-05"), "variance_days"])  # a flat plan never reaches 36 %
+    assert v.loc[("C", "2018-07-05"), "note"] == "no schedule"
+
+
+def test_status_is_the_methods_or_derived():
+    assert derive_status(0, False) == "not-started"
+    assert derive_status(100, False) == "complete"
+    assert derive_status(40, False) == "occluded"
+    assert derive_status(40, True) == "in-progress"
+    assert derive_status(96, True) == "complete"
+    df = pd.DataFrame({"poc": [40.0, 40.0], "detected": [True, True], "status": ["", "occluded"]})
+    assert element_status(df).tolist() == ["in-progress", "occluded"]
+
+
+def test_label_asbuilt_nearest_element_within_threshold():
+    virtual = VirtualCloud(points=np.array([[0.0, 0, 0], [10.0, 0, 0]]), labels=np.array([0, 1], np.int32), names=("A", "B"))
+    shift = np.eye(4)
+    shift[:3, 3] = [1.0, 0, 0]  # design -> scan: one metre east
+    scan = np.array([[1.02, 0, 0], [11.0, 0.05, 0], [5.0, 0, 0], [11.0, 0, 0.2]])
+    labels, distance = label_asbuilt(scan, virtual, shift, 0.07)
+    assert labels.dtype == np.int32 and labels.tolist() == [0, 1, -1, -1]
+    assert distance == pytest.approx([0.02, 0.05, 4.0, 0.2])
+    assert label_counts(labels, 2).tolist() == [1, 1]
+
+
+def test_views_have_fixed_size_and_colour(tmp_path):
+    rng = np.random.default_rng(1)
+    points = np.vstack([rng.uniform([0, 0, 0], [20, 10, 0.1], (20000, 3)), rng.uniform([0, 0, -3], [30, 15, -2.9], (20000, 3))])
+    labels = np.r_[np.zeros(10000, np.int32), np.ones(10000, np.int32), np.full(20000, -1, np.int32)]
+    distance = np.r_[rng.uniform(0, 0.1, 20000), np.full(20000, 3.0)]
+    for fn in (views.plan_view_png, views.oblique_view_png):
+        for colour in ("element", "distance"):
+            image = decoded(fn(points, labels, ["Deck", "Parapet"], tmp_path / f"{fn.__name__}_{colour}.png", distance=distance, color_by=colour))
+            assert image.shape[1::-1] == views.VIEW_SIZE
+            rgb = image[..., :3].reshape(-1, 3)
+            assert len(np.unique(np.round(rgb, 2), axis=0)) > 20  # coloured points, not an empty frame
+    assert views.subsample(10, 5).tolist() == views.subsample(10, 5).tolist()
+
+
+def test_html_is_self_contained(tmp_path):
+    poc = poc_table().assign(status=lambda d: element_status(d))
+    png = plots.heat_map_png(poc, tmp_path / "heat.png")
+    registration = {"scan_date": DATES[0], "points_in": 123456, "points_matched": 4567, "rmse_m": 0.0234, "transform": " ".join(["1", "0", "0", "0"] * 4)}
+    page = html.write_scan_report(tmp_path / "r.html", DATES[0], registration, poc[poc.scan_date == DATES[0]], {"heat map": png}, "tiny <bridge>")
+    text = page.read_text()
+    assert "data:image/png;base64," in text and "0.023 m" in text and "tiny &lt;bridge&gt;" in text
+    for name in ELEMENTS:
+        assert name in text
+    without_images = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", text)
+    assert not re.search(r"https?://|//cdn|<script|@import|url\(", without_images, re.IGNORECASE)
+
+
+def test_progress_is_quiet_off_terminal(capsys):
+    assert list(progress(range(3), "dates")) == [0, 1, 2]
+    with DateProgress(2) as bar:
+        bar("2018-07-01")
+        bar.stage("register")
+        bar("2018-07-15")
+    assert capsys.readouterr().err == ""
+
+
+def test_dagster_metadata_tables_and_images(tmp_path):
+    from progress_pipeline.report.dagster_meta import dagster_metadata, registration_metadata
+
+    poc = poc_table()
+    heat = plots.heat_map_png(poc, tmp_path / "h.png")
+    meta = dagster_metadata(poc, heat, heat)
+    table = meta["poc_table"]
+    assert type(table).__name__ == "TableMetadataValue"
+    assert len(table.records) == len(poc)
+    assert [c.name for c in table.schema.columns][:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    assert table.records[0].data["poc_raw"] == 50.0 and table.records[1].data["poc_raw"] == 100.0
+    assert meta["heat_map"].value.startswith("![POC heat map](data:image/png;base64,")
+    import dagster as dg
+
+    dg.MaterializeResult(metadata={**meta, **registration_metadata({"rmse_m": 0.02})})  # dagster accepts the values
+    reg = registration_metadata({"rmse_m": 0.021, "points_in": 10, "points_matched": 5, "icp_converged": True, "transform": " ".join(["0"] * 16)})
+    assert reg["rmse_m"].value == 0.021 and reg["points_matched"].value == 5 and "transform" in reg
+
+
+def test_report_package_does_not_import_dagster_or_pyplot():
+    code = "import sys, progress_pipeline.report; print('dagster' in sys.modules, 'matplotlib.pyplot' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]
+
+
+def test_classification_mapping_fits_las():
+    from progress_pipeline.report.clouds import class_table, element_classes
+
+    assert element_classes(np.array([-1, 0, 1, 191, 250])).tolist() == [1, 64, 65, 255, 255]
+    assert class_table(["A", "B"]) == {1: "not on an element", 64: "A", 65: "B"}

@@ -34,12 +34,12 @@ NAME = "coverage"
 
 CELL = 0.25  # m, design-surface cell edge
 REGISTRATION_VOXEL = 0.10  # m, scan thinning for registration
-MIN_SUPPORT = 2  # scan points a covered cell needs
+MIN_SUPPORT = 1  # scan points a covered cell needs (its patch must hold MIN_PATCH_SUPPORT on the face)
 MAX_MEAN_OFFSET = 0.025  # m, |mean signed offset| of a covered cell (formwork skins stand 3-5 cm proud)
 MAX_OVERLAY = 0.08  # m, thickest layer on a top face still read as resting on built concrete
 MIN_NORMAL_AGREEMENT = 0.8  # |cos| between the scan's local normal and the face normal
 MIN_PLANARITY = 0.5
-MIN_EXPECTED_RETURNS = 8.0  # an uncovered cell counts as seen-empty only if it should have had this many
+MIN_EXPECTED_RETURNS = 4.0  # an uncovered cell counts as seen-empty only if it should have had this many (P(0) < 2 %)
 UP, SIDE, DOWN = 0, 1, 2
 PATCH = 0.75  # m, patches over which the mean offset from the face is judged (a cell alone has too few points)
 MIN_PATCH_SUPPORT = 8
@@ -200,6 +200,7 @@ class CellEvidence:
     covered: np.ndarray  # (C,) bool
     observed: np.ndarray  # (C,) bool: covered, or should have been seen if built
     expected: np.ndarray  # (C,) expected returns if built
+    off_face: np.ndarray  # (C,) bool: a coherent surface just off the face (forms, sub-grade)
 
 
 def cell_evidence(
@@ -244,8 +245,13 @@ def cell_evidence(
     calib = covered & (weight > 0)
     kappa = np.median(count[calib] / (weight[calib] * cells.area[calib])) if calib.sum() >= 20 else 0.0
     expected = kappa * through * cells.area
-    observed = covered | off_face | ((expected >= MIN_EXPECTED_RETURNS) & (cells.face != DOWN))
-    return CellEvidence(covered, observed, expected)
+    # Absence is judged per patch, like presence: a far, grazing top gets a fraction of a return per cell,
+    # but a patch of such cells that should have returned several and returned none is empty.
+    empty_candidate = ~covered & (through > 0) & (cells.face != DOWN)
+    patch_expected = np.bincount(cells.patch, np.where(empty_candidate, expected, 0.0), minlength=n_patch)
+    seen_empty = empty_candidate & ((expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS))
+    observed = covered | off_face | seen_empty
+    return CellEvidence(covered, observed, expected, off_face)
 
 
 def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
@@ -278,10 +284,21 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         built = cells.area[g & evidence.covered].sum()
         groups[f] = (total, seen, built, bool(total > 0 and seen >= 0.25 and seen >= MIN_SEEN_FRACTION * total))
     # Measure on the top faces when they are seen and show work (slabs, seats, parapet tops: the report's
-    # choice); on the side faces when only they show it (a wall poured in lifts has an empty top).
-    if groups[UP][3] and groups[UP][2] > 0:
+    # choice); on the side faces when only they show it (a wall poured in lifts has an empty top). When
+    # forms stand against its sides, the lesser share: forms around the rest of a parapet hide its top.
+    def share(f):
+        return groups[f][2] / groups[f][1] if groups[f][1] > 0 else 0.0
+
+    def works(f):  # seen well, and a real share of it built (not a stray covered cell)
+        return groups[f][3] and groups[f][2] >= max(0.1, 0.05 * groups[f][1])
+
+    up_works, side_works = works(UP), works(SIDE)
+    side_formed = cells.area[mine & (cells.face == SIDE) & evidence.off_face].sum() >= 0.1 * max(groups[SIDE][1], 1e-9)
+    if up_works and side_works and side_formed:
+        face = UP if share(UP) <= share(SIDE) else SIDE
+    elif up_works:
         face = UP
-    elif groups[SIDE][3] and groups[SIDE][2] > 0:
+    elif side_works:
         face = SIDE
     elif groups[UP][3] or groups[SIDE][3]:
         face = UP if groups[UP][1] >= groups[SIDE][1] else SIDE

@@ -22,21 +22,29 @@ class ScannerModel:
     elevation_min_deg: float = -24.8
     max_range: float = 80.0
     station_spacing: float = 2.0  # m between sampled sensor positions along the trajectory
-    azimuth_bin_deg: float = 1.0  # coarser than the sensor's sampling, so a built surface fills its bins
-    elevation_bin_deg: float = 1.0
+    azimuth_bin_deg: float = 0.5  # narrow, so a neighbouring surface does not leak into a cell's direction
+    elevation_bin_deg: float = 0.4  # about the beam spacing
     occluder_margin: float = 0.25  # m: a scan return this much closer than the cell hides it
 
 
 def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 1.0, bin_length: float = 2.0) -> np.ndarray:
-    """Sensor stations (K, 3) along the drive, from the plan density ridge of the scan (points in any frame
-    with z up). The densest cells are fitted by a line (principal axis); along it, in bins, the ridge's
-    density-weighted lateral position and ground height give the stations."""
+    """Sensor stations (K, 3) along the drive, from the scan's ground returns (points in any frame, z up).
+
+    A spinning scanner leaves a ring of dense ground returns on both sides of the vehicle (its lowest beam
+    meets the road a few metres out). Only the lowest returns of each plan cell count, so walls and parked
+    trucks do not pull; the densest 3 % of cells give the drive's direction, and along it, bin by bin, their
+    density-weighted centre gives its lateral position; the sensor rides ``sensor_height`` above the
+    ground there. An approximation: one line per date, whatever the passes."""
     xy = points[:, :2]
     lo = xy.min(axis=0)
     ij = np.floor((xy - lo) / cell).astype(np.int64)
     dims = ij.max(axis=0) + 1
     keys = ij[:, 0] * dims[1] + ij[:, 1]
-    counts = np.bincount(keys, minlength=dims[0] * dims[1])
+    n_cells = dims[0] * dims[1]
+    floor = np.full(n_cells, np.inf)
+    np.minimum.at(floor, keys, points[:, 2])
+    low = points[:, 2] < floor[keys] + 0.3
+    counts = np.bincount(keys[low], minlength=n_cells)
     occupied = np.flatnonzero(counts)
     dense = occupied[counts[occupied] >= np.quantile(counts[occupied], 0.97)]
     centres = np.column_stack([dense // dims[1], dense % dims[1]]) * cell + lo + cell / 2
@@ -55,11 +63,10 @@ def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 
         else:
             lateral = np.average((centres - mean) @ lateral_axis, weights=weights)
         plan = mean + (start + bin_length / 2) * axis + lateral * lateral_axis
-        near = np.linalg.norm(xy - plan, axis=1) < 1.5
+        near = low & (np.linalg.norm(xy - plan, axis=1) < 3.0)
         if near.sum() < 10:
             continue
-        ground = np.quantile(points[near, 2], 0.5)
-        stations.append([plan[0], plan[1], ground + sensor_height])
+        stations.append([plan[0], plan[1], np.median(points[near, 2]) + sensor_height])
     return np.asarray(stations, dtype=float).reshape(-1, 3)
 
 
@@ -86,7 +93,8 @@ def observation_weight(
 
     - ``clear``: stations with nothing in front of the cell (a built cell there would return points);
     - ``through``: stations whose beam in that direction went *past* the cell's place (a return farther
-      away): only these prove the place empty. No return at all proves nothing (sparse sampling, water). A cell with fill or a form flush against it has a
+      away, or none above the horizon: sky): only these prove the place empty. No return below the
+      horizon proves nothing (water, long range). A cell with fill or a form flush against it has a
       return right at its place — neither built concrete nor proof of absence.
 
     ``self_occlusion(origins, targets, elements) -> bool mask`` (optional) tells when a ray from a station
@@ -94,12 +102,14 @@ def observation_weight(
     weight = np.zeros(len(cell_centres))
     through = np.zeros(len(cell_centres))
     for station in stations:
-        # Depth map of the scan seen from this station: nearest return per angular bin.
+        # Depth map of the scan seen from this station: the nearest return per (narrow) angular bin. Any
+        # surface the scan saw in front of a cell along this direction hides the cell from this station;
+        # a nearest return beyond the cell's place means this direction saw through it.
         r_scan, _, bins = _spherical(scan - station, model)
         order = np.lexsort((r_scan, bins))
-        first = np.ones(len(order), bool)
-        first[1:] = bins[order][1:] != bins[order][:-1]
-        depth_bins, depth = bins[order][first], r_scan[order][first]
+        sorted_bins = bins[order]
+        starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
+        depth_bins, depth = sorted_bins[starts], r_scan[order][starts]
 
         v = cell_centres - station
         r, el, cbins = _spherical(v, model)
@@ -112,7 +122,8 @@ def observation_weight(
         pos_clipped = np.minimum(pos, len(depth_bins) - 1)
         has_return = (pos < len(depth_bins)) & (depth_bins[pos_clipped] == cbins[idx])
         blocked = has_return & (depth[pos_clipped] < r[idx] - model.occluder_margin)
-        beyond = has_return & (depth[pos_clipped] > r[idx] + model.occluder_margin)  # no return: unknown
+        # No return below the horizon proves nothing (water, long range); above it the beam went to the sky.
+        beyond = (has_return & (depth[pos_clipped] > r[idx] + model.occluder_margin)) | (~has_return & (el[idx] > 0.5))
         idx, beyond = idx[~blocked], beyond[~blocked]
         if self_occlusion is not None and len(idx):
             hidden = self_occlusion(np.broadcast_to(station, (len(idx), 3)), cell_centres[idx], cell_elements[idx])

@@ -1,0 +1,116 @@
+"""The default (coverage) method on small simulated scenes with known answers: the report's failure cases.
+
+Each scene is ray cast with the demo's mobile-lidar simulator (64 beams, 3.5 cm range noise) from a truck
+driving past at y = -6 m; design and scan share a frame (coarse = none)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from progress_pipeline.config import ProjectConfig, RegistrationConfig
+from progress_pipeline.method import coverage
+from progress_pipeline.method.coarse import identity
+from progress_pipeline.method.sampling import virtual_cloud
+from progress_pipeline.model import ElementMesh
+from progress_pipeline.simulate.bridge import get_layout
+from progress_pipeline.simulate.lidar import ScannerConfig, lane_trajectory, simulate_pass
+from progress_pipeline.simulate.scene import Crop, Scene, SceneMesh
+
+from .helpers import box_mesh
+
+SLAB = ((0.0, 0.0, 0.0), (10.0, 6.0, 0.4))  # on the ground
+WALL = ((14.0, 2.0, 0.0), (24.0, 2.4, 3.0))  # a wall poured in lifts
+BLOCK = ((30.0, 1.0, 0.0), (33.0, 3.0, 1.5))  # behind a tall truck
+CONFIG = ProjectConfig(name="small", registration=RegistrationConfig(coarse="none"))
+
+
+def mesh(category, lo, hi) -> SceneMesh:
+    v, f = box_mesh(lo, hi)
+    return SceneMesh(category, v, f)
+
+
+def ground(z=0.0) -> SceneMesh:
+    v = np.array([[-40, -30, z], [80, -30, z], [80, 40, z], [-40, 40, z]], float)
+    return SceneMesh("terrain", v, np.array([[0, 1, 2], [0, 2, 3]]))
+
+
+def skins(lo, hi, gap=0.03, thickness=0.02) -> list[SceneMesh]:
+    """Form panels 3-5 cm outside the four side faces, rising 5 cm above the top (as the demo's)."""
+    (x0, y0, z0), (x1, y1, z1) = lo, hi
+    g, t, top = gap, gap + thickness, z1 + 0.05
+    return [
+        mesh("formwork", (x0 - t, y0 - t, z0), (x1 + t, y0 - g, top)),
+        mesh("formwork", (x0 - t, y1 + g, z0), (x1 + t, y1 + t, top)),
+        mesh("formwork", (x0 - t, y0 - g, z0), (x0 - g, y1 + g, top)),
+        mesh("formwork", (x1 + g, y0 - g, z0), (x1 + t, y1 + g, top)),
+    ]
+
+
+# Scene categories must be simulator categories: element meshes borrow demo element names.
+SLAB_C, WALL_C, BLOCK_C = "Deck", "Abutment_N", "Wingwall_SL"
+
+
+def scan(meshes: list[SceneMesh], seed=1) -> np.ndarray:
+    scene = Scene(get_layout("truax"), None, tuple(meshes), Crop(xi=(-1e4, 1e4), y=(-1e4, 1e4)), water_z=-1e9)
+    cfg = ScannerConfig(speed_mps=4.0, azimuth_steps=500)
+    rng = np.random.default_rng(seed)
+    return simulate_pass(scene, lane_trajectory(-10, 45, -6.0, 2.0, 4.0), cfg, rng, max_points=400_000)[0]
+
+
+def measure(points: np.ndarray, elements: dict[str, tuple]) -> dict:
+    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in elements.items()]
+    virtual = virtual_cloud(design, CONFIG.sampling.spacing)
+    registration = coverage.register(virtual, points, identity(), CONFIG, "small scene")
+    segments = coverage.segment(virtual, registration, CONFIG, scan=points)
+    meshes = [(e.vertices, e.faces) for e in design]
+    results = coverage.measure(virtual, registration, segments, CONFIG, scan=points, meshes=meshes)
+    return {r.element: r for r in results}
+
+
+def test_l_shaped_partial_slab_gets_its_true_share():
+    """Three quarters poured in an L: the plan convex hull of the report would read ~100 %."""
+    built = [mesh(SLAB_C, (0, 0, 0), (10, 3, 0.4)), mesh(SLAB_C, (0, 3, 0), (5, 6, 0.4)), mesh(WALL_C, *WALL)]
+    result = measure(scan([ground(), *built]), {"Slab": SLAB, "Wall": WALL})["Slab"]
+    assert result.status == "in-progress" and abs(result.poc_raw - 75) <= 5, result
+
+
+def test_half_height_wall_reads_half_from_its_sides():
+    built = mesh(WALL_C, WALL[0], (24.0, 2.4, 1.5))
+    result = measure(scan([ground(), mesh(SLAB_C, *SLAB), built]), {"Wall": WALL, "Slab": SLAB})["Wall"]
+    assert abs(result.poc_raw - 50) <= 7, result
+
+
+def test_complete_wall_and_slab_read_complete():
+    results = measure(scan([ground(), mesh(SLAB_C, *SLAB), mesh(WALL_C, *WALL)]), {"Slab": SLAB, "Wall": WALL})
+    assert results["Slab"].poc_raw >= 95 and results["Wall"].poc_raw >= 95, results
+
+
+def test_fill_flush_with_a_slab_bottom_is_not_concrete():
+    """The ground sits exactly at the unbuilt slab's bottom face (and fill rises against the wall's foot)."""
+    fill_at_wall_foot = mesh("fill", (13.0, 1.0, 0.0), (25.0, 3.4, 0.6))
+    results = measure(scan([ground(0.0), mesh(WALL_C, *WALL), fill_at_wall_foot]), {"Slab": SLAB, "Wall": WALL})
+    assert not results["Slab"].detected and results["Slab"].status == "not-started", results["Slab"]
+    assert results["Wall"].poc_raw >= 90, results["Wall"]  # the wall itself, above the fill, still reads built
+
+
+def test_formwork_skins_are_not_concrete():
+    results = measure(scan([ground(), mesh(SLAB_C, *SLAB), *skins(*WALL)]), {"Wall": WALL, "Slab": SLAB})
+    assert not results["Wall"].detected or results["Wall"].poc_raw <= 10, results["Wall"]
+
+
+@pytest.mark.parametrize("built", [True, False], ids=["built", "not-built"])
+def test_element_under_a_shelter_is_occluded_not_unbuilt(built):
+    """A site container / tent stands over the element: no beam reaches its faces, built or not."""
+    (x0, y0, _), (x1, y1, z1) = BLOCK
+    shelter = [
+        mesh("vehicle", (x0 - 0.6, y0 - 0.6, 0), (x1 + 0.6, y0 - 0.5, z1 + 0.6)),
+        mesh("vehicle", (x0 - 0.6, y1 + 0.5, 0), (x1 + 0.6, y1 + 0.6, z1 + 0.6)),
+        mesh("vehicle", (x0 - 0.6, y0 - 0.6, 0), (x0 - 0.5, y1 + 0.6, z1 + 0.6)),
+        mesh("vehicle", (x1 + 0.5, y0 - 0.6, 0), (x1 + 0.6, y1 + 0.6, z1 + 0.6)),
+        mesh("vehicle", (x0 - 0.6, y0 - 0.6, z1 + 0.5), (x1 + 0.6, y1 + 0.6, z1 + 0.6)),
+    ]
+    meshes = [ground(), mesh(SLAB_C, *SLAB), *shelter] + ([mesh(BLOCK_C, *BLOCK)] if built else [])
+    results = measure(scan(meshes), {"Slab": SLAB, "Block": BLOCK})
+    assert results["Block"].status == "occluded" and not results["Block"].detected, results["Block"]
+    assert results["Slab"].poc_raw >= 95  # the rest of the scene is read as usual

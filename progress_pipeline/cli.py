@@ -69,25 +69,33 @@ def print_result(result, out=sys.stdout) -> None:
         print(f"{r.scan_date:<12}{r.points_in:>12,}{r.points_matched:>12,}{r.rmse_m:>10.3f}", file=out)
 
 
-def progress_reporter():
-    """Progress on stderr only when it is a terminal: scripts and CI see just the result or the one-line error."""
-    if not sys.stderr.isatty():
-        return None
-    return lambda date: print(f"  processing scan date {date}", file=sys.stderr)
-
-
 def cmd_run(args) -> int:
     """Register the folder in the lake's landing area, materialize its Dagster assets in-process for every
     scan date, print (and export) the tables read back from the lake: the same lake contents as the UI's."""
+    from .io.project import load_project
     from .orchestration.runner import run_in_lake
+    from .report.progress import DateProgress
 
     lake = Path(args.lake) if args.lake else default_lake()
-    result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=progress_reporter())
+    project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
+    with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
+        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar)
     print_result(result)
     if args.export:
         export(result, Path(args.export))
-        print(f"\nexported poc.csv and registration.csv to {args.export}", file=sys.stderr)
+        if not args.no_report:
+            export_report(result, project, Path(args.export))
+        print(f"\nexported to {args.export}", file=sys.stderr)
     return 0
+
+
+def export_report(result, project, directory: Path) -> None:
+    """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/."""
+    from .pipeline import build_virtual_cloud
+    from .report import reread_scans, write_reports
+
+    virtual = build_virtual_cloud(project)
+    write_reports(result, project, directory, virtual=virtual, scans=reread_scans(project, virtual))
 
 
 def cmd_backfill(args) -> int:
@@ -112,9 +120,11 @@ def cmd_backfill(args) -> int:
             raise InputError(lake.landing_dir(name), "no such project in the lake's landing area (give a project folder to register it)")
     dates = [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
     backfill_id = uuid.uuid4().hex[:8]
-    with dg.DagsterInstance.get() as instance:
+    from .report.progress import DateProgress
+
+    with dg.DagsterInstance.get() as instance, DateProgress(len(dates) if dates else 0) as bar:
         out = materialize_project(
-            lake, name, instance, method=args.method, dates=dates, on_date=progress_reporter(),
+            lake, name, instance, method=args.method, dates=dates, on_date=bar,
             tags={"progress_pipeline/backfill": backfill_id, "progress_pipeline/project": name},
         )
     print(f"backfill {backfill_id} of {name}: {len(out.outcomes)} scan dates")
@@ -130,9 +140,22 @@ def cmd_backfill(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .simulate.demo import run_demo
+    from .evaluation import run_demo
 
-    return run_demo(lake=Path(args.lake) if args.lake else default_lake(), preset=args.preset, method=args.method)
+    dates = [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
+    return run_demo(lake=Path(args.lake) if args.lake else default_lake(), preset=args.preset, method=args.method, dates=dates)
+
+
+def cmd_evaluate(args) -> int:
+    """Both methods on simulated scenarios against ground truth; the table of docs/accuracy.md."""
+    from .evaluation import SCENARIOS, SWEEP_DATES, evaluate, markdown_table
+
+    methods = args.methods.split(",")
+    scenarios = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
+    dates = None if args.all_dates else SWEEP_DATES
+    table = evaluate(Path(args.work), methods, scenarios, dates, preset=args.preset, log=lambda line: print(line, file=sys.stderr))
+    print(markdown_table(table))
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -142,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("project_dir")
     run.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     run.add_argument("--export", help="write poc.csv and registration.csv here")
-    run.add_argument("--method", help="spr811 (the report's method) or the default")
+    run.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
+    run.add_argument("--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds")
     run.set_defaults(func=cmd_run)
     backfill = sub.add_parser("backfill", help="replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (one run per date)")
     backfill.add_argument("project", help="a project name in the lake's landing area, or a project folder (registered first)")
@@ -153,8 +177,16 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")
-    demo.add_argument("--method", help="spr811 or the default")
+    demo.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
+    demo.add_argument("--dates", help="comma-separated subset of the nine scan dates (a quicker look)")
     demo.set_defaults(func=cmd_demo)
+    ev = sub.add_parser("evaluate", help="score both methods against the simulator's ground truth (docs/accuracy.md)")
+    ev.add_argument("--work", default="data_lake/evaluate", help="folder for the generated scenarios (reused if present)")
+    ev.add_argument("--methods", default="coverage,spr811")
+    ev.add_argument("--scenarios", default="demo", help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed")
+    ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
+    ev.add_argument("--preset", default="test")
+    ev.set_defaults(func=cmd_evaluate)
     return parser
 
 

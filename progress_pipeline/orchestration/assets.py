@@ -191,6 +191,21 @@ def _table_metadata(df: pd.DataFrame, columns: list[str] | None = None) -> dg.Me
     return dg.MetadataValue.table(records, schema=dg.TableSchema(columns=[dg.TableColumn(c, kinds[c]) for c in columns]))
 
 
+def _picture_metadata(poc: pd.DataFrame, view) -> dict:
+    """Heat map and S-curve as images in the UI (rendered in a scratch folder, embedded in the metadata)."""
+    if poc.empty:
+        return {}
+    import tempfile
+
+    from ..report import element_table, write_project_pictures
+    from ..report.dagster_meta import dagster_metadata
+
+    table = element_table(poc, view.schedule)
+    with tempfile.TemporaryDirectory() as scratch:
+        pictures = write_project_pictures(table, view, Path(scratch))
+        return dagster_metadata(table, pictures["heat_map"].read_bytes(), pictures["s_curve"].read_bytes())
+
+
 def _matrix_md(values) -> dg.MetadataValue:
     m = np.asarray(values, dtype=np.float64).reshape(4, 4)
     return dg.MetadataValue.md("```\n" + "\n".join(" ".join(f"{v:14.6f}" for v in row) for row in m) + "\n```")
@@ -411,6 +426,7 @@ def project_assets(project: str) -> ProjectAssets:
         w = step.write("poc_table", codec.frame_table(poc), {"dates": dates, "dates_missing": missing})
         return dg.MaterializeResult(
             metadata={
+                **_picture_metadata(poc, view),
                 **step.file_metadata(w),
                 "dates": len(dates),
                 "dates_included": ", ".join(dates) or "none",

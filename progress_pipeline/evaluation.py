@@ -1,0 +1,180 @@
+"""Accuracy against the simulator's ground truth: the demo command and the method comparison.
+
+Ground truth lives in a demo project's ``truth/`` folder, which the pipeline itself never reads; only this
+module does, after the fact, to score a result.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .io.project import load_project
+from .method.transforms import apply, rotation_angle_deg
+from .model import Project
+
+
+def read_truth(project_dir: Path) -> pd.DataFrame:
+    truth = pd.read_csv(Path(project_dir) / "truth" / "truth.csv", dtype={"date": str})
+    return truth.rename(columns={"date": "scan_date"})[["element", "scan_date", "true_poc"]]
+
+
+def true_transforms(project: Project) -> dict[str, np.ndarray]:
+    """Per date, the simulator's exact design -> scan transform in the pipeline's local frames."""
+    drift = pd.read_csv(project.root / "truth" / "drift.csv", dtype={"date": str})
+    to_world = np.eye(4)
+    to_world[:3, 3] = project.design_origin
+    out = {}
+    for _, row in drift.iterrows():
+        scan = np.array([[row[f"scan_{i}{j}"] for j in range(4)] for i in range(4)], dtype=float)
+        scan[:3, 3] -= project.scan_origin
+        out[row["date"]] = scan @ to_world
+    return out
+
+
+def registration_errors(project: Project, registration: pd.DataFrame) -> pd.DataFrame:
+    """Per date: how far the design lands from where the simulator put it (max over design vertices)."""
+    truth = true_transforms(project)
+    vertices = np.vstack([e.vertices for e in project.elements])
+    rows = []
+    for _, r in registration.iterrows():
+        estimated = np.array([float(v) for v in str(r["transform"]).split()]).reshape(4, 4)
+        true = truth[r["scan_date"]]
+        error = np.linalg.norm(apply(estimated, vertices) - apply(true, vertices), axis=1)
+        rows.append({"scan_date": r["scan_date"], "registration_error_m": float(error.max()),
+                     "rotation_error_deg": rotation_angle_deg(np.linalg.inv(true) @ estimated)})
+    return pd.DataFrame(rows)
+
+
+def compare(poc: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
+    out = poc.merge(truth, on=["element", "scan_date"], how="left")
+    out["error"] = out["poc"] - out["true_poc"]
+    return out
+
+
+def summary(compared: pd.DataFrame, registration_error: pd.DataFrame | None = None) -> dict:
+    err = compared["error"].abs()
+    built = compared["true_poc"] > 0
+    said_built = compared["poc"] > 0
+    tp = int((built & said_built).sum())
+    out = {
+        "cells": int(len(compared)),
+        "mean_abs_error": round(float(err.mean()), 2),
+        "max_abs_error": round(float(err.max()), 1),
+        "cells_over_5": int((err > 5).sum()),
+        "cells_over_10": int((err > 10).sum()),
+        "detection_precision": round(tp / max(int(said_built.sum()), 1), 3),
+        "detection_recall": round(tp / max(int(built.sum()), 1), 3),
+    }
+    if registration_error is not None and len(registration_error):
+        out["registration_error_max_m"] = round(float(registration_error["registration_error_m"].max()), 4)
+        out["registration_error_mean_m"] = round(float(registration_error["registration_error_m"].mean()), 4)
+    return out
+
+
+def score_project(project_dir: Path, result) -> tuple[pd.DataFrame, dict]:
+    project = load_project(project_dir)
+    compared = compare(result.poc, read_truth(project_dir))
+    reg = registration_errors(project, result.registration)
+    return compared, summary(compared, reg)
+
+
+def print_demo(result, project_dir: Path, out) -> dict:
+    """The as-built table beside ground truth and the plan, with the errors against truth."""
+    from .cli import element_by_date, format_table, print_result
+
+    compared, stats = score_project(project_dir, result)
+    print_result(result, out=out)
+    print(file=out)
+    print(format_table(element_by_date(compared, "true_poc"), "Ground truth (simulator, %)"), file=out)
+    print(file=out)
+    print(format_table(element_by_date(compared, "error"), "As-built - truth (%)", signed=True), file=out)
+    print(file=out)
+    print(
+        f"against truth: mean |error| {stats['mean_abs_error']:.1f} points, max {stats['max_abs_error']:.0f}, "
+        f"{stats['cells_over_5']} of {stats['cells']} cells beyond 5 points, {stats['cells_over_10']} beyond 10; "
+        f"registration within {stats.get('registration_error_max_m', float('nan')) * 100:.1f} cm of the true georeference",
+        file=out,
+    )
+    return stats
+
+
+def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
+    suffix = "" if not dates else "-" + "-".join(d.replace("-", "") for d in dates)
+    return Path(lake) / "demo" / f"truax-creek-{preset}{suffix}"
+
+
+def run_demo(lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None) -> int:
+    """``progress-pipeline demo``: generate (or reuse) the demo project under the lake, run it like
+    ``progress-pipeline run`` does, print it against truth and the plan."""
+    import sys
+
+    from .orchestration.runner import run_in_lake
+    from .simulate import PRESETS, generate_demo_project
+
+    out = out or sys.stdout
+    if preset not in PRESETS:
+        from .errors import InputError
+
+        raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
+    folder = demo_folder(lake, preset, dates)
+    if not (folder / "project.toml").is_file():
+        started = time.perf_counter()
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates)
+        print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    started = time.perf_counter()
+    result = run_in_lake(folder, Path(lake), method=method)
+    print_demo(result, folder, out)
+    print(f"(pipeline {time.perf_counter() - started:.0f} s; project folder {folder})", file=out)
+    return 0
+
+
+# ------------------------------------------------------------------------------------------ evaluate
+
+SCENARIOS = {
+    # name: generate_demo_project keyword arguments (beyond preset/seed)
+    "demo": {},
+    "noise-1cm": {"noise": 0.01},
+    "noise-6cm": {"noise": 0.06},
+    "passes-1": {"passes": 1},
+    "passes-3": {"passes": 3},
+    "drift-2x": {"drift": 2.0},
+    "long-skewed": {"layout": "long-skewed"},
+}
+SWEEP_DATES = ["2018-06-22", "2018-07-13", "2018-07-24", "2018-08-22", "2018-09-04"]
+
+
+def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[str] | None, preset: str = "test", log=None) -> pd.DataFrame:
+    """Run each method on each scenario (in-process, the same stage code as the assets); one row each."""
+    from .pipeline import run_project
+    from .simulate import generate_demo_project
+
+    rows = []
+    for name in scenarios:
+        folder = Path(work) / name
+        if not (folder / "project.toml").is_file():
+            generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, **SCENARIOS[name])
+        project = load_project(folder)
+        for method in methods:
+            started = time.perf_counter()
+            result = run_project(project, method=method)
+            seconds = time.perf_counter() - started
+            _, stats = score_project(folder, result)
+            row = {"scenario": name, "method": method, **stats, "seconds": round(seconds, 1)}
+            rows.append(row)
+            if log:
+                log(json.dumps(row))
+    return pd.DataFrame(rows)
+
+
+def markdown_table(df: pd.DataFrame) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(str(r[c]) for c in cols) + " |")
+    return "\n".join(lines)
+

@@ -1,0 +1,39 @@
+"""Scoring against the simulator's ground truth, and the demo command on one date."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from progress_pipeline.cli import main
+from progress_pipeline.evaluation import compare, registration_errors, summary, true_transforms
+from progress_pipeline.io.project import load_project
+from progress_pipeline.simulate import generate_demo_project
+
+
+def test_summary_counts_errors_and_detection():
+    poc = pd.DataFrame({"element": ["A", "B", "C", "D"], "scan_date": ["d"] * 4, "poc": [50.0, 0.0, 100.0, 12.0]})
+    truth = pd.DataFrame({"element": ["A", "B", "C", "D"], "scan_date": ["d"] * 4, "true_poc": [44.0, 30.0, 100.0, 0.0]})
+    s = summary(compare(poc, truth))
+    assert s["mean_abs_error"] == round((6 + 30 + 0 + 12) / 4, 2) and s["max_abs_error"] == 30
+    assert s["cells_over_5"] == 3 and s["cells_over_10"] == 2
+    assert s["detection_precision"] == round(2 / 3, 3) and s["detection_recall"] == round(2 / 3, 3)
+
+
+def test_true_transform_scores_zero_and_a_shift_scores_its_size(tmp_path):
+    folder = generate_demo_project(tmp_path / "demo", preset="test", dates=["2018-07-24"], points_per_epoch=20_000)
+    project = load_project(folder)
+    true = true_transforms(project)["2018-07-24"]
+    shifted = true.copy()
+    shifted[:3, 3] += [0.03, 0.0, 0.04]
+    reg = pd.DataFrame({"scan_date": ["2018-07-24"] * 2, "transform": [" ".join(f"{v:.12g}" for v in m.ravel()) for m in (true, shifted)]})
+    errors = registration_errors(project, reg)["registration_error_m"].to_numpy()
+    assert errors[0] < 1e-6 and abs(errors[1] - 0.05) < 1e-5
+
+
+def test_demo_command_prints_tables_beside_truth(tmp_path, capsys):
+    assert main(["demo", "--lake", str(tmp_path / "lake"), "--dates", "2018-08-22"]) == 0
+    out = capsys.readouterr().out
+    assert "As-built POC" in out and "Ground truth" in out and "against truth: mean |error|" in out
+    mean = float(out.split("mean |error| ")[1].split(" ")[0])
+    assert mean <= 3.0  # one late date: everything but Parapet_W complete, and that one 60 % along its length

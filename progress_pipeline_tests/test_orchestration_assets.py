@@ -184,3 +184,14 @@ def test_method_override_is_captured_by_registration_settings(lake_copy):
     assert not bad.success
     (failure,) = [e for e in bad.all_events if e.is_step_failure]
     assert "unknown method 'nope'" in failure.step_failure_data.user_failure_data.description
+
+
+def test_progress_report_asset_writes_the_index_and_pages_into_the_lake(ran):
+    _, lake, _ = ran
+    listing = lake.read_asset(lake.asset_rel(NAME, "progress_report")).to_pandas()
+    index = lake.root / listing.set_index("name").loc["index", "file"]
+    html = index.read_text()
+    assert "Abutment_S" in html and "Parapet_W" in html and "http://" not in html and "https://" not in html
+    for _, row in listing.iterrows():  # every listed file exists with the recorded content hash
+        assert sha256(lake.root / row["file"]) == row["sha256"]
+    assert {f"report:{d}" for d in DATES} <= set(listing["name"])

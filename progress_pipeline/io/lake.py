@@ -41,6 +41,7 @@ LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
 DEFAULT_LAKE = "data_lake"
 LANDING = "landing"
 ASSETS = "assets"
+REPORTS = "reports"
 LINEAGE = "lineage"
 
 # Parquet key-value metadata: provenance (what produced the file) and stage data (what a reader needs).
@@ -171,6 +172,10 @@ class Lake:
 
     def landing_dir(self, project: str) -> Path:
         return self.root / LANDING / project
+
+    def report_dir(self, project: str) -> Path:
+        """Where the progress report (pictures, HTML pages) of a project is written: <lake>/reports/<project>/."""
+        return self.root / REPORTS / project
 
     def scans_dir(self, project: str) -> Path:
         return self.landing_dir(project) / "scans"

@@ -16,15 +16,18 @@ not see is *occluded* (keeps its last value) instead of *not built*.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 from scipy.spatial import cKDTree
 
 from ..config import ProjectConfig
 from ..errors import RegistrationError
 from ..model import ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
+from .neighbours import Tree
 from .point_to_plane import estimate_normals, point_to_plane_icp, voxel_downsample
 from .registration import Registration, check_registration
 from .transforms import apply
@@ -101,8 +104,44 @@ def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> 
     return SurfaceCells(of_point, centre, normal, count * spacing**2, element, face, patch.ravel(), bearing)
 
 
-def _design_tree(virtual: VirtualCloud) -> cKDTree:
-    return cKDTree(virtual.points, balanced_tree=False, compact_nodes=False)
+_PER_CLOUD: dict[int, tuple[weakref.ref, dict]] = {}
+
+
+def _per_cloud(virtual: VirtualCloud, key, build):
+    """What depends on the virtual cloud alone (its KD-tree, its cells) is built once per cloud object and
+    reused by every date and step that sees the same object (the CLI's run, the benchmark); a cloud read
+    afresh (a Dagster asset's own process) builds it again. Dropped with the cloud."""
+    entry = _PER_CLOUD.get(id(virtual))
+    if entry is None or entry[0]() is not virtual:
+        ident = id(virtual)
+        entry = (weakref.ref(virtual, lambda _ref, ident=ident: _PER_CLOUD.pop(ident, None)), {})
+        _PER_CLOUD[ident] = entry
+    store = entry[1]
+    if key not in store:
+        store[key] = build()
+    return store[key]
+
+
+def design_tree(virtual: VirtualCloud) -> Tree:
+    """The KD-tree over the whole virtual cloud (built once per cloud)."""
+    return _per_cloud(virtual, "tree", lambda: Tree(virtual.points))
+
+
+def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
+    """``surface_cells`` of the cloud, built once per cloud and spacing."""
+    return _per_cloud(virtual, ("cells", spacing), lambda: surface_cells(virtual, spacing))
+
+
+def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray]:
+    """The thinned design points the registration fits to (indices) and the patch of each (built once per cloud)."""
+
+    def build():
+        design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
+        design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
+        patch_of = np.unique(_cell_keys(virtual, PATCH)[design], return_inverse=True)[1].ravel()
+        return design, patch_of
+
+    return _per_cloud(virtual, "registration-design", build)
 
 
 def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str) -> Registration:
@@ -112,20 +151,18 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
     average are dropped and the scan registered again onto the rest: the built concrete is the largest
     self-consistent part of the design."""
     t = config.thresholds
-    design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
-    design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
-    patch_of = np.unique(_cell_keys(virtual, PATCH)[design], return_inverse=True)[1].ravel()
+    design, patch_of = _registration_design(virtual)
     thin = scan[voxel_downsample(scan, REGISTRATION_VOXEL)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > MIN_PLANARITY
     moving, moving_normals = thin[planar], normals[planar]
     to_design = np.linalg.inv(coarse.transform)
-    design_tree = cKDTree(virtual.points[design])
+    thinned_tree = Tree(virtual.points[design])
 
     def patch_offsets(transform):
         """Mean signed offset and support count of every design patch under ``transform``."""
         current = apply(transform, moving)
-        d, j = design_tree.query(current, k=1, distance_upper_bound=REGISTRATION_STAGES[0], workers=-1)
+        d, j = thinned_tree.query(current, k=1, distance_upper_bound=REGISTRATION_STAGES[0])
         near = np.isfinite(d)
         jj = j[near]
         offset = np.einsum("ij,ij->i", current[near] - virtual.points[design[jj]], virtual.normals[design[jj]])
@@ -141,7 +178,7 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
     for _ in range(TRIM_ROUNDS):
         kept = design[usable]
         result = point_to_plane_icp(
-            moving, moving_normals, cKDTree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
+            moving, moving_normals, Tree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
             initial=to_design, stages=REGISTRATION_STAGES, min_normal_agreement=0.9,
             fixed_patches=patch_of[usable], patch_kernels=PATCH_KERNELS,
         )
@@ -167,23 +204,37 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 
-def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float):
+def support(
+    virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None
+):
     """Scan points that support a design surface: (scan index, design point index, signed offset).
 
     A supporting point lies within ``threshold`` of the face along its normal, over the face (its nearest
     design point is no farther along the face than the sampling allows, so fill or road meeting the edge of
-    a narrow top does not count), and its local surface normal agrees with the face's."""
-    tree = _design_tree(virtual)
-    d, j = tree.query(scan_in_design, k=1, distance_upper_bound=threshold, workers=-1)
+    a narrow top does not count), and its local surface normal agrees with the face's.
+
+    The scan's local normals (12 nearest scan points) are the cost; they are computed only for the points
+    that pass the cheap tests first (near a face, over it). ``tree``: the design's KD-tree, if at hand."""
+    near, design_index, offset = _near_faces(virtual, scan_in_design, threshold, spacing, tree)
+    normals, planarity = estimate_normals(scan_in_design, subset=near)
+    agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= MIN_NORMAL_AGREEMENT
+    ok = agree & (planarity > MIN_PLANARITY)
+    return near[ok], design_index[ok], offset[ok]
+
+
+def _near_faces(virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None):
+    """The geometric half of ``support``: points within ``threshold`` of their nearest design point and over
+    its face. Returns (point index, design point index, signed offset along the face normal)."""
+    tree = tree if tree is not None else design_tree(virtual)
+    d, j = tree.query(points, k=1, distance_upper_bound=threshold)
     near = np.flatnonzero(np.isfinite(d))
-    normals, planarity = estimate_normals(scan_in_design)
-    n_design = virtual.normals[j[near]]
-    delta = scan_in_design[near] - virtual.points[j[near]]
+    j = j[near]
+    n_design = virtual.normals[j]
+    delta = points[near] - virtual.points[j]
     offset = np.einsum("ij,ij->i", delta, n_design)
-    tangential = np.linalg.norm(delta - offset[:, None] * n_design, axis=1)
-    agree = np.abs(np.einsum("ij,ij->i", normals[near], n_design)) >= MIN_NORMAL_AGREEMENT
-    ok = agree & (planarity[near] > MIN_PLANARITY) & (tangential <= 0.75 * spacing + 0.005)
-    return near[ok], j[near[ok]], offset[ok]
+    delta -= offset[:, None] * n_design
+    over = np.sqrt(np.einsum("ij,ij->i", delta, delta)) <= 0.75 * spacing + 0.005  # distance along the face
+    return near[over], j[over], offset[over]
 
 
 def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None) -> Segments:
@@ -212,8 +263,14 @@ def cell_evidence(
     meshes: list[tuple[np.ndarray, np.ndarray]] | None,
     scanner: ScannerModel,
     stations: np.ndarray | None = None,
+    supported: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> CellEvidence:
-    _, design_index, offset = support(virtual, scan_in_design, threshold, spacing)
+    """``supported``: (design point index, signed offset) of the supporting scan points when already known
+    (from the date's segments); computed from ``scan_in_design`` otherwise."""
+    if supported is None:
+        _, design_index, offset = support(virtual, scan_in_design, threshold, spacing)
+    else:
+        design_index, offset = supported
     cell = cells.of_point[design_index]
     n_cells = len(cells.area)
     count = np.bincount(cell, minlength=n_cells)
@@ -327,7 +384,12 @@ def measure(
 ) -> list[ElementResult]:
     if scan is None:
         raise ValueError("the coverage method measures on the as-built scan; pass scan=")
-    cells = surface_cells(virtual, config.sampling.spacing)
-    in_design = apply(np.linalg.inv(registration.transform), scan)
-    evidence = cell_evidence(virtual, cells, in_design, config.thresholds.match, config.sampling.spacing, meshes, ScannerModel(), stations)
+    t, spacing = config.thresholds, config.sampling.spacing
+    cells = cells_of(virtual, spacing)
+    to_design = np.linalg.inv(registration.transform)
+    in_design = apply(to_design, scan)
+    # The date's segments are its supporting scan points (``segment``): their design points and offsets are
+    # re-derived geometrically, without the local normals that selected them (the costly part).
+    _, design_index, offset = _near_faces(virtual, apply(to_design, segments.points), t.match, spacing)
+    evidence = cell_evidence(virtual, cells, in_design, t.match, spacing, meshes, ScannerModel(), stations, supported=(design_index, offset))
     return [element_poc(cells, evidence, i, name) for i, name in enumerate(virtual.names)]

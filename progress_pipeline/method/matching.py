@@ -1,12 +1,14 @@
 """Step 3: nearest-neighbour matching. For each query point, its nearest target point, kept when closer than the
-threshold (report 4.1.2.1: 7 cm = scanner noise + construction tolerance). The target's KD-tree is built once."""
+threshold (report 4.1.2.1: 7 cm = scanner noise + construction tolerance). The target's KD-tree is built once
+(``neighbours.Tree``: pykdtree, queries in Morton order)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from .neighbours import Tree
 
 
 @dataclass(frozen=True)
@@ -24,13 +26,13 @@ class NeighbourIndex:
 
     def __init__(self, points: np.ndarray):
         self.points = points
-        self.tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+        self.tree = Tree(points)
 
     def nearest_within(self, query: np.ndarray, threshold: float) -> Matches:
         if len(self.points) == 0 or len(query) == 0:
             empty = np.zeros(0, dtype=np.int64)
             return Matches(empty, empty, np.zeros(0))
-        distance, index = self.tree.query(query, k=1, distance_upper_bound=threshold, workers=-1)
+        distance, index = self.tree.query(query, k=1, distance_upper_bound=threshold)
         hit = np.isfinite(distance) & (distance < threshold)
         return Matches(np.flatnonzero(hit), index[hit].astype(np.int64), distance[hit])
 

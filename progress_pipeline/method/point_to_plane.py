@@ -11,9 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+import pandas as pd
 from scipy.spatial.transform import Rotation
 
+from .neighbours import Tree, morton_order
 from .transforms import apply, from_rotation_translation
 
 STAGES = (0.30, 0.15, 0.10, 0.07)  # correspondence distances, metres
@@ -28,33 +29,56 @@ class PlaneIcpResult:
     converged: bool
 
 
-def estimate_normals(points: np.ndarray, neighbours: int = 12, tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """PCA normals (unit, unoriented) and planarity (1 - smallest/middle eigenvalue ratio) per point."""
-    tree = tree if tree is not None else cKDTree(points)
+NORMALS_CHUNK = 400_000  # query points per block: bounds the (chunk, k, 3) neighbour array to ~115 MB
+
+
+def estimate_normals(
+    points: np.ndarray, neighbours: int = 12, tree: Tree | None = None, subset: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """PCA normals (unit, unoriented) and planarity (1 - smallest/middle eigenvalue ratio) per point.
+
+    The neighbourhoods are the ``neighbours`` nearest points of ``points`` (``tree`` must be built over
+    ``points`` when given). ``subset`` (indices) computes them only for those points — the others' values are
+    never looked at by the callers — returned in the order of ``subset``. Queries run block by block in
+    Morton order (cache-friendly, bounded memory), results land in the caller's order."""
+    tree = tree if tree is not None else Tree(points)
+    wanted = np.arange(len(points)) if subset is None else np.asarray(subset, dtype=np.intp)
+    m = len(wanted)
+    normals = np.empty((m, 3))
+    planarity = np.empty(m)
+    if m == 0:
+        return normals, planarity
     k = min(neighbours, len(points))
-    _, idx = tree.query(points, k=k, workers=-1)
-    nbrs = points[idx]  # (N, k, 3)
-    centred = nbrs - nbrs.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", centred, centred) / k
-    eigval, eigvec = np.linalg.eigh(cov)  # ascending
-    normals = eigvec[:, :, 0]
-    planarity = 1.0 - eigval[:, 0] / np.maximum(eigval[:, 1], 1e-18)
+    order = morton_order(points[wanted]) if m >= 50_000 else np.arange(m)
+    for start in range(0, m, NORMALS_CHUNK):
+        pos = order[start : start + NORMALS_CHUNK]
+        _, idx = tree.query(points[wanted[pos]], k=k, ordered=True)
+        nbrs = points[idx.reshape(len(pos), k)]  # (n, k, 3)
+        centred = nbrs - nbrs.mean(axis=1, keepdims=True)
+        cov = np.matmul(centred.transpose(0, 2, 1), centred) / k
+        eigval, eigvec = np.linalg.eigh(cov)  # ascending
+        normals[pos] = eigvec[:, :, 0]
+        planarity[pos] = 1.0 - eigval[:, 0] / np.maximum(eigval[:, 1], 1e-18)
     return normals, planarity
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices of one point per occupied voxel (the first), deterministic."""
+    """Indices of one point per occupied voxel (the first), deterministic, in increasing order.
+
+    First occurrences come from a hash table (pandas), 4-5x faster than numpy's sort-based unique; the same
+    indices."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.intp)
     cells = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    _, first = np.unique(keys, return_index=True)
-    return np.sort(first)
+    return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())
 
 
 def point_to_plane_icp(
     moving: np.ndarray,
     moving_normals: np.ndarray,
-    fixed_tree: cKDTree,
+    fixed_tree: Tree,
     fixed_points: np.ndarray,
     fixed_normals: np.ndarray,
     initial: np.ndarray,
@@ -70,6 +94,7 @@ def point_to_plane_icp(
     skin, gravel under a slab top) is down-weighted as a whole, which a per-point kernel cannot do when
     the offset is within the scanner noise."""
     transform = initial.copy()
+    order = morton_order(apply(transform, moving))  # query locality; the moving points shift by cm at most
     total = 0
     converged = False
     rmse, inliers = float("inf"), 0
@@ -78,10 +103,10 @@ def point_to_plane_icp(
         for _ in range(iterations_per_stage):
             total += 1
             current = apply(transform, moving)
-            d, j = fixed_tree.query(current, k=1, distance_upper_bound=distance, workers=-1)
+            d, j = fixed_tree.query_in_order(current, order, distance_upper_bound=distance)
             ok = np.isfinite(d)
             n_fixed = fixed_normals[j[ok]]
-            n_moving = moving_normals[ok] @ transform[:3, :3].T
+            n_moving = np.einsum("ij,kj->ik", moving_normals[ok], transform[:3, :3])
             ok_idx = np.flatnonzero(ok)[np.abs(np.einsum("ij,ij->i", n_fixed, n_moving)) >= min_normal_agreement]
             if len(ok_idx) < 6:
                 return PlaneIcpResult(transform, float("inf"), len(ok_idx), total, False)

@@ -6,8 +6,14 @@ import numpy as np
 
 
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 4x4 rigid transform to (N, 3) points."""
-    return points @ transform[:3, :3].T + transform[:3, 3]
+    """Apply a 4x4 rigid transform to (N, 3) points.
+
+    By einsum, not matmul: a tall (N, 3) x (3, 3) product is where multi-threaded OpenBLAS is at its worst
+    (0.1 s single-threaded, 0.3-1 s with its threads on a busy 2-core machine, for 3 M points; the strided
+    rotation view alone made matmul 15x slower); einsum's own loop takes ~0.1 s whatever the load."""
+    out = np.einsum("ij,kj->ik", points, transform[:3, :3])
+    out += transform[:3, 3]
+    return out
 
 
 def from_rotation_translation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:

@@ -55,6 +55,12 @@ def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 
     lateral_axis = np.array([-axis[1], axis[0]])
     along_all = (xy - mean) @ axis
     along_dense = (centres - mean) @ axis
+    # Ground returns within 3 m of a station, found among the low points sorted along the drive: a point
+    # within 3 m in plan is within 3 m along it (the same set as testing every point, at a fraction of the cost).
+    low_idx = np.flatnonzero(low)
+    by_along = np.argsort(along_all[low_idx], kind="stable")
+    low_idx = low_idx[by_along]
+    low_along = along_all[low_idx]
     stations = []
     for start in np.arange(along_all.min(), along_all.max(), bin_length):
         in_bin = (along_dense >= start) & (along_dense < start + bin_length)
@@ -63,8 +69,11 @@ def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 
         else:
             lateral = np.average((centres - mean) @ lateral_axis, weights=weights)
         plan = mean + (start + bin_length / 2) * axis + lateral * lateral_axis
-        near = low & (np.linalg.norm(xy - plan, axis=1) < 3.0)
-        if near.sum() < 10:
+        plan_along = float((plan - mean) @ axis)
+        lo_pos, hi_pos = np.searchsorted(low_along, [plan_along - 3.0 - 1e-6, plan_along + 3.0 + 1e-6])
+        window = low_idx[lo_pos:hi_pos]
+        near = window[np.linalg.norm(xy[window] - plan, axis=1) < 3.0]
+        if len(near) < 10:
             continue
         stations.append([plan[0], plan[1], np.median(points[near, 2]) + sensor_height])
     return np.asarray(stations, dtype=float).reshape(-1, 3)
@@ -102,15 +111,6 @@ def observation_weight(
     weight = np.zeros(len(cell_centres))
     through = np.zeros(len(cell_centres))
     for station in stations:
-        # Depth map of the scan seen from this station: the nearest return per (narrow) angular bin. Any
-        # surface the scan saw in front of a cell along this direction hides the cell from this station;
-        # a nearest return beyond the cell's place means this direction saw through it.
-        r_scan, _, bins = _spherical(scan - station, model)
-        order = np.lexsort((r_scan, bins))
-        sorted_bins = bins[order]
-        starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
-        depth_bins, depth = sorted_bins[starts], r_scan[order][starts]
-
         v = cell_centres - station
         r, el, cbins = _spherical(v, model)
         cos_inc = -np.einsum("ij,ij->i", v, cell_normals) / np.maximum(r, 1e-9)
@@ -118,6 +118,22 @@ def observation_weight(
         idx = np.flatnonzero(candidate)
         if len(idx) == 0:
             continue
+        # Depth map of the scan seen from this station: the nearest return per (narrow) angular bin. Any
+        # surface the scan saw in front of a cell along this direction hides the cell from this station;
+        # a nearest return beyond the cell's place means this direction saw through it. Only the bins a
+        # candidate cell falls in are ever looked up, so only the returns in those bins are sorted.
+        r_scan, _, bins = _spherical(scan - station, model)
+        wanted = np.unique(cbins[idx])
+        at = np.minimum(np.searchsorted(wanted, bins), len(wanted) - 1)
+        relevant = np.flatnonzero(wanted[at] == bins)
+        r_scan, bins = r_scan[relevant], bins[relevant]
+        order = np.lexsort((r_scan, bins))
+        sorted_bins = bins[order]
+        starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
+        depth_bins, depth = sorted_bins[starts], r_scan[order][starts]
+        if len(depth_bins) == 0:
+            depth_bins, depth = np.array([-1], dtype=np.int64), np.array([np.inf])  # no return in any candidate's bin
+
         pos = np.searchsorted(depth_bins, cbins[idx])
         pos_clipped = np.minimum(pos, len(depth_bins) - 1)
         has_return = (pos < len(depth_bins)) & (depth_bins[pos_clipped] == cbins[idx])

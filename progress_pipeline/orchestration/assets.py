@@ -42,7 +42,7 @@ from .resources import LakeResource, PipelineSettings
 INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_settings")
 DESIGN_ASSETS = INPUT_ASSETS + ("virtual_cloud",)  # unpartitioned, upstream of every date
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc")
-ROLLUP_ASSETS = ("poc_table", "registration_table")
+ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
 POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
 KINDS = {"parquet"}
 
@@ -454,9 +454,44 @@ def project_assets(project: str) -> ProjectAssets:
         shown = [c for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m") if c in table.columns]
         return dg.MaterializeResult(metadata={**step.file_metadata(w), "dates": len(dates), "dates_missing": ", ".join(missing) or "none", "table_5_3": _table_metadata(table, shown)})
 
+    @dg.asset(
+        key=key("progress_report"),
+        deps=[key("poc_table"), key("registration_table"), key("virtual_cloud")],
+        automation_condition=dg.AutomationCondition.eager(),
+        description="What ops staff open: heat map, difference map, S-curve, schedule variance and one HTML page per scan date with an index (report/index.html under <lake>/reports/<project>/).",
+        **common,
+    )
+    def progress_report(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
+        from ..report import write_reports
+
+        step = Step(context, lake.lake, project, prefix)
+        with one_line_failures():
+            settings = step.settings()
+            elements = codec.design_elements_from(step.read("design_elements"), step.lake.root)
+            view = codec.project_view(step.landing, settings, elements, codec.schedule_from(step.read("schedule")), codec.precedence_from(step.read("precedence")))
+            result = pipeline.ProjectResult(
+                poc=step.read("poc_table").to_pandas(), registration=step.read("registration_table").to_pandas(), epochs=[]
+            )
+            if result.poc.empty:
+                return dg.MaterializeResult(metadata={"dates": 0})
+            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
+            files = write_reports(result, view, step.lake.report_dir(project), virtual=virtual)
+        listing = pd.DataFrame(
+            [{"name": name, "file": step.lake.relpath(Path(path)), "sha256": step.lake.hash_source(Path(path))[1]} for name, path in sorted(files.items())]
+        )
+        w = step.write("progress_report", codec.frame_table(listing), {"index": step.lake.relpath(Path(files["index"]))})
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "index": dg.MetadataValue.path(str(files["index"])),
+                "files": len(files),
+                "dates": int(result.poc["scan_date"].nunique()),
+            }
+        )
+
     return ProjectAssets(
         project=project,
         prefix=prefix,
         partitions_def=parts,
-        assets=(project_inputs, virtual_cloud, as_built_cloud, registration, registered_cloud, segments, raw_poc, poc_table, registration_table),
+        assets=(project_inputs, virtual_cloud, as_built_cloud, registration, registered_cloud, segments, raw_poc, poc_table, registration_table, progress_report),
     )

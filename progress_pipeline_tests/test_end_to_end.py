@@ -137,3 +137,19 @@ def test_scan_far_from_design_fails_without_a_table(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "2018-07-01.las" in err and len(err.splitlines()) == 1
     assert not (out / "poc.csv").exists()
+
+
+@pytest.mark.parametrize("method", ["spr811", "coverage"])
+def test_scan_with_nothing_built_fails_registration_loudly(tmp_path, capsys, method):
+    """Only bare ground near the design (nothing within 7 cm of any design face): the date fails, no table."""
+    root = make_project(tmp_path / "bare")
+    for f in (root / "scans").iterdir():
+        f.unlink()
+    rng = np.random.default_rng(2)
+    ground = np.column_stack([rng.uniform(-5, 25, 40000), rng.uniform(-5, 15, 40000), np.full(40000, -0.6)])
+    write_las(root / "scans" / "2018-07-01.las", apply(GEOREF, ground) - GEOREF[:3, 3], GEOREF[:3, 3])
+    out = tmp_path / "out"
+    assert main(["run", str(root), "--export", str(out), "--method", method, "--lake", str(tmp_path / "lake")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2018-07-01" in err, err
+    assert not (out / "poc.csv").exists()

@@ -27,7 +27,7 @@ from ..config import ProjectConfig
 from ..errors import RegistrationError
 from ..model import ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
-from .neighbours import Tree
+from .neighbours import Tree, morton_order
 from .point_to_plane import estimate_normals, point_to_plane_icp, voxel_downsample
 from .registration import Registration, check_registration
 from .transforms import apply
@@ -214,19 +214,27 @@ def support(
     a narrow top does not count), and its local surface normal agrees with the face's.
 
     The scan's local normals (12 nearest scan points) are the cost; they are computed only for the points
-    that pass the cheap tests first (near a face, over it). ``tree``: the design's KD-tree, if at hand."""
-    near, design_index, offset = _near_faces(virtual, scan_in_design, threshold, spacing, tree)
-    normals, planarity = estimate_normals(scan_in_design, subset=near)
+    that pass the cheap tests first (near a face, over it), and every query runs on the scan sorted in
+    Morton order once (cache-friendly). ``tree``: the design's KD-tree, if at hand."""
+    perm = morton_order(scan_in_design)
+    in_order = scan_in_design[perm]
+    near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, tree, ordered=True)
+    normals, planarity = estimate_normals(in_order, subset=near, presorted=True)
     agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= MIN_NORMAL_AGREEMENT
-    ok = agree & (planarity > MIN_PLANARITY)
-    return near[ok], design_index[ok], offset[ok]
+    ok = np.flatnonzero(agree & (planarity > MIN_PLANARITY))
+    index = perm[near[ok]]
+    back = np.argsort(index)  # in scan order
+    return index[back], design_index[ok][back], offset[ok][back]
 
 
-def _near_faces(virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None):
+def _near_faces(
+    virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None, ordered: bool = False
+):
     """The geometric half of ``support``: points within ``threshold`` of their nearest design point and over
-    its face. Returns (point index, design point index, signed offset along the face normal)."""
+    its face. Returns (point index, design point index, signed offset along the face normal).
+    ``ordered``: ``points`` are already in a spatially coherent order."""
     tree = tree if tree is not None else design_tree(virtual)
-    d, j = tree.query(points, k=1, distance_upper_bound=threshold)
+    d, j = tree.query(points, k=1, distance_upper_bound=threshold, ordered=ordered)
     near = np.flatnonzero(np.isfinite(d))
     j = j[near]
     n_design = virtual.normals[j]

@@ -29,37 +29,95 @@ class PlaneIcpResult:
     converged: bool
 
 
-NORMALS_CHUNK = 400_000  # query points per block: bounds the (chunk, k, 3) neighbour array to ~115 MB
+NORMALS_CHUNK = 250_000  # query points per block: bounds the (chunk, k) neighbour arrays to ~24 MB each
 
 
 def estimate_normals(
-    points: np.ndarray, neighbours: int = 12, tree: Tree | None = None, subset: np.ndarray | None = None
+    points: np.ndarray, neighbours: int = 12, subset: np.ndarray | None = None, presorted: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """PCA normals (unit, unoriented) and planarity (1 - smallest/middle eigenvalue ratio) per point.
 
-    The neighbourhoods are the ``neighbours`` nearest points of ``points`` (``tree`` must be built over
-    ``points`` when given). ``subset`` (indices) computes them only for those points — the others' values are
-    never looked at by the callers — returned in the order of ``subset``. Queries run block by block in
-    Morton order (cache-friendly, bounded memory), results land in the caller's order."""
-    tree = tree if tree is not None else Tree(points)
-    wanted = np.arange(len(points)) if subset is None else np.asarray(subset, dtype=np.intp)
+    The neighbourhood of a point is its ``neighbours`` nearest points of ``points`` (itself included).
+    ``subset`` (indices) computes them only for those points, returned in the order of ``subset``; the
+    callers never look at the others'. ``presorted``: ``points`` are already in Morton order.
+
+    For speed (same values to ~1e-12): the KD-tree is built over the points in Morton order and queried in
+    that order, so tree walks and neighbour gathers stay in cache; the covariance is accumulated per
+    coordinate from neighbour offsets to the query point (centimetres, no cancellation); its smallest
+    eigenpair comes in closed form (trigonometric solution of the characteristic cubic, eigenvector as the
+    largest cross product of two rows of A - e0 I), ~25x faster than batched LAPACK eigh."""
+    n = len(points)
+    wanted = np.arange(n) if subset is None else np.asarray(subset, dtype=np.intp)
     m = len(wanted)
     normals = np.empty((m, 3))
     planarity = np.empty(m)
     if m == 0:
         return normals, planarity
-    k = min(neighbours, len(points))
-    order = morton_order(points[wanted]) if m >= 50_000 else np.arange(m)
+    k = min(neighbours, n)
+    if presorted:
+        in_order, wanted_rank = np.ascontiguousarray(points), wanted
+    else:
+        perm = morton_order(points)
+        in_order = points[perm]
+        rank = np.empty(n, dtype=np.intp)
+        rank[perm] = np.arange(n)
+        wanted_rank = rank[wanted]
+    coords = np.ascontiguousarray(in_order.T)  # (3, n)
+    tree = Tree(in_order)
+    order = np.argsort(wanted_rank)
     for start in range(0, m, NORMALS_CHUNK):
         pos = order[start : start + NORMALS_CHUNK]
-        _, idx = tree.query(points[wanted[pos]], k=k, ordered=True)
-        nbrs = points[idx.reshape(len(pos), k)]  # (n, k, 3)
-        centred = nbrs - nbrs.mean(axis=1, keepdims=True)
-        cov = np.matmul(centred.transpose(0, 2, 1), centred) / k
-        eigval, eigvec = np.linalg.eigh(cov)  # ascending
-        normals[pos] = eigvec[:, :, 0]
-        planarity[pos] = 1.0 - eigval[:, 0] / np.maximum(eigval[:, 1], 1e-18)
+        at = wanted_rank[pos]
+        query = tree.points[at]
+        _, idx = tree.query(query, k=k, ordered=True)
+        idx = idx.reshape(len(pos), k)
+        offsets = []
+        for axis in range(3):
+            c = np.take(coords[axis], idx)
+            c -= query[:, axis : axis + 1]
+            offsets.append(c)
+        x, y, z = offsets
+        mx, my, mz = x.mean(axis=1), y.mean(axis=1), z.mean(axis=1)
+        a00 = np.einsum("nk,nk->n", x, x) / k - mx * mx
+        a11 = np.einsum("nk,nk->n", y, y) / k - my * my
+        a22 = np.einsum("nk,nk->n", z, z) / k - mz * mz
+        a01 = np.einsum("nk,nk->n", x, y) / k - mx * my
+        a02 = np.einsum("nk,nk->n", x, z) / k - mx * mz
+        a12 = np.einsum("nk,nk->n", y, z) / k - my * mz
+        normals[pos], planarity[pos] = _smallest_eigenpair(a00, a11, a22, a01, a02, a12)
     return normals, planarity
+
+
+def _smallest_eigenpair(a00, a11, a22, a01, a02, a12) -> tuple[np.ndarray, np.ndarray]:
+    """Unit eigenvector of the smallest eigenvalue and 1 - e0/e1 of symmetric 3x3 matrices given by their six
+    entries (arrays). Eigenvalues by the trigonometric method (Smith 1961); the eigenvector as the longest
+    cross product of two rows of A - e0 I, exact whenever e0 is simple (planarity > 0)."""
+    q = (a00 + a11 + a22) / 3.0
+    b00, b11, b22 = a00 - q, a11 - q, a22 - q
+    p = np.sqrt((b00 * b00 + b11 * b11 + b22 * b22 + 2.0 * (a01 * a01 + a02 * a02 + a12 * a12)) / 6.0)
+    det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(p > 0, det / (2.0 * p**3), 0.0)
+    phi = np.arccos(np.clip(r, -1.0, 1.0)) / 3.0
+    e2 = q + 2.0 * p * np.cos(phi)
+    e0 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    e1 = 3.0 * q - e0 - e2
+    r00, r11, r22 = a00 - e0, a11 - e0, a22 - e0
+    c01 = (a01 * a12 - a02 * r11, a02 * a01 - r00 * a12, r00 * r11 - a01 * a01)  # row 0 x row 1
+    c02 = (a01 * r22 - a02 * a12, a02 * a02 - r00 * r22, r00 * a12 - a01 * a02)  # row 0 x row 2
+    c12 = (r11 * r22 - a12 * a12, a12 * a02 - a01 * r22, a01 * a12 - r11 * a02)  # row 1 x row 2
+    n01 = c01[0] ** 2 + c01[1] ** 2 + c01[2] ** 2
+    n02 = c02[0] ** 2 + c02[1] ** 2 + c02[2] ** 2
+    n12 = c12[0] ** 2 + c12[1] ** 2 + c12[2] ** 2
+    use02 = n02 > n01
+    best = np.where(use02, n02, n01)
+    use12 = n12 > best
+    best = np.where(use12, n12, best)
+    vector = np.empty((len(q), 3))
+    for i in range(3):
+        vector[:, i] = np.where(use12, c12[i], np.where(use02, c02[i], c01[i]))
+    vector /= np.sqrt(np.maximum(best, 1e-300))[:, None]
+    return vector, 1.0 - e0 / np.maximum(e1, 1e-18)
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:

@@ -71,7 +71,9 @@ def register_point_to_point(
     if len(matches) < 3:
         return Registration(coarse.transform, np.eye(4), float("inf"), len(scan), len(matches), 0, False, matches.query_index)
     subsampled_virtual = moved[matches.query_index]
-    subsampled_asbuilt = scan[matches.target_index]
+    # The subsampled as-built cloud, scan[matches.target_index], repeats a scan point for every virtual point
+    # matched to it; its closest points are those of its distinct points (same coordinates), a smaller tree.
+    subsampled_asbuilt = scan[np.unique(matches.target_index)]
     icp = point_to_point_icp(subsampled_virtual, subsampled_asbuilt, tolerance, max_iterations)
     return Registration(
         coarse=coarse.transform,

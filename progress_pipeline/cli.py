@@ -158,6 +158,13 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    """The speed benchmark of issue 6 (progress_pipeline/bench.py; docs/performance.md)."""
+    from .bench import main as bench_main
+
+    return bench_main(args.bench_args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="progress-pipeline", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -187,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
     ev.set_defaults(func=cmd_evaluate)
+    bench = sub.add_parser("bench", add_help=False, prefix_chars="\x00", help="speed benchmark: stage x size table (bench --help; docs/performance.md)")
+    bench.add_argument("bench_args", nargs=argparse.REMAINDER)
+    bench.set_defaults(func=cmd_bench)
     return parser
 
 

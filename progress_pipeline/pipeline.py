@@ -16,10 +16,10 @@ import pandas as pd
 
 from .config import DEFAULT_METHOD, ProjectConfig
 from .errors import InputError
-from .io.scans import read_epoch
+from .io.scans import read_epoch_within
 from .method import coarse as coarse_step
 from .method import coverage, planning, rules, sampling, spr811
-from .method.registration import Registration, crop_to_design
+from .method.registration import Registration, crop_box
 from .method.transforms import apply, rotation_angle_deg
 from .model import ElementResult, Project, ScanEpoch, Segments, VirtualCloud
 
@@ -74,12 +74,14 @@ class AsBuiltCloud:
 
 
 def ingest(project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: coarse_step.CoarseRegistration) -> AsBuiltCloud:
-    scan = read_epoch(epoch, project.config.unit_scale, project.scan_origin)
-    cropped = crop_to_design(scan, apply(coarse.transform, virtual.points), project.config.registration.crop_margin)
+    """Read the date's passes, keeping only points within the crop margin of the coarse-aligned design's box
+    (cropped while decoding: the full-size float64 scan never exists)."""
+    low, high = crop_box(apply(coarse.transform, virtual.points), project.config.registration.crop_margin)
+    cropped, points_read = read_epoch_within(epoch, project.config.unit_scale, project.scan_origin, low, high)
     if len(cropped) == 0:
         names = ", ".join(f.name for f in epoch.files)
-        raise InputError(names, f"none of its {len(scan)} points lies within {project.config.registration.crop_margin} m of the design")
-    return AsBuiltCloud(epoch.key, cropped, len(scan))
+        raise InputError(names, f"none of its {points_read} points lies within {project.config.registration.crop_margin} m of the design")
+    return AsBuiltCloud(epoch.key, cropped, points_read)
 
 
 def design_meshes(project: Project) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -153,8 +153,15 @@ def _header_transform(path: Path, header: laspy.LasHeader) -> tuple[np.ndarray, 
     return scales, offsets
 
 
-def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Decode a LAS/LAZ file chunk by chunk straight into a float64 (N, 3) array (``out`` if given)."""
+def _read_las_into(
+    path: Path, scale: float, origin: np.ndarray, out: np.ndarray | None = None, box: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray:
+    """Decode a LAS/LAZ file chunk by chunk straight into a float64 (N, 3) array (``out`` if given).
+
+    With ``box`` = (low, high) (metres, local origin, bounds included) only the points inside are kept,
+    written compactly from the start of ``out``; the filled part is returned. Cropping chunk by chunk
+    never materializes the whole file as float64 and tests contiguous columns (the same float64 values
+    and comparisons as cropping afterwards)."""
     with _open_las(path) as reader:
         n = int(reader.header.point_count)
         if n == 0:
@@ -174,9 +181,10 @@ def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray
                 out = np.empty((n, 3), dtype=np.float64)
             except (MemoryError, ValueError):
                 raise InputError(path, f"corrupt LAS header or scan too large: {n} points") from None
-        elif out.shape != (n, 3):
+        elif (box is None and out.shape != (n, 3)) or (box is not None and (out.ndim != 2 or len(out) < n)):
             raise ValueError(f"output array of shape {out.shape} for {n} points")
-        i = 0
+        i = kept = 0
+        columns = np.empty((3, min(CHUNK_POINTS, n))) if box is not None else None
         try:
             for chunk in reader.chunk_iterator(CHUNK_POINTS):
                 m = len(chunk)
@@ -185,12 +193,29 @@ def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray
                 if i + m > n:
                     m = n - i
                 raw = chunk.array
-                for k, name in enumerate("XYZ"):
-                    col = out[i : i + m, k]
-                    np.multiply(raw[name][:m], scales[k], out=col)
-                    col += shift[k]
-                    if scale != 1.0:
-                        col *= scale
+                if box is None:
+                    for k, name in enumerate("XYZ"):
+                        col = out[i : i + m, k]
+                        np.multiply(raw[name][:m], scales[k], out=col)
+                        col += shift[k]
+                        if scale != 1.0:
+                            col *= scale
+                else:
+                    if columns.shape[1] < m:
+                        columns = np.empty((3, m))
+                    inside = np.ones(m, dtype=bool)
+                    for k, name in enumerate("XYZ"):
+                        col = columns[k, :m]
+                        np.multiply(raw[name][:m], scales[k], out=col)
+                        col += shift[k]
+                        if scale != 1.0:
+                            col *= scale
+                        inside &= col >= box[0][k]
+                        inside &= col <= box[1][k]
+                    take = np.flatnonzero(inside)
+                    for k in range(3):
+                        out[kept : kept + len(take), k] = columns[k, :m][take]
+                    kept += len(take)
                 i += m
                 if i >= n:
                     break
@@ -198,7 +223,7 @@ def _read_las_into(path: Path, scale: float, origin: np.ndarray, out: np.ndarray
             raise InputError(path, f"corrupt or truncated LAS/LAZ data: {_one_line(err)}") from None
         if i != n:
             raise InputError(path, f"truncated LAS/LAZ file: the header says {n} points, only {i} could be read")
-    return out
+    return out if box is None else out[:kept]
 
 
 def _sniff_ascii(path: Path) -> tuple[str, int]:
@@ -305,10 +330,22 @@ def read_scan(path: Path, scale: float, origin: np.ndarray) -> np.ndarray:
 
 def read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray) -> np.ndarray:
     """All passes of an epoch concatenated (LAS passes are decoded straight into the result array)."""
+    return _read_epoch(epoch, scale, origin, None)[0]
+
+
+def read_epoch_within(epoch: ScanEpoch, scale: float, origin: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, int]:
+    """The points of all passes of an epoch inside the box [low, high] (metres, relative to ``origin``; bounds
+    included), and the number of points read. LAS/LAZ passes are cropped while they are decoded."""
+    box = (np.asarray(low, dtype=np.float64).reshape(3), np.asarray(high, dtype=np.float64).reshape(3))
+    return _read_epoch(epoch, scale, origin, box)
+
+
+def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tuple[np.ndarray, int]:
     files = list(epoch.files)
-    if len(files) == 1:
-        return read_scan(files[0], scale, origin)
     origin = np.asarray(origin, dtype=np.float64).reshape(3)
+    if len(files) == 1 and box is None:
+        points = read_scan(files[0], scale, origin)
+        return points, len(points)
     # ASCII counts are only known after parsing; LAS counts come from the header, so LAS passes
     # need no intermediate copy.
     parts: dict[Path, np.ndarray | int] = {}
@@ -319,19 +356,27 @@ def read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray) -> np.ndarray
         else:
             parts[path] = read_scan(path, scale, origin)
     total = sum(p if isinstance(p, int) else len(p) for p in parts.values())
-    out = np.empty((total, 3), dtype=np.float64)
+    try:
+        out = np.empty((total, 3), dtype=np.float64)  # pages beyond what cropping keeps are never touched
+    except (MemoryError, ValueError):
+        raise InputError(files[0], f"corrupt LAS header or scan too large: {total} points") from None
     i = 0
     for path in files:
         part = parts[path]
         if isinstance(part, int):
             if part == 0:
                 raise InputError(path, "the scan holds no points")
-            _read_las_into(path, float(scale), origin, out[i : i + part])
-            i += part
+            if box is None:
+                _read_las_into(path, float(scale), origin, out[i : i + part])
+                i += part
+            else:
+                i += len(_read_las_into(path, float(scale), origin, out[i:], box))
         else:
+            if box is not None:
+                part = part[np.all((part >= box[0]) & (part <= box[1]), axis=1)]
             out[i : i + len(part)] = part
             i += len(part)
-    return out
+    return (out if i == total else out[:i]), total
 
 
 def scan_bounds(path: Path, scale: float) -> tuple[np.ndarray, np.ndarray]:

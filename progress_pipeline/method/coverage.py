@@ -58,6 +58,7 @@ TRIM_INITIAL = 0.03  # m: at the coarse alignment, a patch this far off its face
 TRIM_OFFSET = 0.015  # m: after ICP, a patch whose support sits this far off its face on average is not trusted
 TRIM_MIN_POINTS = 5
 DESIGN_REGISTRATION_VOXEL = 0.10  # m, the design is thinned for registration: planes need no dense points
+REGISTRATION_REACH = 0.5  # m: scan points farther than this from the design at the coarse alignment never pair
 
 
 @dataclass(frozen=True)
@@ -74,11 +75,17 @@ class SurfaceCells:
     bearing: np.ndarray  # (C,) element resting on this upward face (deck on an abutment seat), -1 for none
 
 
-def _cell_keys(virtual: VirtualCloud, size: float) -> np.ndarray:
-    face_key = np.round(virtual.normals * 2).astype(np.int64) + 2  # separates opposite and differently oriented faces
-    voxel = np.floor((virtual.points - virtual.points.min(axis=0)) / size).astype(np.int64)
-    dims = voxel.max(axis=0) + 1
-    key = (virtual.labels.astype(np.int64) * 125 + (face_key[:, 0] * 25 + face_key[:, 1] * 5 + face_key[:, 2])) * dims[0] + voxel[:, 0]
+def _cell_keys(virtual: VirtualCloud, size: float, subset: np.ndarray | None = None) -> np.ndarray:
+    """One int64 key per (element, face orientation, voxel of ``size``) of each virtual point (of ``subset``
+    only, when given: the same keys, the grid still anchored on the whole cloud)."""
+    lo, hi = virtual.points.min(axis=0), virtual.points.max(axis=0)
+    points, normals, labels = virtual.points, virtual.normals, virtual.labels
+    if subset is not None:
+        points, normals, labels = points[subset], normals[subset], labels[subset]
+    face_key = np.round(normals * 2).astype(np.int64) + 2  # separates opposite and differently oriented faces
+    voxel = np.floor((points - lo) / size).astype(np.int64)
+    dims = np.floor((hi - lo) / size).astype(np.int64) + 1
+    key = (labels.astype(np.int64) * 125 + (face_key[:, 0] * 25 + face_key[:, 1] * 5 + face_key[:, 2])) * dims[0] + voxel[:, 0]
     return (key * dims[1] + voxel[:, 1]) * dims[2] + voxel[:, 2]
 
 
@@ -90,10 +97,10 @@ def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> 
     normal = np.stack([np.bincount(of_point, virtual.normals[:, k]) for k in range(3)], axis=1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
     face = np.where(normal[:, 2] > 0.7, UP, np.where(normal[:, 2] < -0.7, DOWN, SIDE))
-    _, patch = np.unique(_cell_keys(virtual, PATCH)[first], return_inverse=True)
+    _, patch = np.unique(_cell_keys(virtual, PATCH, first), return_inverse=True)
     element = virtual.labels[first]
     # Bearing cells: an upward face with another element's surface right on it.
-    tree = cKDTree(virtual.points)
+    tree = cKDTree(virtual.points, balanced_tree=False, compact_nodes=False)
     up = np.flatnonzero(face == UP)
     nearby = tree.query_ball_point(centre[up] + [0, 0, 0.01], r=BEARING_GAP, workers=-1)
     bearing = np.full(len(face), -1, dtype=np.int64)
@@ -138,13 +145,16 @@ def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray]
     def build():
         design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
         design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
-        patch_of = np.unique(_cell_keys(virtual, PATCH)[design], return_inverse=True)[1].ravel()
+        patch_of = np.unique(_cell_keys(virtual, PATCH, design), return_inverse=True)[1].ravel()
         return design, patch_of
 
     return _per_cloud(virtual, "registration-design", build)
 
 
-def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str) -> Registration:
+def register(
+    virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str,
+    reach: float | None = REGISTRATION_REACH,
+) -> Registration:
     """Robust point-to-plane ICP of the scan onto the design, trimmed by patches: formwork skins 3-5 cm proud
     of a face, or fill and gravel a few cm under a slab top, pull a plain robust ICP by centimetres and tenths
     of a degree (measured on the demo). After each round, design patches whose support sits off the face on
@@ -158,6 +168,14 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
     moving, moving_normals = thin[planar], normals[planar]
     to_design = np.linalg.inv(coarse.transform)
     thinned_tree = Tree(virtual.points[design])
+    # Only scan points that can ever fall within the widest correspondence distance take part (about half:
+    # the rest is terrain and clutter metres from the design). Exact as long as no point moves farther than
+    # ``reach`` - widest distance during registration, checked below (the fine correction is cm); else the
+    # registration is redone with every point (``reach=None``).
+    start, all_moving = to_design, moving
+    if reach is not None:
+        reachable = np.isfinite(thinned_tree.query(apply(start, moving), k=1, distance_upper_bound=reach)[0])
+        moving, moving_normals = moving[reachable], moving_normals[reachable]
 
     def patch_offsets(transform):
         """Mean signed offset and support count of every design patch under ``transform``."""
@@ -185,6 +203,10 @@ def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration
         if not np.isfinite(result.rmse):
             raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
         to_design = result.transform
+        if reach is not None:
+            moved = np.max(np.linalg.norm(apply(to_design, all_moving) - apply(start, all_moving), axis=1))
+            if moved > reach - REGISTRATION_STAGES[0]:
+                return register(virtual, scan, coarse, config, where, reach=None)
         mean, count = patch_offsets(to_design)
         new_usable = usable & ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_OFFSET))[patch_of]
         if np.array_equal(new_usable, usable):

@@ -100,3 +100,168 @@ class Tree:
         d[order] = d_sorted
         i[order] = i_sorted
         return d, i
+
+
+class NearestTracker:
+    """The nearest fixed point of every point of a moving cloud, iteration after iteration (ICP), exactly as
+    a fresh ``Tree.query`` each time would give it, with a fraction of the queries.
+
+    At a reference position the nearest (d1) and second-nearest (d2) fixed points of every moving point are
+    queried (within ``bound + slack``). A point displaced by ``moved`` since then is provably still nearest
+    to the same fixed point while d1 + 2 moved < d2 (triangle inequality), and provably has nothing within
+    ``bound`` while d1 is beyond ``bound + slack`` and moved < slack; only the others are queried again.
+    Late ICP iterations move the cloud by micrometres, so nearly every point is settled; when more than
+    ``refresh`` of them are not (early iterations, a new ``bound``), the reference is taken anew.
+    When the caller passes the rigid ``transform`` that produced ``current`` (from fixed moving points),
+    displacements are bounded from the change of transform (2 sin(angle / 2) * radius + centroid shift)
+    instead of measured point by point. The fixed points must be distinct (duplicates make d1 = d2:
+    nothing settles, still correct).
+
+    ``order``: the Morton order of the moving points (queries in cache-friendly order); ``presorted=True``:
+    the moving points are already in such an order."""
+
+    def __init__(self, tree: Tree, order: np.ndarray | None = None, slack: float = 0.02, refresh: float = 0.25, presorted: bool = False):
+        self.tree, self.order, self.slack, self.refresh, self.presorted = tree, order, slack, refresh, presorted
+        self.reference = None
+        self.bound = None
+        self.queries = 0  # moving points queried, for the record
+
+    def _reach(self, bound):
+        return np.inf if bound is None else bound + self.slack
+
+    def _refresh(self, current: np.ndarray, bound, transform) -> None:
+        reach = self._reach(bound)
+        k = 2 if self.tree.n >= 2 else 1
+        upper = None if bound is None else reach
+        if self.presorted:
+            d, i = self.tree.query(current, k=k, distance_upper_bound=upper, ordered=True)
+        else:
+            order = self.order if self.order is not None else morton_order(current)
+            d, i = self.tree.query_in_order(current, order, k=k, distance_upper_bound=upper)
+        if k == 1:
+            d, i = d[:, None], i[:, None]
+            d = np.hstack([d, np.full_like(d, np.inf)])
+        self.reference, self.bound = current, bound
+        self.d1, self.d2, self.nearest = d[:, 0], np.minimum(d[:, 1], reach), i[:, 0]
+        self.has = np.isfinite(self.d1)
+        self.margin = self.d2 - self.d1 - 1e-9  # settled while 2 * moved < margin
+        self.transform = None if transform is None else np.array(transform, dtype=np.float64)
+        if transform is not None:
+            self.centre = np.einsum("ij->j", current) / max(len(current), 1)
+            offset = current - self.centre
+            self.radius = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+        self.queries += len(current)
+
+    def _moved(self, current: np.ndarray, transform) -> np.ndarray:
+        if transform is not None and self.transform is not None:
+            change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(self.transform)
+            r = change[:3, :3]
+            sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
+            angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
+            shift = np.linalg.norm(r @ self.centre + change[:3, 3] - self.centre)
+            return (2.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * self.radius + (shift + 1e-12)
+        delta = current - self.reference
+        return np.sqrt(np.einsum("ij,ij->i", delta, delta))
+
+    def query(
+        self, current: np.ndarray, bound: float | None = None, distances: bool = True, transform: np.ndarray | None = None
+    ) -> tuple[np.ndarray | None, np.ndarray]:
+        """(distance, index) of the nearest fixed point of each row of ``current``; beyond ``bound`` (strict):
+        distance inf and index ``tree.n``, as ``Tree.query(current, distance_upper_bound=bound)``.
+        ``distances=False`` (unbounded only): skip them, return (None, index). ``transform``: see the class."""
+        n = len(current)
+        fresh = self.reference is None or bound != self.bound or len(current) != len(self.reference)
+        if not fresh:
+            moved2 = 2.0 * self._moved(current, transform)
+            settled_hit = self.has & (moved2 < self.margin)
+            if bound is None:
+                unsettled = np.flatnonzero(~settled_hit)
+            else:
+                unsettled = np.flatnonzero(~(settled_hit | (~self.has & (moved2 < 2.0 * self.slack - 2e-9))))
+            fresh = len(unsettled) > self.refresh * n
+        if fresh:
+            self._refresh(current, bound, transform)
+            unsettled = np.zeros(0, dtype=np.intp)
+            settled_hit = self.has
+        index = np.where(settled_hit, self.nearest, self.tree.n)
+        if len(unsettled):
+            index[unsettled] = self.tree.query(current[unsettled], k=1, distance_upper_bound=bound, ordered=self.presorted)[1]
+            self.queries += len(unsettled)
+        if bound is None and not distances:
+            return None, index
+        hit = np.flatnonzero(index < self.tree.n)
+        delta = current[hit] - self.tree.points[index[hit]]
+        dist2 = delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1] + delta[:, 2] * delta[:, 2]
+        distance = np.full(n, np.inf)
+        distance[hit] = np.sqrt(dist2)
+        if bound is not None:
+            beyond = hit[dist2 >= bound * bound]
+            distance[beyond] = np.inf
+            index[beyond] = self.tree.n
+        return distance, index
+
+
+class RigidNearest:
+    """``NearestTracker`` for a rigid cloud: the moving points are fixed, each call gives a transform, and
+    only the points that may have a new nearest fixed point are moved and queried (``current`` is never
+    formed for the whole cloud between refreshes). Each call returns the rows whose nearest changed since
+    the previous call, so a caller can keep sums over the pairs up to date. ``moving`` must be in a
+    spatially coherent order (``morton_order``); unbounded queries (every closest point, as ICP wants)."""
+
+    def __init__(self, tree: Tree, moving: np.ndarray, refresh: float = 0.25):
+        self.tree, self.moving, self.refresh = tree, moving, refresh
+        self.nearest = None  # (n,) nearest fixed index under the last transform
+        self.transform = None  # the reference transform
+        self.queries = 0
+
+    def _refresh(self, transform: np.ndarray) -> None:
+        current = apply_rigid(transform, self.moving)
+        if self.tree.n >= 2:
+            d, i = self.tree.query(current, k=2, ordered=True)
+            self.margin = d[:, 1] - d[:, 0] - 1e-9  # settled while 2 * moved < margin
+            self.reference_nearest = i[:, 0]
+        else:
+            self.margin = np.full(len(current), np.inf)
+            self.reference_nearest = self.tree.query(current, k=1, ordered=True)[1]
+        self.transform = np.array(transform, dtype=np.float64)
+        self.centre = np.einsum("ij->j", current) / max(len(current), 1)
+        offset = current - self.centre
+        self.radius = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+        self.unsettled = np.zeros(len(current), dtype=bool)
+        self.queries += len(current)
+
+    def update(self, transform: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Nearest fixed points under ``transform`` (in ``self.nearest``). Returns (rows, previous indices)
+        of the rows whose nearest changed, or (None, None) when every row was recomputed."""
+        n = len(self.moving)
+        if self.transform is not None:
+            change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(self.transform)
+            r = change[:3, :3]
+            sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
+            angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
+            shift = np.linalg.norm(r @ self.centre + change[:3, 3] - self.centre)
+            # |moved| <= 2 sin(angle / 2) |p - centre| + |centre shift|, for every point p of the reference
+            moved2 = (4.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * self.radius + 2.0 * (shift + 1e-12)
+            unsettled_mask = moved2 >= self.margin
+            unsettled = np.flatnonzero(unsettled_mask)
+            if len(unsettled) <= self.refresh * n:
+                previous = self.nearest
+                new = self.reference_nearest.copy()
+                if len(unsettled):
+                    new[unsettled] = self.tree.query(apply_rigid(transform, self.moving[unsettled]), k=1, ordered=True)[1]
+                    self.queries += len(unsettled)
+                touched = np.flatnonzero(unsettled_mask | self.unsettled)  # rows that may differ from the previous call
+                self.unsettled = unsettled_mask
+                rows = touched[new[touched] != previous[touched]]
+                old = previous[rows]
+                self.nearest = new
+                return rows, old
+        self._refresh(transform)
+        self.nearest = self.reference_nearest.copy()
+        return None, None
+
+
+def apply_rigid(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
+    out = np.einsum("ij,kj->ik", points, transform[:3, :3])
+    out += transform[:3, 3]
+    return out

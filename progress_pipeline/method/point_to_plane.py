@@ -11,10 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from concurrent.futures import ThreadPoolExecutor
+
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from .neighbours import Tree, morton_order
+from .neighbours import NearestTracker, Tree, morton_order
 from .transforms import apply, from_rotation_translation
 
 STAGES = (0.30, 0.15, 0.10, 0.07)  # correspondence distances, metres
@@ -45,7 +47,7 @@ def estimate_normals(
     that order, so tree walks and neighbour gathers stay in cache; the covariance is accumulated per
     coordinate from neighbour offsets to the query point (centimetres, no cancellation); its smallest
     eigenpair comes in closed form (trigonometric solution of the characteristic cubic, eigenvector as the
-    largest cross product of two rows of A - e0 I), ~25x faster than batched LAPACK eigh."""
+    largest cross product of two rows of A - e0 I), ~10x faster than batched LAPACK eigh."""
     n = len(points)
     wanted = np.arange(n) if subset is None else np.asarray(subset, dtype=np.intp)
     m = len(wanted)
@@ -65,27 +67,36 @@ def estimate_normals(
     coords = np.ascontiguousarray(in_order.T)  # (3, n)
     tree = Tree(in_order)
     order = np.argsort(wanted_rank)
-    for start in range(0, m, NORMALS_CHUNK):
+    starts = list(range(0, m, NORMALS_CHUNK))
+
+    def knn(start):
         pos = order[start : start + NORMALS_CHUNK]
-        at = wanted_rank[pos]
-        query = tree.points[at]
-        _, idx = tree.query(query, k=k, ordered=True)
-        idx = idx.reshape(len(pos), k)
-        offsets = []
-        for axis in range(3):
-            c = np.take(coords[axis], idx)
-            c -= query[:, axis : axis + 1]
-            offsets.append(c)
-        x, y, z = offsets
-        mx, my, mz = x.mean(axis=1), y.mean(axis=1), z.mean(axis=1)
-        a00 = np.einsum("nk,nk->n", x, x) / k - mx * mx
-        a11 = np.einsum("nk,nk->n", y, y) / k - my * my
-        a22 = np.einsum("nk,nk->n", z, z) / k - mz * mz
-        a01 = np.einsum("nk,nk->n", x, y) / k - mx * my
-        a02 = np.einsum("nk,nk->n", x, z) / k - mx * mz
-        a12 = np.einsum("nk,nk->n", y, z) / k - my * mz
-        normals[pos], planarity[pos] = _smallest_eigenpair(a00, a11, a22, a01, a02, a12)
+        query = tree.points[wanted_rank[pos]]
+        return pos, query, tree.query(query, k=k, ordered=True)[1]
+
+    # The next block's KD-tree query (C, GIL released) runs while this block's moments are computed.
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(knn, starts[0])
+        for block in range(len(starts)):
+            pos, query, idx = pending.result()
+            if block + 1 < len(starts):
+                pending = pool.submit(knn, starts[block + 1])
+            _block_normals(coords, query, idx.reshape(len(pos), k), k, pos, normals, planarity)
     return normals, planarity
+
+
+def _block_normals(coords, query, idx, k, pos, normals, planarity) -> None:
+    """Covariance of each query point's neighbours (offsets to the query point, per coordinate) and its
+    smallest eigenpair, written at ``pos``."""
+    x, y, z = (np.take(coords[axis], idx) - query[:, axis : axis + 1] for axis in range(3))
+    mx, my, mz = x.mean(axis=1), y.mean(axis=1), z.mean(axis=1)
+    a00 = np.einsum("nk,nk->n", x, x) / k - mx * mx
+    a11 = np.einsum("nk,nk->n", y, y) / k - my * my
+    a22 = np.einsum("nk,nk->n", z, z) / k - mz * mz
+    a01 = np.einsum("nk,nk->n", x, y) / k - mx * my
+    a02 = np.einsum("nk,nk->n", x, z) / k - mx * mz
+    a12 = np.einsum("nk,nk->n", y, z) / k - my * mz
+    normals[pos], planarity[pos] = _smallest_eigenpair(a00, a11, a22, a01, a02, a12)
 
 
 def _smallest_eigenpair(a00, a11, a22, a01, a02, a12) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +163,8 @@ def point_to_plane_icp(
     skin, gravel under a slab top) is down-weighted as a whole, which a per-point kernel cannot do when
     the offset is within the scanner noise."""
     transform = initial.copy()
-    order = morton_order(apply(transform, moving))  # query locality; the moving points shift by cm at most
+    # Correspondences: only points whose nearest design point may have changed are queried again (exact).
+    nearest = NearestTracker(fixed_tree, morton_order(apply(transform, moving)))
     total = 0
     converged = False
     rmse, inliers = float("inf"), 0
@@ -161,7 +173,7 @@ def point_to_plane_icp(
         for _ in range(iterations_per_stage):
             total += 1
             current = apply(transform, moving)
-            d, j = fixed_tree.query_in_order(current, order, distance_upper_bound=distance)
+            d, j = nearest.query(current, distance, transform=transform)
             ok = np.isfinite(d)
             n_fixed = fixed_normals[j[ok]]
             n_moving = np.einsum("ij,kj->ik", moving_normals[ok], transform[:3, :3])

@@ -33,10 +33,14 @@ class Registration:
         return self.fine @ self.coarse
 
 
+def crop_box(design_in_scan_frame: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """The design's bounding box grown by ``margin``: (low, high)."""
+    return design_in_scan_frame.min(axis=0) - margin, design_in_scan_frame.max(axis=0) + margin
+
+
 def crop_to_design(scan: np.ndarray, design_in_scan_frame: np.ndarray, margin: float) -> np.ndarray:
     """Keep scan points inside the design's bounding box grown by ``margin`` (cheap, done before any tree)."""
-    low = design_in_scan_frame.min(axis=0) - margin
-    high = design_in_scan_frame.max(axis=0) + margin
+    low, high = crop_box(design_in_scan_frame, margin)
     inside = np.all((scan >= low) & (scan <= high), axis=1)
     return scan[inside]
 

@@ -79,14 +79,19 @@ def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 
     return np.asarray(stations, dtype=float).reshape(-1, 3)
 
 
+def _bin_counts(model: ScannerModel) -> tuple[int, int]:
+    return int(round(360 / model.azimuth_bin_deg)), int(np.ceil(180.0 / model.elevation_bin_deg)) + 1
+
+
 def _spherical(vectors: np.ndarray, model: ScannerModel):
+    """Range, elevation (degrees) and angular bin (azimuth-major, dense in [0, n_az * n_el)) of each vector."""
     r = np.linalg.norm(vectors, axis=1)
     az = np.degrees(np.arctan2(vectors[:, 1], vectors[:, 0]))
     el = np.degrees(np.arcsin(np.clip(vectors[:, 2] / np.maximum(r, 1e-9), -1, 1)))
-    n_az = int(round(360 / model.azimuth_bin_deg))
+    n_az, n_el = _bin_counts(model)
     a = np.floor((az + 180.0) / model.azimuth_bin_deg).astype(np.int64) % n_az
     e = np.floor((el + 90.0) / model.elevation_bin_deg).astype(np.int64)
-    return r, el, a * 100000 + e
+    return r, el, a * n_el + e
 
 
 def observation_weight(
@@ -110,6 +115,7 @@ def observation_weight(
     to a cell first hits its own element elsewhere (a back face when the element is complete)."""
     weight = np.zeros(len(cell_centres))
     through = np.zeros(len(cell_centres))
+    depth_map = np.empty(int(np.prod(_bin_counts(model))))
     for station in stations:
         v = cell_centres - station
         r, el, cbins = _spherical(v, model)
@@ -120,26 +126,16 @@ def observation_weight(
             continue
         # Depth map of the scan seen from this station: the nearest return per (narrow) angular bin. Any
         # surface the scan saw in front of a cell along this direction hides the cell from this station;
-        # a nearest return beyond the cell's place means this direction saw through it. Only the bins a
-        # candidate cell falls in are ever looked up, so only the returns in those bins are sorted.
+        # a nearest return beyond the cell's place means this direction saw through it. The bins are dense
+        # integers, so the map is a table filled by an unbuffered minimum (no sort) and read by index.
         r_scan, _, bins = _spherical(scan - station, model)
-        wanted = np.unique(cbins[idx])
-        at = np.minimum(np.searchsorted(wanted, bins), len(wanted) - 1)
-        relevant = np.flatnonzero(wanted[at] == bins)
-        r_scan, bins = r_scan[relevant], bins[relevant]
-        order = np.lexsort((r_scan, bins))
-        sorted_bins = bins[order]
-        starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
-        depth_bins, depth = sorted_bins[starts], r_scan[order][starts]
-        if len(depth_bins) == 0:
-            depth_bins, depth = np.array([-1], dtype=np.int64), np.array([np.inf])  # no return in any candidate's bin
-
-        pos = np.searchsorted(depth_bins, cbins[idx])
-        pos_clipped = np.minimum(pos, len(depth_bins) - 1)
-        has_return = (pos < len(depth_bins)) & (depth_bins[pos_clipped] == cbins[idx])
-        blocked = has_return & (depth[pos_clipped] < r[idx] - model.occluder_margin)
+        depth_map.fill(np.inf)
+        np.minimum.at(depth_map, bins, r_scan)
+        depth = depth_map[cbins[idx]]
+        has_return = np.isfinite(depth)
+        blocked = has_return & (depth < r[idx] - model.occluder_margin)
         # No return below the horizon proves nothing (water, long range); above it the beam went to the sky.
-        beyond = (has_return & (depth[pos_clipped] > r[idx] + model.occluder_margin)) | (~has_return & (el[idx] > 0.5))
+        beyond = (has_return & (depth > r[idx] + model.occluder_margin)) | (~has_return & (el[idx] > 0.5))
         idx, beyond = idx[~blocked], beyond[~blocked]
         if self_occlusion is not None and len(idx):
             hidden = self_occlusion(np.broadcast_to(station, (len(idx), 3)), cell_centres[idx], cell_elements[idx])

@@ -226,7 +226,52 @@ def child_rollup(spec: dict) -> dict:
     return {"dates": spec["dates"], "elements": len(names), "rows": len(out), "seconds_median": float(np.median(times)), "seconds_min": float(min(times)), "maxrss": _maxrss()}
 
 
-CHILDREN = {"method": child_method, "decode": child_decode, "open3d": child_open3d, "rollup": child_rollup}
+def child_dagster(spec: dict) -> dict:
+    """Through the Dagster assets (orchestration/runner.py, ephemeral instance, a scratch lake): every date of
+    a small demo materialized, then timed: one date partition again (what a new upload runs), and the
+    roll-up assets alone (poc_table; then all three, the report pages included)."""
+    import tempfile
+
+    import dagster as dg
+
+    from .io.lake import Lake
+    from .orchestration.assets import project_assets
+    from .orchestration.resources import LakeResource, PipelineSettings
+    from .orchestration.runner import QUIET, materialize_project, register_project_folder
+    from .simulate.demo import generate_demo_project
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = generate_demo_project(Path(tmp) / "demo", preset="test", points_per_epoch=spec["points"], overwrite=True)
+        lake = Lake(Path(tmp) / "lake")
+        name = register_project_folder(folder, lake)
+        instance = dg.DagsterInstance.ephemeral()
+        try:
+            t0 = time.perf_counter()
+            run = materialize_project(lake, name, instance)
+            out["all_dates_s"] = time.perf_counter() - t0
+            out["dates"] = len(run.outcomes)
+            pa = project_assets(name)
+            resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method="")}
+
+            def timed(selection, partition=None):
+                t0 = time.perf_counter()
+                result = dg.materialize(pa.assets, selection=selection, partition_key=partition, instance=instance, resources=resources, raise_on_error=True, run_config=QUIET)
+                assert result.success
+                return time.perf_counter() - t0
+
+            last = run.outcomes[-1].date
+            out["one_date_partition_s"] = timed(pa.date_keys, last)
+            out["poc_table_s"] = timed([pa.key("poc_table")])
+            out["all_rollups_s"] = timed(pa.rollup_keys)
+            out["rollup_assets"] = [k.path[-1] for k in pa.rollup_keys]
+        finally:
+            instance.dispose()
+    out["maxrss"] = _maxrss()
+    return out
+
+
+CHILDREN = {"method": child_method, "decode": child_decode, "open3d": child_open3d, "rollup": child_rollup, "dagster": child_dagster}
 
 
 def run_child(spec: dict, timeout: float = 1800) -> dict:
@@ -275,12 +320,14 @@ def machine() -> dict:
             info["memory_gib"] = round(int(next(ln for ln in f if ln.startswith("MemTotal")).split()[1]) / 2**20, 1)
     except (OSError, StopIteration):
         pass
+    from importlib.metadata import PackageNotFoundError, version
+
     versions = {"numpy": numpy.__version__, "scipy": scipy.__version__, "laspy": laspy.__version__}
-    for mod in ("pykdtree", "lazrs", "open3d"):
+    for dist in ("pykdtree", "lazrs", "open3d", "pandas"):
         try:
-            versions[mod] = getattr(__import__(mod), "__version__", "?")
-        except ImportError:
-            versions[mod] = "missing"
+            versions[dist] = version(dist)
+        except PackageNotFoundError:
+            versions[dist] = "missing"
     info["versions"] = versions
     return info
 
@@ -336,8 +383,16 @@ def format_tables(results: dict) -> str:
     if results.get("rollup"):
         r = results["rollup"]
         out.append(f"roll-up (rules + plan) over {r['dates']} dates x {r['elements']} elements: {r['seconds_median'] * 1000:.1f} ms median of {results['rollup_repeat']}")
+    if results.get("dagster"):
+        d = results["dagster"]
+        out.append(
+            f"Dagster (ephemeral instance, {d['dates']}-date demo at 0.2 M points/epoch): all dates {d['all_dates_s']:.1f} s; "
+            f"one date partition (a new upload) {d['one_date_partition_s']:.2f} s; poc_table roll-up {d['poc_table_s']:.2f} s; "
+            f"all roll-ups ({', '.join(d['rollup_assets'])}) {d['all_rollups_s']:.2f} s"
+        )
     m = results["machine"]
-    out.append(f"machine: {m.get('cpu', '?')}, {m['cpus']} CPUs, {m.get('memory_gib', '?')} GiB; load average {results['load_before']} before, {results['load_after']} after")
+    out.append(f"machine: {m.get('cpu', '?')}, {m['cpus']} CPUs, {m.get('memory_gib', '?')} GiB; load average {results['load_before']} before, {results['load_after']} after\n"
+               + "versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
     return "\n\n".join(out)
 
 
@@ -350,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", default=os.environ.get("PROGRESS_PIPELINE_BENCH_DIR", "/tmp/progress_pipeline_bench"), help="where workloads are generated and cached")
     parser.add_argument("--regenerate", action="store_true", help="rebuild the workloads")
     parser.add_argument("--rollup-dates", type=int, default=20)
+    parser.add_argument("--dagster", action="store_true", help="also time a date partition and the roll-up assets through Dagster (9-date demo, ~1-2 min)")
     parser.add_argument("--json", help="write all measurements here")
     parser.add_argument("--markdown", help="write the tables here")
     parser.add_argument("--child", help=argparse.SUPPRESS)
@@ -383,6 +439,9 @@ def main(argv: list[str] | None = None) -> int:
         results["compare"] = {"size": size, "open3d": run_child({"kind": "open3d", "project": str(project), "max_iterations": args.o3d_iterations})}
     results["rollup_repeat"] = 50
     results["rollup"] = run_child({"kind": "rollup", "project": str(workload(workdir, sizes[0])), "dates": args.rollup_dates, "repeat": results["rollup_repeat"]})
+    if args.dagster:
+        print("[bench] Dagster: 9-date demo, one partition, roll-ups", file=sys.stderr)
+        results["dagster"] = run_child({"kind": "dagster", "points": 200_000})
     results["load_after"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     results["bench_seconds"] = time.perf_counter() - t_start
     if args.json:

@@ -9,4 +9,5 @@ completion    step 6  top slice, clustering, convex hull, equation 4-1
 rules         step 7  monotone, precedence and not-detected rules across dates
 planning      step 8  as-planned POC and differences
 spr811        steps 2-6 for one scan date, composed as in the report
+neighbours    the KD-tree every step queries (pykdtree, Morton-ordered queries, exact ICP correspondence tracking)
 """

@@ -2,12 +2,13 @@
 all closest-point pairs are used, and iterations stop when the change of the transform between two
 iterations falls below the tolerance (1e-6 in translation, metres, and rotation, degrees).
 
-The closest-point queries are the cost (one per moving point and iteration, unbounded as the algorithm
-wants): they run on pykdtree in the Morton order of the moving cloud (computed once: ICP moves it by
-centimetres), ~2.3x faster than cKDTree in scan order; the fixed cloud is queried without its duplicates
-(the report's subsampled as-built cloud repeats a scan point for every virtual point matched to it), which
-changes no closest point's coordinates. Between iterations, only the points whose closest point may have
-changed are queried again (``ClosestPoints``): the same pairs, a fraction of the queries."""
+The closest-point queries are the cost (every moving point, every iteration, unbounded as the algorithm
+wants). They are made cheap without changing a single pair: the fixed cloud is queried without its
+duplicates (the report's subsampled as-built cloud repeats a scan point for every virtual point matched to
+it; same coordinates); the moving cloud is visited in Morton order (cache-friendly); and between
+iterations only the points whose closest point may have changed are queried again
+(``neighbours.RigidNearest``: late iterations move the cloud by micrometres).
+"""
 
 from __future__ import annotations
 

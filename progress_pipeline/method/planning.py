@@ -30,7 +30,21 @@ def planned_poc(schedule: pd.DataFrame, element: str, date) -> float | None:
 def compare_with_plan(final: pd.DataFrame, schedule: pd.DataFrame) -> pd.DataFrame:
     """Adds planned_poc and difference = poc - planned_poc (NaN where the schedule has no value)."""
     out = final.copy()
-    planned = [planned_poc(schedule, e, d) for e, d in zip(out["element"], out["scan_date"])]
+    # planned_poc per row, with each element's schedule sorted once (not filtered again for every row)
+    curves = {}
+    for element, rows in schedule.groupby("element", sort=False):
+        days = np.array([_day(d) for d in rows["date"]], dtype=float)
+        order = np.argsort(days)
+        curves[element] = (days[order], rows["planned_poc"].to_numpy(float)[order])
+
+    def planned_on(element, date):
+        if element not in curves:
+            return None
+        days, values = curves[element]
+        day = _day(date)
+        return None if day < days[0] else float(np.interp(day, days, values))
+
+    planned = [planned_on(e, d) for e, d in zip(out["element"], out["scan_date"])]
     out["planned_poc"] = pd.array([np.nan if p is None else p for p in planned], dtype="float64")
     out["difference"] = out["poc"] - out["planned_poc"]
     return out

@@ -19,15 +19,19 @@ def apply_rules(
     """``raw``: element, scan_date, poc_raw (NaN when not detected), detected. Returns it with a ``poc`` column,
     ordered by date then element order."""
     dates = sorted(raw["scan_date"].unique())
-    indexed = raw.set_index(["scan_date", "element"])
+    # (date, element) -> (detected, poc_raw), looked up once per cell (a dict, not a pandas .loc per cell)
+    measured_of = {
+        key: (bool(detected), poc_raw)
+        for key, detected, poc_raw in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"])
+    }
+    if len(measured_of) != len(raw):
+        raise ValueError("raw POC holds more than one row for an element and scan date")
     current = {e: 0.0 for e in elements}
     rows = []
     for date in dates:
         for element in elements:
-            key = (date, element)
-            measured = 0.0
-            if key in indexed.index and bool(indexed.loc[key, "detected"]):
-                measured = float(indexed.loc[key, "poc_raw"])
+            detected, poc_raw = measured_of.get((date, element), (False, None))
+            measured = float(poc_raw) if detected else 0.0
             current[element] = max(current[element], measured)  # rules (a) and (c)
         changed = True
         while changed:  # rule (b), to a fixed point

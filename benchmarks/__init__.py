@@ -1,1 +1,0 @@
-"""Benchmarks and result checks for progress_pipeline (not part of the test suite)."""

@@ -64,6 +64,14 @@ def landing(tmp_path) -> Landing:
     return Landing(tmp_path / "lake")
 
 
+@pytest.fixture
+def started(landing) -> Landing:
+    """The sensor has ticked once over an empty landing folder and the design assets are materialized."""
+    landing.tick()
+    landing.design_materialized()
+    return landing
+
+
 def test_first_tick_registers_history_without_running(landing):
     for day in ("2018-06-01", "2018-06-08", "2018-06-15"):
         landing.write(f"{day}_pass1.las", b"a" * 100)
@@ -91,9 +99,8 @@ def test_new_complete_file_requests_only_its_date(landing):
     assert not landing.tick().run_requests  # the same file seen again does nothing
 
 
+@pytest.mark.usefixtures("started")
 def test_partial_upload_waits_until_stable_and_part_files_are_ignored(landing):
-    landing.tick()
-    landing.design_materialized()
     landing.write("2018-06-08.las.part", b"p" * 10)  # an uploader's temp name: never looked at
     landing.write("2018-06-08.las", b"y" * 10)
     landing.tick()
@@ -106,9 +113,8 @@ def test_partial_upload_waits_until_stable_and_part_files_are_ignored(landing):
     assert "2018-06-08.las.part" not in state["files"]
 
 
+@pytest.mark.usefixtures("started")
 def test_date_waits_for_all_its_passes(landing):
-    landing.tick()
-    landing.design_materialized()
     landing.write("2018-06-08_pass1.las", b"1" * 10)
     landing.tick()
     landing.write("2018-06-08_pass2.las", b"2" * 10)  # second pass arrives while the first is stable
@@ -117,9 +123,8 @@ def test_date_waits_for_all_its_passes(landing):
     assert dates(result) == ["2018-06-08"]
 
 
+@pytest.mark.usefixtures("started")
 def test_duplicate_and_touched_files_do_nothing_changed_file_reruns(landing):
-    landing.tick()
-    landing.design_materialized()
     landing.write("2018-06-08.las", b"v1" * 50)
     landing.tick()
     first = landing.tick().run_requests[0]
@@ -171,9 +176,8 @@ def test_first_run_of_a_project_includes_its_unpartitioned_assets_and_others_wai
     assert dates(landing.tick()) == ["2018-06-15"]
 
 
+@pytest.mark.usefixtures("started")
 def test_changed_project_files_refresh_the_unpartitioned_assets(landing):
-    landing.tick()
-    landing.design_materialized()
     toml = landing.lake / "landing" / PROJECT / "project.toml"
     toml.write_text(f'name = "{PROJECT}"\nunits = "m"\n')
     landing.tick()
@@ -183,9 +187,8 @@ def test_changed_project_files_refresh_the_unpartitioned_assets(landing):
     assert not landing.tick().run_requests
 
 
+@pytest.mark.usefixtures("started")
 def test_odd_names_are_ignored(landing):
-    landing.tick()
-    landing.design_materialized()
     landing.write("notes.txt", b"hello")
     landing.write("README.md", b"x")
     landing.tick()
@@ -193,9 +196,8 @@ def test_odd_names_are_ignored(landing):
     assert not result.run_requests
 
 
+@pytest.mark.usefixtures("started")
 def test_removed_pass_reruns_its_date(landing):
-    landing.tick()
-    landing.design_materialized()
     landing.write("2018-06-08_pass1.las", b"1")
     landing.write("2018-06-08_pass2.las", b"2")
     landing.tick()

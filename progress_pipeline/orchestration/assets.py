@@ -120,6 +120,22 @@ class Step:
         self.parameters = stored.data["config"]
         return codec.settings_from(stored)
 
+    # The stored inputs of a date's steps, decoded (reading records them as inputs of this materialization).
+    def virtual_cloud(self):
+        return codec.virtual_cloud_from(self.read("virtual_cloud"))
+
+    def registration(self):
+        return codec.registration_from(self.read("registration", self.partition))
+
+    def as_built(self):
+        return codec.as_built_from(self.read("as_built_cloud", self.partition))
+
+    def segments(self):
+        return codec.segments_from(self.read("segments", self.partition))
+
+    def design_elements(self):
+        return codec.design_elements_from(self.read("design_elements"), self.lake.root)
+
     def source(self, path: Path) -> tuple[str, str]:
         rel, sha = self.lake.hash_source(path)
         self.provenance.add_source(rel, sha)
@@ -299,7 +315,7 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix)
         with one_line_failures():
             settings = step.settings()
-            elements = codec.design_elements_from(step.read("design_elements"), step.lake.root)
+            elements = step.design_elements()
             virtual = pipeline.build_virtual_cloud(codec.project_view(step.landing, settings, elements))
         table, data = codec.virtual_cloud_table(virtual)
         w = step.write("virtual_cloud", table, data)
@@ -314,7 +330,7 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix, date)
         with one_line_failures():
             settings = step.settings()
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
+            virtual = step.virtual_cloud()
             epochs = [e for e in list_epochs(step.lake.scans_dir(project)) if e.key == date]
             if not epochs:
                 raise PipelineError(step.lake.scans_dir(project), f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)")
@@ -330,8 +346,8 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix, date)
         with one_line_failures():
             settings = step.settings()
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
-            scan = codec.as_built_from(step.read("as_built_cloud", date))
+            virtual = step.virtual_cloud()
+            scan = step.as_built()
             method = pipeline.method_module(None, settings.config)
             reg = pipeline.register_epoch(method, virtual, scan.points, settings.coarse, settings.config, date)
             row = pipeline.registration_row(scan, reg, settings.coarse)
@@ -356,8 +372,8 @@ def project_assets(project: str) -> ProjectAssets:
         date = context.partition_key
         step = Step(context, lake.lake, project, prefix, date)
         with one_line_failures():
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
-            moved = codec.registered_cloud(virtual, codec.registration_from(step.read("registration", date)))
+            virtual = step.virtual_cloud()
+            moved = codec.registered_cloud(virtual, step.registration())
         table, data = codec.virtual_cloud_table(moved)
         w = step.write("registered_cloud", table, {**data, "frame": "scan"})
         return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(moved.points))})
@@ -368,9 +384,9 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix, date)
         with one_line_failures():
             settings = step.settings()
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
-            reg = codec.registration_from(step.read("registration", date))
-            scan = codec.as_built_from(step.read("as_built_cloud", date))
+            virtual = step.virtual_cloud()
+            reg = step.registration()
+            scan = step.as_built()
             method = pipeline.method_module(None, settings.config)
             seg = pipeline.segment_epoch(method, virtual, reg, settings.config, scan.points)
         table, data = codec.segments_table(seg, virtual.names)
@@ -384,11 +400,11 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix, date)
         with one_line_failures():
             settings = step.settings()
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
-            reg = codec.registration_from(step.read("registration", date))
-            scan = codec.as_built_from(step.read("as_built_cloud", date))
-            seg = codec.segments_from(step.read("segments", date))
-            elements = codec.design_elements_from(step.read("design_elements"), step.lake.root)
+            virtual = step.virtual_cloud()
+            reg = step.registration()
+            scan = step.as_built()
+            seg = step.segments()
+            elements = step.design_elements()
             method = pipeline.method_module(None, settings.config)
             meshes = pipeline.design_meshes(codec.project_view(step.landing, settings, elements))
             results = pipeline.measure_epoch(method, virtual, reg, seg, settings.config, scan.points, meshes)
@@ -416,7 +432,7 @@ def project_assets(project: str) -> ProjectAssets:
         with one_line_failures():
             settings = step.settings()
             dates, missing = _dates(context, step.lake, "raw_poc")
-            elements = codec.design_elements_from(step.read("design_elements"), step.lake.root)
+            elements = step.design_elements()
             view = codec.project_view(step.landing, settings, elements, codec.schedule_from(step.read("schedule")), codec.precedence_from(step.read("precedence")))
             if dates:
                 raw = pd.concat([step.read("raw_poc", d).to_pandas() for d in dates], ignore_index=True)
@@ -467,14 +483,14 @@ def project_assets(project: str) -> ProjectAssets:
         step = Step(context, lake.lake, project, prefix)
         with one_line_failures():
             settings = step.settings()
-            elements = codec.design_elements_from(step.read("design_elements"), step.lake.root)
+            elements = step.design_elements()
             view = codec.project_view(step.landing, settings, elements, codec.schedule_from(step.read("schedule")), codec.precedence_from(step.read("precedence")))
             result = pipeline.ProjectResult(
                 poc=step.read("poc_table").to_pandas(), registration=step.read("registration_table").to_pandas(), epochs=[]
             )
             if result.poc.empty:
                 return dg.MaterializeResult(metadata={"dates": 0})
-            virtual = codec.virtual_cloud_from(step.read("virtual_cloud"))
+            virtual = step.virtual_cloud()
             files = write_reports(result, view, step.lake.report_dir(project), virtual=virtual)
         listing = pd.DataFrame(
             [{"name": name, "file": step.lake.relpath(Path(path)), "sha256": step.lake.hash_source(Path(path))[1]} for name, path in sorted(files.items())]

@@ -228,6 +228,15 @@ def _empty_figure(title: str, path: Path) -> Path:
 # --------------------------------------------------------------------------------------------- views
 
 
+def _shaded_image(u, v, depth, labels, distance, color_by, n_names, clip, near):
+    """Points projected to (u, v) with ``depth`` (smaller is nearer) -> eye-dome-shaded image and its extent,
+    framed on the points on elements when there are enough of them."""
+    rgb = _colours(labels, distance, color_by, n_names, clip, near)
+    focus = labels >= 0 if np.count_nonzero(labels >= 0) >= 100 else np.ones(len(labels), bool)
+    image, zbuf, extent = rasterise(u, v, depth, rgb, _AXES_PX, _robust_bounds(u[focus], v[focus], pad=0.08))
+    return image * eye_dome_shade(zbuf)[..., None], extent
+
+
 def plan_view_png(
     points: np.ndarray,
     labels: np.ndarray,
@@ -245,12 +254,8 @@ def plan_view_png(
     points, labels, distance, keep = _prepare(points, labels, distance, max_points)
     if len(points) == 0:
         return _empty_figure(title, path)
-    rgb = _colours(labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
     p = points[keep]
-    u, v = p[:, 0], p[:, 1]
-    focus = labels[keep] >= 0 if np.count_nonzero(labels[keep] >= 0) >= 100 else np.ones(len(keep), bool)
-    image, zbuf, extent = rasterise(u, v, -p[:, 2], rgb, _AXES_PX, _robust_bounds(u[focus], v[focus], pad=0.08))
-    image = image * eye_dome_shade(zbuf)[..., None]
+    image, extent = _shaded_image(p[:, 0], p[:, 1], -p[:, 2], labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
     fig = figure(*VIEW_SIZE)
     ax = _draw(fig, image, extent, title, axes=True, xlabel="x, east (m, scan frame)", ylabel="y, north (m, scan frame)")
     ax.annotate("N", xy=(0.96, 0.95), xytext=(0.96, 0.83), xycoords="axes fraction", ha="center", va="center", fontsize=11, weight="bold",
@@ -299,10 +304,7 @@ def oblique_view_png(
     up = np.cross(to_viewer, right)
     p = points[keep] - on.mean(axis=0)
     u, v, depth = p @ right, p @ up, -(p @ to_viewer)
-    rgb = _colours(labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
-    focus = labels[keep] >= 0 if np.count_nonzero(labels[keep] >= 0) >= 100 else np.ones(len(keep), bool)
-    image, zbuf, extent = rasterise(u, v, depth, rgb, _AXES_PX, _robust_bounds(u[focus], v[focus], pad=0.08))
-    image = image * eye_dome_shade(zbuf)[..., None]
+    image, extent = _shaded_image(u, v, depth, labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
     fig = figure(*VIEW_SIZE)
     _draw(fig, image, extent, title, axes=False)
     w, h = VIEW_SIZE

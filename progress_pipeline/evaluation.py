@@ -57,13 +57,18 @@ def compare(poc: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
 
 
 def summary(compared: pd.DataFrame, registration_error: pd.DataFrame | None = None) -> dict:
+    """Errors over the cells that have a value; cells the method leaves unknown (occluded before it was first
+    seen, rule d) are counted apart, and what they would cost read as 0 % is reported beside."""
     err = compared["error"].abs()
+    unknown = compared["poc"].isna()
     built = compared["true_poc"] > 0
     said_built = compared["poc"] > 0
     tp = int((built & said_built).sum())
     out = {
         "cells": int(len(compared)),
-        "mean_abs_error": round(float(err.mean()), 2),
+        "cells_unknown": int(unknown.sum()),
+        "mean_abs_error": round(float(err.mean()), 2) if (~unknown).any() else float("nan"),
+        "mean_abs_error_unknown_as_0": round(float(err.where(~unknown, compared["true_poc"].abs()).mean()), 2),
         "max_abs_error": round(float(err.max()), 1),
         "cells_over_5": int((err > 5).sum()),
         "cells_over_10": int((err > 10).sum()),
@@ -96,7 +101,9 @@ def print_demo(result, project_dir: Path, out) -> dict:
     print(file=out)
     print(
         f"against truth: mean |error| {stats['mean_abs_error']:.1f} points, max {stats['max_abs_error']:.0f}, "
-        f"{stats['cells_over_5']} of {stats['cells']} cells beyond 5 points, {stats['cells_over_10']} beyond 10; "
+        f"{stats['cells_over_5']} of {stats['cells']} cells beyond 5 points, {stats['cells_over_10']} beyond 10"
+        + (f", {stats['cells_unknown']} unknown (occluded before first seen; as 0 % the mean would be {stats['mean_abs_error_unknown_as_0']:.1f})" if stats["cells_unknown"] else "")
+        + "; "
         f"registration within {stats.get('registration_error_max_m', float('nan')) * 100:.1f} cm of the true georeference",
         file=out,
     )

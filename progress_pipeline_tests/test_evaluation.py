@@ -20,6 +20,15 @@ def test_summary_counts_errors_and_detection():
     assert s["detection_precision"] == round(2 / 3, 3) and s["detection_recall"] == round(2 / 3, 3)
 
 
+def test_summary_keeps_unknown_cells_apart():
+    poc = pd.DataFrame({"element": ["A", "B"], "scan_date": ["d"] * 2, "poc": [np.nan, 40.0]})
+    truth = pd.DataFrame({"element": ["A", "B"], "scan_date": ["d"] * 2, "true_poc": [100.0, 44.0]})
+    s = summary(compare(poc, truth))
+    assert s["cells_unknown"] == 1 and s["mean_abs_error"] == 4.0 and s["max_abs_error"] == 4.0
+    assert s["mean_abs_error_unknown_as_0"] == (100 + 4) / 2
+    assert s["detection_recall"] == 0.5  # an unknown cell is not a detection
+
+
 def test_true_transform_scores_zero_and_a_shift_scores_its_size(tmp_path):
     folder = generate_demo_project(tmp_path / "demo", preset="test", dates=["2018-07-24"], points_per_epoch=20_000)
     project = load_project(folder)

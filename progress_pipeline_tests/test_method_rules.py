@@ -32,6 +32,23 @@ def test_poc_never_decreases_and_not_detected_is_zero_until_seen():
     assert table(result, "Deck") == [0, 35, 35]
 
 
+def test_occluded_before_first_seen_is_unknown_not_zero():
+    rows = raw([("Wall", DATES[0], None), ("Wall", DATES[1], None), ("Wall", DATES[2], 100),
+                ("Deck", DATES[0], None), ("Deck", DATES[1], None), ("Deck", DATES[2], 40)])
+    rows["status"] = ["occluded", "occluded", "complete", "not-started", "occluded", "in-progress"]
+    result = apply_rules(rows, ["Wall", "Deck"], [])
+    wall = table(result, "Wall")
+    assert np.isnan(wall[0]) and np.isnan(wall[1]) and wall[2] == 100  # nobody saw it: unknown, then seen
+    assert table(result, "Deck") == [0, 0, 40]  # seen empty, then occluded: keeps its observed 0
+
+
+def test_precedence_completes_an_unknown_predecessor():
+    rows = raw([("Wall", DATES[0], None), ("Panel", DATES[0], 90)])
+    rows["status"] = ["occluded", "in-progress"]
+    result = apply_rules(rows, ["Wall", "Panel"], [("Wall", "Panel")])
+    assert table(result, "Wall") == [100]
+
+
 def test_precedence_raises_predecessors_when_successor_exceeds_80():
     rows = [
         ("Abutment", DATES[0], 30), ("Deck", DATES[0], 20), ("Parapet", DATES[0], None),

@@ -4,10 +4,14 @@
 (b) Precedence: when an element's POC exceeds the threshold (80 %), its predecessors are set to 100 %
     (applied transitively: a predecessor set to 100 % completes its own predecessors too).
 (c) An element not detected keeps max(0, its existing POC).
+(d) Beyond the report: an element the method reports *occluded* (nothing of it could be seen) before any
+    date has observed it has no POC yet - unknown (NaN), not 0 %: nobody saw it, built or not. Methods
+    that cannot tell occlusion (spr811) never report it, so their tables are the report's.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import pandas as pd
@@ -16,31 +20,38 @@ import pandas as pd
 def apply_rules(
     raw: pd.DataFrame, elements: Sequence[str], precedence: Sequence[tuple[str, str]], successor_complete: float = 80.0
 ) -> pd.DataFrame:
-    """``raw``: element, scan_date, poc_raw (NaN when not detected), detected. Returns it with a ``poc`` column,
-    ordered by date then element order."""
+    """``raw``: element, scan_date, poc_raw (NaN when not detected), detected, optionally status. Returns it
+    with a ``poc`` column (NaN: not observed yet, rule d), ordered by date then element order."""
     dates = sorted(raw["scan_date"].unique())
     # (date, element) -> (detected, poc_raw), looked up once per cell (a dict, not a pandas .loc per cell)
+    statuses = raw["status"] if "status" in raw.columns else [""] * len(raw)
     measured_of = {
-        key: (bool(detected), poc_raw)
-        for key, detected, poc_raw in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"])
+        key: (bool(detected), poc_raw, status == "occluded")
+        for key, detected, poc_raw, status in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"], statuses)
     }
     if len(measured_of) != len(raw):
         raise ValueError("raw POC holds more than one row for an element and scan date")
-    current = {e: 0.0 for e in elements}
+    current: dict[str, float | None] = {e: None for e in elements}  # None: not observed yet
     rows = []
     for date in dates:
         for element in elements:
-            detected, poc_raw = measured_of.get((date, element), (False, None))
-            measured = float(poc_raw) if detected else 0.0
-            current[element] = max(current[element], measured)  # rules (a) and (c)
+            detected, poc_raw, occluded = measured_of.get((date, element), (False, None, False))
+            if detected:
+                measured = float(poc_raw)
+            elif occluded:
+                measured = None  # rule (d): no observation, keep what is known (possibly nothing)
+            else:
+                measured = 0.0
+            if measured is not None:
+                current[element] = max(current[element] or 0.0, measured)  # rules (a) and (c)
         changed = True
         while changed:  # rule (b), to a fixed point
             changed = False
             for predecessor, successor in precedence:
-                if current[successor] > successor_complete and current[predecessor] < 100.0:
+                if (current[successor] or 0.0) > successor_complete and (current[predecessor] or 0.0) < 100.0:
                     current[predecessor] = 100.0
                     changed = True
-        rows.extend({"scan_date": date, "element": e, "poc": current[e]} for e in elements)
+        rows.extend({"scan_date": date, "element": e, "poc": math.nan if current[e] is None else current[e]} for e in elements)
     final = pd.DataFrame(rows)
     merged = final.merge(raw, on=["scan_date", "element"], how="left")
     merged["detected"] = merged["detected"].fillna(False).astype(bool)

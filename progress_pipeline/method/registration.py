@@ -38,13 +38,6 @@ def crop_box(design_in_scan_frame: np.ndarray, margin: float) -> tuple[np.ndarra
     return design_in_scan_frame.min(axis=0) - margin, design_in_scan_frame.max(axis=0) + margin
 
 
-def crop_to_design(scan: np.ndarray, design_in_scan_frame: np.ndarray, margin: float) -> np.ndarray:
-    """Keep scan points inside the design's bounding box grown by ``margin`` (cheap, done before any tree)."""
-    low, high = crop_box(design_in_scan_frame, margin)
-    inside = np.all((scan >= low) & (scan <= high), axis=1)
-    return scan[inside]
-
-
 def check_registration(registration: Registration, min_matches: int, max_rmse: float, where: str) -> Registration:
     """Fail the date loudly instead of producing a POC from a bad alignment."""
     if registration.points_matched < min_matches:

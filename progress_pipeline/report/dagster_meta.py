@@ -110,11 +110,3 @@ def registration_metadata(row: Mapping) -> dict:
         except ValueError:
             pass
     return meta
-
-
-def date_report_metadata(files: Mapping[str, Path], element_table: pd.DataFrame | None = None) -> dict:
-    """Metadata for a per-date report asset: file paths and, if given, the date's element table."""
-    meta = {key: MetadataValue.path(str(path)) for key, path in files.items()}
-    if element_table is not None:
-        meta["elements"] = table_metadata(element_table, POC_COLUMNS + ("variance_days",))
-    return meta

@@ -75,8 +75,3 @@ class DateProgress:
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def stage_callback(bar: DateProgress):
-    """``on_stage(date, stage)`` callback for pipelines that report stages, feeding ``bar``."""
-    return lambda date, stage: bar.stage(stage, date)

@@ -12,7 +12,7 @@ north. Every element is one closed, coarse triangle mesh, as a Revit/STL export 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -303,8 +303,3 @@ def control_points_design(layout: str | BridgeLayout = "truax") -> np.ndarray:
     pts.append([*L.xy(L.abutment_seat, y), -L.deck_thickness])  # Abutment_S seat, front top east corner
     pts.append([*L.xy(L.length_m - L.abutment_seat, y), -L.deck_thickness])  # Abutment_N likewise
     return np.array(pts, dtype=np.float64)
-
-
-def with_overrides(layout: str | BridgeLayout, **changes) -> BridgeLayout:
-    """A copy of a layout with some dimensions changed."""
-    return replace(get_layout(layout), **changes)

@@ -50,9 +50,6 @@ class Scene:
     crop: Crop
     water_z: float
 
-    def by_category(self, category: str) -> list[SceneMesh]:
-        return [m for m in self.meshes if m.category == category]
-
 
 def default_crop(layout: BridgeLayout) -> Crop:
     lp = layout.end_panel_length

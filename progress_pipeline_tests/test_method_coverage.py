@@ -114,3 +114,27 @@ def test_element_under_a_shelter_is_occluded_not_unbuilt(built):
     results = measure(scan(meshes), {"Slab": SLAB, "Block": BLOCK})
     assert results["Block"].status == "occluded" and not results["Block"].detected, results["Block"]
     assert results["Slab"].poc_raw >= 95  # the rest of the scene is read as usual
+
+
+def _wall_cells(seen_up: int, seen_side: int):
+    """A wall's cells (0.25 m): 36 on its top, 680 on its sides; the first ``seen_*`` of each seen, none built."""
+    up, side = 36, 680
+    n = up + side
+    cells = coverage.SurfaceCells(
+        of_point=np.zeros(0, np.intp), centre=np.zeros((n, 3)), normal=np.zeros((n, 3)), area=np.full(n, 0.0625),
+        element=np.zeros(n, np.int32), face=np.r_[np.full(up, coverage.UP), np.full(side, coverage.SIDE)],
+        patch=np.arange(n), bearing=np.full(n, -1),
+    )
+    observed = np.r_[np.arange(up) < seen_up, np.arange(side) < seen_side]
+    evidence = coverage.CellEvidence(covered=np.zeros(n, bool), observed=observed, expected=np.zeros(n), off_face=np.zeros(n, bool))
+    return cells, evidence
+
+
+def test_nothing_built_needs_a_real_share_of_the_element_seen():
+    """A strip of a buried wall's top seen empty (a third of the top, 1.5 % of the wall's faces, as the demo's
+    spoil-covered wingwall showed with 1 cm noise) is no evidence the wall is not built; a third of its sides
+    seen empty is."""
+    strip = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=0), 0, "Wall")
+    assert strip.status == "occluded" and strip.poc_raw is None, strip
+    sides = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=230), 0, "Wall")
+    assert sides.status == "not-started" and not sides.detected, sides

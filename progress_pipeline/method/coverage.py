@@ -49,6 +49,7 @@ BEARING_GAP = 0.06  # m, another element's surface this close above an upward fa
 BEARING_REACH = 1.5  # m, a built element's top this close above a bearing cell proves the cell built (deck 0.9 m)
 BEARING_PLAN_REACH = 0.2  # m, in plan: the cell right above
 MIN_SEEN_FRACTION = 0.25  # below this share of its faces observed, an element with no support is occluded
+MIN_SEEN_EMPTY = 0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
 REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
 PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
 TRIM_ROUNDS = 4
@@ -392,7 +393,11 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         face = UP if groups[UP][2] >= groups[SIDE][2] else SIDE
     total, seen, built, well_seen = groups[face]
     confidence = float(seen / total) if total > 0 else 0.0
-    if built == 0 and not (groups[UP][3] or groups[SIDE][3]):
+    # Nothing built is a verdict on the whole element: it needs a real share of all its measurable faces
+    # seen empty, not a few cells of one face (a top strip above spoil that buries the rest of a wall).
+    seen_all = groups[UP][1] + groups[SIDE][1]
+    seen_enough = seen_all >= MIN_SEEN_EMPTY * (groups[UP][0] + groups[SIDE][0])
+    if built == 0 and not ((groups[UP][3] or groups[SIDE][3]) and seen_enough):
         return ElementResult(name, False, None, 0.0, seen, 0, status="occluded", confidence=round(confidence, 3))
     if built == 0:
         return ElementResult(name, False, None, 0.0, seen, 0, status="not-started", confidence=round(confidence, 3))

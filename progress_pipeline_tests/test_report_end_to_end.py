@@ -194,3 +194,25 @@ def test_reports_from_tables_alone(reported, tmp_path):
         text = (report / f"{date}.html").read_text()
         assert ">Deck<" in text and "data:image/png;base64," in text
         assert (report / date / "design_status.ply").is_file() and not (report / date / "asbuilt_labelled.laz").exists()
+
+
+def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
+    """An element occluded before it was first seen has no POC (rule d): every page and table says so
+    instead of printing nan or 0."""
+    from progress_pipeline.pipeline import ProjectResult
+
+    project, result, _, _, _, _ = reported
+    poc = result.poc.copy()
+    unknown = (poc["element"] == "Deck") & (poc["scan_date"] == DATES[0])
+    poc.loc[unknown, ["poc", "poc_raw", "difference"]] = np.nan
+    poc.loc[unknown, "detected"] = False
+    poc["status"] = np.where(unknown, "occluded", poc.get("status", ""))
+    write_reports(ProjectResult(poc=poc, registration=result.registration, epochs=[]), project, tmp_path)
+    report = tmp_path / "report"
+    page = (report / f"{DATES[0]}.html").read_text()
+    row = page[page.index(">Deck<"):][:600]
+    assert "occluded" in row and "nan" not in row.lower(), row
+    table = pd.read_csv(report / "elements.csv")
+    deck = table[(table["element"] == "Deck") & (table["scan_date"] == DATES[0])].iloc[0]
+    assert pd.isna(deck["poc"]) and deck["status"] == "occluded"
+    assert mpimg.imread(report / "heat_map.png").size and mpimg.imread(report / "s_curve.png").size

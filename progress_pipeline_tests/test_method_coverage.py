@@ -116,18 +116,27 @@ def test_element_under_a_shelter_is_occluded_not_unbuilt(built):
     assert results["Slab"].poc_raw >= 95  # the rest of the scene is read as usual
 
 
-def _wall_cells(seen_up: int, seen_side: int):
-    """A wall's cells (0.25 m): 36 on its top, 680 on its sides; the first ``seen_*`` of each seen, none built."""
-    up, side = 36, 680
+def _cells(up: int, side: int, seen_up: int, seen_side: int, built_up: int = 0, built_side: int = 0, formed_side: int = 0):
+    """One element's cells (0.25 m): ``up`` on its top, ``side`` on its sides; of each, the first ``seen_*``
+    observed, the first ``built_*`` of those covered, and on the sides the last ``formed_side`` of the seen
+    ones a surface just off the face."""
     n = up + side
     cells = coverage.SurfaceCells(
         of_point=np.zeros(0, np.intp), centre=np.zeros((n, 3)), normal=np.zeros((n, 3)), area=np.full(n, 0.0625),
         element=np.zeros(n, np.int32), face=np.r_[np.full(up, coverage.UP), np.full(side, coverage.SIDE)],
         patch=np.arange(n), bearing=np.full(n, -1),
     )
-    observed = np.r_[np.arange(up) < seen_up, np.arange(side) < seen_side]
-    evidence = coverage.CellEvidence(covered=np.zeros(n, bool), observed=observed, expected=np.zeros(n), off_face=np.zeros(n, bool))
+    i_up, i_side = np.arange(up), np.arange(side)
+    observed = np.r_[i_up < seen_up, i_side < seen_side]
+    covered = np.r_[i_up < built_up, i_side < built_side]
+    off_face = np.r_[np.zeros(up, bool), (i_side >= seen_side - formed_side) & (i_side < seen_side)]
+    evidence = coverage.CellEvidence(covered=covered, observed=observed, expected=np.zeros(n), off_face=off_face)
     return cells, evidence
+
+
+def _wall_cells(seen_up: int, seen_side: int):
+    """A wall: 36 cells on its top, 680 on its sides, none built."""
+    return _cells(36, 680, seen_up, seen_side)
 
 
 def test_nothing_built_needs_a_real_share_of_the_element_seen():
@@ -138,3 +147,13 @@ def test_nothing_built_needs_a_real_share_of_the_element_seen():
     assert strip.status == "occluded" and strip.poc_raw is None, strip
     sides = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=230), 0, "Wall")
     assert sides.status == "not-started" and not sides.detected, sides
+
+
+def test_noisy_slab_edges_do_not_overrule_its_top():
+    """A slab whose top is well seen and 37 % built; its thin edges, noisy, show a few "off-face" patches that
+    look like forms (what 6 cm range noise did to the demo's end panels): the top decides, not the edges.
+    A parapet with forms along the rest of it, whose sides are most of what is seen, still takes the lesser."""
+    slab = coverage.element_poc(*_cells(1264, 192, seen_up=1258, seen_side=72, built_up=472, built_side=6, formed_side=26), 0, "Slab")
+    assert abs(slab.poc_raw - 37) <= 1, slab
+    parapet = coverage.element_poc(*_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet")
+    assert parapet.poc_raw == 60, parapet

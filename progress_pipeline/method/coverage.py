@@ -49,6 +49,7 @@ BEARING_GAP = 0.06  # m, another element's surface this close above an upward fa
 BEARING_REACH = 1.5  # m, a built element's top this close above a bearing cell proves the cell built (deck 0.9 m)
 BEARING_PLAN_REACH = 0.2  # m, in plan: the cell right above
 MIN_SEEN_FRACTION = 0.25  # below this share of its faces observed, an element with no support is occluded
+SIDES_MATTER = 0.25  # seen side area / seen top area below which forms at the sides do not decide the face
 MIN_SEEN_EMPTY = 0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
 REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
 PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
@@ -381,7 +382,9 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
 
     up_works, side_works = works(UP), works(SIDE)
     side_formed = cells.area[mine & (cells.face == SIDE) & evidence.off_face].sum() >= 0.1 * max(groups[SIDE][1], 1e-9)
-    if up_works and side_works and side_formed:
+    # ... but a few m² of noisy sides (a slab's edges) do not overrule a well-seen top many times larger.
+    sides_matter = groups[SIDE][1] >= SIDES_MATTER * groups[UP][1]
+    if up_works and side_works and side_formed and sides_matter:
         face = UP if share(UP) <= share(SIDE) else SIDE
     elif up_works:
         face = UP

@@ -130,7 +130,7 @@ def _cells(up: int, side: int, seen_up: int, seen_side: int, built_up: int = 0, 
     observed = np.r_[i_up < seen_up, i_side < seen_side]
     covered = np.r_[i_up < built_up, i_side < built_side]
     off_face = np.r_[np.zeros(up, bool), (i_side >= seen_side - formed_side) & (i_side < seen_side)]
-    evidence = coverage.CellEvidence(covered=covered, observed=observed, expected=np.zeros(n), off_face=off_face)
+    evidence = coverage.CellEvidence(covered=covered, observed=observed, off_face=off_face)
     return cells, evidence
 
 

@@ -27,7 +27,8 @@ from ..errors import RegistrationError
 from ..model import ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order
-from .point_to_plane import estimate_normals, point_to_plane_icp, voxel_downsample
+from .point_to_plane import estimate_normals, point_to_plane_icp
+from .sampling import voxel_downsample
 from .registration import Registration, check_registration
 from .transforms import apply
 from .visibility import ScannerModel, estimate_trajectory, mesh_self_occlusion, observation_weight
@@ -54,7 +55,6 @@ MIN_SEEN_EMPTY = 0.10  # ... and below this share of all its top and side faces 
 REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
 PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
 TRIM_ROUNDS = 4
-TOP_REACH = 1.0  # m, the part of an element near its seen top that anchors the last registration round
 TRIM_INITIAL = 0.03  # m: at the coarse alignment, a patch this far off its face on average is not concrete
 TRIM_OFFSET = 0.015  # m: after ICP, a patch whose support sits this far off its face on average is not trusted
 TRIM_MIN_POINTS = 5
@@ -140,14 +140,15 @@ def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
     return _per_cloud(virtual, ("cells", spacing), lambda: surface_cells(virtual, spacing))
 
 
-def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray]:
-    """The thinned design points the registration fits to (indices) and the patch of each (built once per cloud)."""
+def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray, Tree]:
+    """The thinned design points the registration fits to (indices), the patch of each and their KD-tree
+    (built once per cloud)."""
 
     def build():
         design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
         design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
         patch_of = np.unique(_cell_keys(virtual, PATCH, design), return_inverse=True)[1].ravel()
-        return design, patch_of
+        return design, patch_of, Tree(virtual.points[design])
 
     return _per_cloud(virtual, "registration-design", build)
 
@@ -162,20 +163,20 @@ def register(
     average are dropped and the scan registered again onto the rest: the built concrete is the largest
     self-consistent part of the design."""
     t = config.thresholds
-    design, patch_of = _registration_design(virtual)
+    design, patch_of, thinned_tree = _registration_design(virtual)
     thin = scan[voxel_downsample(scan, REGISTRATION_VOXEL)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > MIN_PLANARITY
     moving, moving_normals = thin[planar], normals[planar]
     to_design = np.linalg.inv(coarse.transform)
-    thinned_tree = Tree(virtual.points[design])
     # Only scan points that can ever fall within the widest correspondence distance take part (about half:
     # the rest is terrain and clutter metres from the design). Exact as long as no point moves farther than
     # ``reach`` - widest distance during registration, checked below (the fine correction is cm); else the
     # registration is redone with every point (``reach=None``).
     start, all_moving = to_design, moving
     if reach is not None:
-        reachable = np.isfinite(thinned_tree.query(apply(start, moving), k=1, distance_upper_bound=reach)[0])
+        at_start = apply(start, all_moving)
+        reachable = np.isfinite(thinned_tree.query(at_start, k=1, distance_upper_bound=reach)[0])
         moving, moving_normals = moving[reachable], moving_normals[reachable]
 
     def patch_offsets(transform):
@@ -205,7 +206,7 @@ def register(
             raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
         to_design = result.transform
         if reach is not None:
-            moved = np.max(np.linalg.norm(apply(to_design, all_moving) - apply(start, all_moving), axis=1))
+            moved = np.max(np.linalg.norm(apply(to_design, all_moving) - at_start, axis=1))
             if moved > reach - REGISTRATION_STAGES[0]:
                 return register(virtual, scan, coarse, config, where, reach=None)
         mean, count = patch_offsets(to_design)
@@ -228,7 +229,7 @@ def register(
 
 
 def support(
-    virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None
+    virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float
 ):
     """Scan points that support a design surface: (scan index, design point index, signed offset).
 
@@ -238,10 +239,10 @@ def support(
 
     The scan's local normals (12 nearest scan points) are the cost; they are computed only for the points
     that pass the cheap tests first (near a face, over it), and every query runs on the scan sorted in
-    Morton order once (cache-friendly). ``tree``: the design's KD-tree, if at hand."""
+    Morton order once (cache-friendly)."""
     perm = morton_order(scan_in_design)
     in_order = scan_in_design[perm]
-    near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, tree, ordered=True)
+    near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, ordered=True)
     normals, planarity = estimate_normals(in_order, subset=near, presorted=True)
     agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= MIN_NORMAL_AGREEMENT
     ok = np.flatnonzero(agree & (planarity > MIN_PLANARITY))
@@ -281,7 +282,6 @@ def segment(virtual: VirtualCloud, registration: Registration, config: ProjectCo
 class CellEvidence:
     covered: np.ndarray  # (C,) bool
     observed: np.ndarray  # (C,) bool: covered, or should have been seen if built
-    expected: np.ndarray  # (C,) expected returns if built
     off_face: np.ndarray  # (C,) bool: a coherent surface just off the face (forms, sub-grade)
 
 
@@ -289,19 +289,12 @@ def cell_evidence(
     virtual: VirtualCloud,
     cells: SurfaceCells,
     scan_in_design: np.ndarray,
-    threshold: float,
-    spacing: float,
+    supported: tuple[np.ndarray, np.ndarray],
     meshes: list[tuple[np.ndarray, np.ndarray]] | None,
     scanner: ScannerModel,
-    stations: np.ndarray | None = None,
-    supported: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> CellEvidence:
-    """``supported``: (design point index, signed offset) of the supporting scan points when already known
-    (from the date's segments); computed from ``scan_in_design`` otherwise."""
-    if supported is None:
-        _, design_index, offset = support(virtual, scan_in_design, threshold, spacing)
-    else:
-        design_index, offset = supported
+    """``supported``: (design point index, signed offset) of the supporting scan points (``support``)."""
+    design_index, offset = supported
     cell = cells.of_point[design_index]
     n_cells = len(cells.area)
     count = np.bincount(cell, minlength=n_cells)
@@ -323,8 +316,7 @@ def cell_evidence(
     # place is not concrete yet: seen, and empty.
     off_face = (count >= MIN_SUPPORT) & (patch_count[cells.patch] >= MIN_PATCH_SUPPORT) & ~on_face[cells.patch] & (cells.face != DOWN)
 
-    if stations is None:
-        stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
+    stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
     occluders = scan_in_design[voxel_downsample(scan_in_design, 0.05)]
     self_occ = mesh_self_occlusion(meshes) if meshes else None
     weight, through = observation_weight(cells.centre, cells.normal, cells.element, occluders, stations, scanner, self_occ)
@@ -339,7 +331,7 @@ def cell_evidence(
     patch_expected = np.bincount(cells.patch, np.where(empty_candidate, expected, 0.0), minlength=n_patch)
     seen_empty = empty_candidate & ((expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS))
     observed = covered | off_face | seen_empty
-    return CellEvidence(covered, observed, expected, off_face)
+    return CellEvidence(covered, observed, off_face)
 
 
 def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
@@ -417,7 +409,6 @@ def measure(
     config: ProjectConfig,
     scan: np.ndarray | None = None,
     meshes: list[tuple[np.ndarray, np.ndarray]] | None = None,
-    stations: np.ndarray | None = None,
 ) -> list[ElementResult]:
     if scan is None:
         raise ValueError("the coverage method measures on the as-built scan; pass scan=")
@@ -428,5 +419,5 @@ def measure(
     # The date's segments are its supporting scan points (``segment``): their design points and offsets are
     # re-derived geometrically, without the local normals that selected them (the costly part).
     _, design_index, offset = _near_faces(virtual, apply(to_design, segments.points), t.match, spacing)
-    evidence = cell_evidence(virtual, cells, in_design, t.match, spacing, meshes, ScannerModel(), stations, supported=(design_index, offset))
+    evidence = cell_evidence(virtual, cells, in_design, (design_index, offset), meshes, ScannerModel())
     return [element_poc(cells, evidence, i, name) for i, name in enumerate(virtual.names)]

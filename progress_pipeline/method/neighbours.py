@@ -20,6 +20,8 @@ except ImportError:  # pragma: no cover
     _PyKDTree = None
 from scipy.spatial import cKDTree
 
+from .transforms import apply
+
 BACKEND = "pykdtree" if _PyKDTree is not None else "scipy.cKDTree"
 _MORTON_BITS = 16  # per axis; the finest grid used is extent / 2^16 (a few mm over a bridge site)
 
@@ -154,12 +156,7 @@ class NearestTracker:
 
     def _moved(self, current: np.ndarray, transform) -> np.ndarray:
         if transform is not None and self.transform is not None:
-            change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(self.transform)
-            r = change[:3, :3]
-            sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
-            angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
-            shift = np.linalg.norm(r @ self.centre + change[:3, 3] - self.centre)
-            return (2.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * self.radius + (shift + 1e-12)
+            return _motion_bound(transform, self.transform, self.centre, self.radius)
         delta = current - self.reference
         return np.sqrt(np.einsum("ij,ij->i", delta, delta))
 
@@ -215,7 +212,7 @@ class RigidNearest:
         self.queries = 0
 
     def _refresh(self, transform: np.ndarray) -> None:
-        current = apply_rigid(transform, self.moving)
+        current = apply(transform, self.moving)
         if self.tree.n >= 2:
             d, i = self.tree.query(current, k=2, ordered=True)
             self.margin = d[:, 1] - d[:, 0] - 1e-9  # settled while 2 * moved < margin
@@ -235,20 +232,14 @@ class RigidNearest:
         of the rows whose nearest changed, or (None, None) when every row was recomputed."""
         n = len(self.moving)
         if self.transform is not None:
-            change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(self.transform)
-            r = change[:3, :3]
-            sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
-            angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
-            shift = np.linalg.norm(r @ self.centre + change[:3, 3] - self.centre)
-            # |moved| <= 2 sin(angle / 2) |p - centre| + |centre shift|, for every point p of the reference
-            moved2 = (4.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * self.radius + 2.0 * (shift + 1e-12)
+            moved2 = 2.0 * _motion_bound(transform, self.transform, self.centre, self.radius)
             unsettled_mask = moved2 >= self.margin
             unsettled = np.flatnonzero(unsettled_mask)
             if len(unsettled) <= self.refresh * n:
                 previous = self.nearest
                 new = self.reference_nearest.copy()
                 if len(unsettled):
-                    new[unsettled] = self.tree.query(apply_rigid(transform, self.moving[unsettled]), k=1, ordered=True)[1]
+                    new[unsettled] = self.tree.query(apply(transform, self.moving[unsettled]), k=1, ordered=True)[1]
                     self.queries += len(unsettled)
                 touched = np.flatnonzero(unsettled_mask | self.unsettled)  # rows that may differ from the previous call
                 self.unsettled = unsettled_mask
@@ -261,7 +252,13 @@ class RigidNearest:
         return None, None
 
 
-def apply_rigid(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
-    out = np.einsum("ij,kj->ik", points, transform[:3, :3])
-    out += transform[:3, 3]
-    return out
+def _motion_bound(transform: np.ndarray, reference: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Upper bound on how far each point (at ``radius`` from ``centre`` under ``reference``) moved when the
+    rigid transform changed from ``reference`` to ``transform``: 2 sin(angle / 2) |p - centre| + |centre
+    shift|, with a relative 1e-12 of slack for rounding."""
+    change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(reference)
+    r = change[:3, :3]
+    sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
+    angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
+    shift = np.linalg.norm(r @ centre + change[:3, 3] - centre)
+    return (2.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * radius + (shift + 1e-12)

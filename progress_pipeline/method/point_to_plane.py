@@ -13,7 +13,6 @@ from dataclasses import dataclass
 import numpy as np
 from concurrent.futures import ThreadPoolExecutor
 
-import pandas as pd
 from scipy.spatial.transform import Rotation
 
 from .neighbours import NearestTracker, Tree, morton_order
@@ -129,19 +128,6 @@ def _smallest_eigenpair(a00, a11, a22, a01, a02, a12) -> tuple[np.ndarray, np.nd
         vector[:, i] = np.where(use12, c12[i], np.where(use02, c02[i], c01[i]))
     vector /= np.sqrt(np.maximum(best, 1e-300))[:, None]
     return vector, 1.0 - e0 / np.maximum(e1, 1e-18)
-
-
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices of one point per occupied voxel (the first), deterministic, in increasing order.
-
-    First occurrences come from a hash table (pandas), 4-5x faster than numpy's sort-based unique; the same
-    indices."""
-    if len(points) == 0:
-        return np.zeros(0, dtype=np.intp)
-    cells = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
-    dims = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())
 
 
 def point_to_plane_icp(

@@ -72,14 +72,22 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     return deduplicate(points, point_normals, spacing / 4.0)
 
 
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Indices of one point per occupied voxel (the first), deterministic, in increasing order.
+
+    First occurrences come from a hash table (pandas), 4-5x faster than numpy's sort-based unique; the same
+    indices."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.intp)
+    cells = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())
+
+
 def deduplicate(points: np.ndarray, normals: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """Drop points that fall within ``tolerance`` of an earlier one (same grid cell)."""
-    if len(points) == 0:
-        return points, normals
-    cells = np.floor((points - points.min(axis=0)) / tolerance).astype(np.int64)
-    dims = cells.max(axis=0) + 1
-    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]  # one int64 per cell
-    first = np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())  # hash table: 4x np.unique
+    first = voxel_downsample(points, tolerance)
     return points[first], normals[first]
 
 

@@ -35,18 +35,9 @@ def rotation_angle_deg(transform: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(sin, cos)))
 
 
-def rigid_fit(source: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Least-squares rigid transform taking ``source`` onto ``target`` (paired rows), via SVD (Arun/Umeyama)."""
-    n = len(source)
-    cs, ct = np.einsum("ij->j", source) / n, np.einsum("ij->j", target) / n
-    # The cross-covariance as S^T T - n cs ct^T: no centred copies of the clouds (4x faster at 10^6 pairs;
-    # local-origin coordinates keep the cancellation far below the 1e-6 ICP tolerance).
-    h = source.T @ target - n * np.outer(cs, ct)
-    return rigid_fit_from_moments(h, cs, ct)
-
-
 def rigid_fit_from_moments(h: np.ndarray, cs: np.ndarray, ct: np.ndarray) -> np.ndarray:
-    """``rigid_fit`` from the pairs' cross-covariance ``h`` = sum (s - cs)(t - ct)^T and the two centroids."""
+    """Least-squares rigid transform taking source points onto paired target points (SVD, Arun/Umeyama),
+    from the pairs' cross-covariance ``h`` = sum (s - cs)(t - ct)^T and the two centroids."""
     u, _, vt = np.linalg.svd(h)
     d = np.sign(np.linalg.det(vt.T @ u.T))
     rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T

@@ -324,10 +324,13 @@ def project_assets(project: str) -> ProjectAssets:
 
     # ------------------------------------------------------------------------------------------ per date
 
+    def dated_step(context: AssetExecutionContext, lake: LakeResource) -> tuple[Step, str]:
+        """The materialization of one scan date's partition, and the date."""
+        return Step(context, lake.lake, project, prefix, context.partition_key), context.partition_key
+
     @dg.asset(key=key("as_built_cloud"), deps=[key("virtual_cloud"), key("registration_settings")], description="The date's scan: passes merged, in metres relative to the scan origin, cropped to the design's surroundings.", **dated)
     def as_built_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        date = context.partition_key
-        step = Step(context, lake.lake, project, prefix, date)
+        step, date = dated_step(context, lake)
         with one_line_failures():
             settings = step.settings()
             virtual = step.virtual_cloud()
@@ -342,8 +345,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     @dg.asset(key=key("registration"), deps=[key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")], description="Fine registration of the date: composite transform, RMSE, match counts (report Table 5.3).", **dated)
     def registration(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        date = context.partition_key
-        step = Step(context, lake.lake, project, prefix, date)
+        step, date = dated_step(context, lake)
         with one_line_failures():
             settings = step.settings()
             virtual = step.virtual_cloud()
@@ -369,8 +371,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     @dg.asset(key=key("registered_cloud"), deps=[key("registration"), key("virtual_cloud")], description="The labelled virtual cloud moved into the scan frame by the date's composite transform.", **dated)
     def registered_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        date = context.partition_key
-        step = Step(context, lake.lake, project, prefix, date)
+        step, date = dated_step(context, lake)
         with one_line_failures():
             virtual = step.virtual_cloud()
             moved = codec.registered_cloud(virtual, step.registration())
@@ -380,8 +381,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     @dg.asset(key=key("segments"), deps=[key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")], description="Per-element fragments of the date (scan frame), labelled.", **dated)
     def segments(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        date = context.partition_key
-        step = Step(context, lake.lake, project, prefix, date)
+        step, date = dated_step(context, lake)
         with one_line_failures():
             settings = step.settings()
             virtual = step.virtual_cloud()
@@ -396,8 +396,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     @dg.asset(key=key("raw_poc"), deps=[key("segments"), key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("design_elements"), key("registration_settings")], description="The day's own POC per element (before the rules across dates).", **dated)
     def raw_poc(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        date = context.partition_key
-        step = Step(context, lake.lake, project, prefix, date)
+        step, date = dated_step(context, lake)
         with one_line_failures():
             settings = step.settings()
             virtual = step.virtual_cloud()

@@ -37,6 +37,7 @@ from matplotlib.colors import BoundaryNorm, LinearSegmentedColormap, ListedColor
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from ..method.planning import day_ordinal, schedule_curves
 from ..model import ElementMesh
 from ._png import DPI, figure, write_png
 from .status import STATUS_COLOURS, STATUS_LABELS, element_status
@@ -246,22 +247,16 @@ def s_curve_table(poc_df: pd.DataFrame, weights: Mapping[str, float]) -> pd.Data
     return pd.DataFrame(rows, columns=["scan_date", "planned_pct", "actual_pct"])
 
 
-def _ordinal(d) -> int:
-    return dt.date.fromisoformat(str(d)[:10]).toordinal()
-
-
 def planned_overall(schedule: pd.DataFrame, weights: Mapping[str, float], days: np.ndarray) -> np.ndarray:
     """Weighted planned % on the given day ordinals (each element's schedule linear in time; 0 before it starts)."""
     names = list(weights)
     w = _weights_for(names, weights)
     total = np.zeros(len(days))
+    curves = schedule_curves(schedule)
     for name, wi in zip(names, w):
-        rows = schedule[schedule["element"] == name]
-        if rows.empty:
+        if name not in curves:
             continue
-        kd = np.array([_ordinal(d) for d in rows["date"]], dtype=float)
-        order = np.argsort(kd)
-        kd, kv = kd[order], rows["planned_poc"].to_numpy(float)[order]
+        kd, kv = curves[name]
         values = np.interp(days, kd, kv)
         values[days < kd[0]] = 0.0
         total += wi * values
@@ -279,13 +274,13 @@ def s_curve_png(
     """Overall planned vs as-built progress over time. With ``schedule``, the planned curve follows the
     schedule day by day over its whole span; without, it joins the planned values on the scan dates."""
     table = s_curve_table(poc_df, weights)
-    scan_days = np.array([_ordinal(d) for d in table["scan_date"]], dtype=float)
+    scan_days = np.array([day_ordinal(d) for d in table["scan_date"]], dtype=float)
     fig = figure(*S_CURVE_SIZE)
     ax = fig.add_axes([0.08, 0.13, 0.66, 0.72])
     fig.text(0.41, 0.94, title or "Overall progress: planned vs as-built", ha="center", fontsize=14, weight="bold")
     fig.text(0.41, 0.895, f"elements weighted by their {weights_label}", ha="center", fontsize=9, color="#555555")
     if schedule is not None and len(schedule):
-        knots = np.array([_ordinal(d) for d in schedule["date"]], dtype=float)
+        knots = np.array([day_ordinal(d) for d in schedule["date"]], dtype=float)
         lo, hi = min(knots.min(), scan_days.min()), max(knots.max(), scan_days.max())
         plan_days = np.arange(lo, hi + 1)
         plan_values = planned_overall(schedule, {e: weights[e] for e in _elements(poc_df)}, plan_days)
@@ -362,11 +357,7 @@ def schedule_variance(poc_df: pd.DataFrame, schedule_df: pd.DataFrame, tolerance
     the strict value). Returns element, scan_date, variance_days (rounded to 0.1 day; NaN in the edge cases
     the module docstring lists), poc, planned_poc, note."""
     rows = []
-    knots = {}
-    for name, group in schedule_df.groupby("element", sort=False):
-        kd = np.array([_ordinal(d) for d in group["date"]], dtype=float)
-        order = np.argsort(kd, kind="stable")
-        knots[name] = (kd[order], group["planned_poc"].to_numpy(float)[order])
+    knots = schedule_curves(schedule_df)
     for _, r in poc_df.iterrows():
         date = str(r["scan_date"])[:10]
         poc = float(r["poc"]) if pd.notna(r["poc"]) else np.nan
@@ -374,7 +365,7 @@ def schedule_variance(poc_df: pd.DataFrame, schedule_df: pd.DataFrame, tolerance
         if r["element"] not in knots:
             variance, note = np.nan, "no schedule"
         else:
-            variance, note = _days_to_reach(*knots[r["element"]], float(_ordinal(date)), poc, tolerance)
+            variance, note = _days_to_reach(*knots[r["element"]], float(day_ordinal(date)), poc, tolerance)
         rows.append(
             {"element": r["element"], "scan_date": date, "variance_days": round(variance, 1) if np.isfinite(variance) else np.nan,
              "poc": poc, "planned_poc": planned, "note": note}

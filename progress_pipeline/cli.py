@@ -18,8 +18,16 @@ EXPORT_POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "
 EXPORT_REGISTRATION_COLUMNS = ["scan_date", "points_in", "points_matched", "rmse_m"]
 
 
-def default_lake() -> Path:
-    return Path(os.environ.get("PROGRESS_PIPELINE_LAKE") or "data_lake")
+def _lake_root(args) -> Path:
+    """``--lake``, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
+    from .io.lake import default_lake_root
+
+    return Path(args.lake) if args.lake else default_lake_root()
+
+
+def _dates(args) -> list[str] | None:
+    """``--dates a,b`` as a list (None when not given)."""
+    return [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
 
 
 def element_by_date(poc: pd.DataFrame, column: str) -> pd.DataFrame:
@@ -76,7 +84,7 @@ def cmd_run(args) -> int:
     from .orchestration.runner import run_in_lake
     from .report.progress import DateProgress
 
-    lake = Path(args.lake) if args.lake else default_lake()
+    lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
         result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar)
@@ -110,7 +118,7 @@ def cmd_backfill(args) -> int:
         raise InputError("DAGSTER_HOME", "not set: point it at the Dagster instance the UI uses (see README, Operating it in Dagster)")
     import dagster as dg
 
-    lake = Lake(Path(args.lake) if args.lake else default_lake())
+    lake = Lake(_lake_root(args))
     target = Path(args.project)
     if (target / "project.toml").is_file():
         name = register_project_folder(target, lake, args.method)
@@ -118,7 +126,7 @@ def cmd_backfill(args) -> int:
         name = args.project
         if name not in lake.landing_projects():
             raise InputError(lake.landing_dir(name), "no such project in the lake's landing area (give a project folder to register it)")
-    dates = [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
+    dates = _dates(args)
     backfill_id = uuid.uuid4().hex[:8]
     from .report.progress import DateProgress
 
@@ -142,8 +150,8 @@ def cmd_backfill(args) -> int:
 def cmd_demo(args) -> int:
     from .evaluation import run_demo
 
-    dates = [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
-    return run_demo(lake=Path(args.lake) if args.lake else default_lake(), preset=args.preset, method=args.method, dates=dates)
+    dates = _dates(args)
+    return run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates)
 
 
 def cmd_evaluate(args) -> int:

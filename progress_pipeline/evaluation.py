@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from .io.project import load_project
-from .method.transforms import apply, rotation_angle_deg
+from .method.transforms import apply, parse_matrix, rotation_angle_deg
 from .model import Project
 
 
@@ -42,7 +42,7 @@ def registration_errors(project: Project, registration: pd.DataFrame) -> pd.Data
     vertices = np.vstack([e.vertices for e in project.elements])
     rows = []
     for _, r in registration.iterrows():
-        estimated = np.array([float(v) for v in str(r["transform"]).split()]).reshape(4, 4)
+        estimated = parse_matrix(r["transform"])
         true = truth[r["scan_date"]]
         error = np.linalg.norm(apply(estimated, vertices) - apply(true, vertices), axis=1)
         rows.append({"scan_date": r["scan_date"], "registration_error_m": float(error.max()),

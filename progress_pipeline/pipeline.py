@@ -161,12 +161,13 @@ def run_project(project: Project, method: str | None = None, on_date=None) -> Pr
     chosen = method_module(method, project.config)
     virtual = build_virtual_cloud(project)  # step 1
     coarse = coarse_registration(project)  # step 2
+    meshes = design_meshes(project)
     epochs, raw, registrations = [], [], []
     for epoch in project.epochs:
         if on_date:
             on_date(epoch.key)
         scan = ingest(project, epoch, virtual, coarse)
-        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key, design_meshes(project))  # steps 3-6
+        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key, meshes)  # steps 3-6
         epochs.append(result)
         raw.append(raw_rows(epoch.key, result.elements))
         registrations.append(registration_row(scan, result.registration, coarse))

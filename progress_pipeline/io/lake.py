@@ -18,12 +18,10 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
-import math
 import os
 import re
 import shutil
 import uuid
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -305,15 +303,3 @@ def _contract_files(source: Path) -> list[str]:
 
 def _same_content(a: Path, b: Path) -> bool:
     return a.stat().st_size == b.stat().st_size and sha256_file(a) == sha256_file(b)
-
-
-def nan_to_none(values: Iterable) -> list:
-    """Cells for Dagster table metadata and JSON: NaN -> None, numpy scalars -> Python."""
-    out = []
-    for v in values:
-        if isinstance(v, (np.generic,)):
-            v = v.item()
-        if isinstance(v, float) and math.isnan(v):
-            v = None
-        out.append(v)
-    return out

@@ -193,25 +193,18 @@ def _read_las_into(
                 if i + m > n:
                     m = n - i
                 raw = chunk.array
-                if box is None:
-                    for k, name in enumerate("XYZ"):
-                        col = out[i : i + m, k]
-                        np.multiply(raw[name][:m], scales[k], out=col)
-                        col += shift[k]
-                        if scale != 1.0:
-                            col *= scale
-                else:
-                    if columns.shape[1] < m:
-                        columns = np.empty((3, m))
-                    inside = np.ones(m, dtype=bool)
-                    for k, name in enumerate("XYZ"):
-                        col = columns[k, :m]
-                        np.multiply(raw[name][:m], scales[k], out=col)
-                        col += shift[k]
-                        if scale != 1.0:
-                            col *= scale
+                # Straight into the output without a box; into a scratch chunk, then the kept rows, with one.
+                inside = np.ones(m, dtype=bool) if box is not None else None
+                for k, name in enumerate("XYZ"):
+                    col = out[i : i + m, k] if box is None else columns[k, :m]
+                    np.multiply(raw[name][:m], scales[k], out=col)
+                    col += shift[k]
+                    if scale != 1.0:
+                        col *= scale
+                    if box is not None:
                         inside &= col >= box[0][k]
                         inside &= col <= box[1][k]
+                if box is not None:
                     take = np.flatnonzero(inside)
                     for k in range(3):
                         out[kept : kept + len(take), k] = columns[k, :m][take]

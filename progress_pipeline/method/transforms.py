@@ -16,6 +16,12 @@ def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out
 
 
+def parse_matrix(text) -> np.ndarray:
+    """A 4x4 transform from its 16 row-major numbers separated by spaces (the registration tables' column).
+    Raises ValueError (or TypeError) when it is not that."""
+    return np.array([float(x) for x in str(text).split()], dtype=np.float64).reshape(4, 4)
+
+
 def from_rotation_translation(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3] = rotation

@@ -32,9 +32,10 @@ import pandas as pd
 
 from .. import __version__, pipeline
 from ..errors import PipelineError
-from ..io.lake import Lake, Provenance, StoredAsset, Written, nan_to_none, to_json
+from ..io.lake import Lake, Provenance, StoredAsset, Written, to_json
 from ..io.project import load_project
 from ..io.scans import list_epochs
+from ..report.dagster_meta import POC_COLUMNS, registration_metadata, table_metadata
 from . import codec
 from .partitions import dagster_name, scan_dates
 from .resources import LakeResource, PipelineSettings
@@ -43,7 +44,6 @@ INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_setti
 DESIGN_ASSETS = INPUT_ASSETS + ("virtual_cloud",)  # unpartitioned, upstream of every date
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc")
 ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
-POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
 KINDS = {"parquet"}
 
 
@@ -194,19 +194,6 @@ class Step:
 # ------------------------------------------------------------------------------------------ metadata
 
 
-def _table_metadata(df: pd.DataFrame, columns: list[str] | None = None) -> dg.MetadataValue:
-    columns = columns or list(df.columns)
-    kinds = {}
-    for c in columns:
-        s = df[c]
-        kinds[c] = "bool" if s.dtype == bool else "int" if pd.api.types.is_integer_dtype(s) else "float" if pd.api.types.is_float_dtype(s) else "string"
-    records = []
-    for row in df[columns].itertuples(index=False):
-        cells = nan_to_none(row)
-        records.append(dg.TableRecord({c: (str(v) if kinds[c] == "string" and v is not None else v) for c, v in zip(columns, cells)}))
-    return dg.MetadataValue.table(records, schema=dg.TableSchema(columns=[dg.TableColumn(c, kinds[c]) for c in columns]))
-
-
 def _picture_metadata(poc: pd.DataFrame, view) -> dict:
     """Heat map and S-curve as images in the UI (rendered in a scratch folder, embedded in the metadata)."""
     if poc.empty:
@@ -290,22 +277,22 @@ def project_assets(project: str) -> ProjectAssets:
         table, data = codec.design_elements_table(proj, lambda p: hashes[str(p)])
         w = step.write("design_elements", table, data)
         df = table.drop_columns(["vertices", "faces"]).to_pandas()
-        yield dg.MaterializeResult(asset_key=key("design_elements"), metadata={**step.file_metadata(w), "elements": _table_metadata(df), "element_count": len(df)})
+        yield dg.MaterializeResult(asset_key=key("design_elements"), metadata={**step.file_metadata(w), "elements": table_metadata(df), "element_count": len(df)})
 
         w = step.write("schedule", codec.schedule_table(proj.schedule))
         sched = proj.schedule.assign(date=proj.schedule["date"].astype(str))
-        yield dg.MaterializeResult(asset_key=key("schedule"), metadata={**step.file_metadata(w), "schedule": _table_metadata(sched)})
+        yield dg.MaterializeResult(asset_key=key("schedule"), metadata={**step.file_metadata(w), "schedule": table_metadata(sched)})
 
         w = step.write("precedence", codec.precedence_table(proj.precedence))
         prec = pd.DataFrame(proj.precedence, columns=["predecessor", "successor"])
-        yield dg.MaterializeResult(asset_key=key("precedence"), metadata={**step.file_metadata(w), "edges": len(prec), "acyclic": True, "precedence": _table_metadata(prec)})
+        yield dg.MaterializeResult(asset_key=key("precedence"), metadata={**step.file_metadata(w), "edges": len(prec), "acyclic": True, "precedence": table_metadata(prec)})
 
         table, data = codec.settings_table(proj, config, coarse)
         w = step.write("registration_settings", table, data)
         meta = {**step.file_metadata(w), "method": config.method, "coarse": config.registration.coarse, "parameters": dg.MetadataValue.json(step.parameters), "coarse_transform": _matrix_md(data["coarse_transform"])}
         if data["control_rmse_m"] is not None:
             meta["control_rmse_m"] = float(data["control_rmse_m"])
-            meta["control_points"] = _table_metadata(table.to_pandas())
+            meta["control_points"] = table_metadata(table.to_pandas())
         yield dg.MaterializeResult(asset_key=key("registration_settings"), metadata=meta)
 
     # --------------------------------------------------------------------------------- step 1: virtual cloud
@@ -320,7 +307,7 @@ def project_assets(project: str) -> ProjectAssets:
         table, data = codec.virtual_cloud_table(virtual)
         w = step.write("virtual_cloud", table, data)
         counts = pd.DataFrame({"element": list(virtual.names), "points": np.bincount(virtual.labels, minlength=len(virtual.names))})
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(virtual.points)), "spacing_m": settings.config.sampling.spacing, "points_per_element": _table_metadata(counts)})
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(virtual.points)), "spacing_m": settings.config.sampling.spacing, "points_per_element": table_metadata(counts)})
 
     # ------------------------------------------------------------------------------------------ per date
 
@@ -341,7 +328,7 @@ def project_assets(project: str) -> ProjectAssets:
             scan = pipeline.ingest(codec.project_view(step.landing, settings, epochs=epochs), epochs[0], virtual, settings.coarse)
         table, data = codec.as_built_table(scan)
         w = step.write("as_built_cloud", table, data)
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points_read": dg.MetadataValue.int(scan.points_read), "points_kept": dg.MetadataValue.int(len(scan.points)), "passes": len(files), "scan_files": _table_metadata(files)})
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points_read": dg.MetadataValue.int(scan.points_read), "points_kept": dg.MetadataValue.int(len(scan.points)), "passes": len(files), "scan_files": table_metadata(files)})
 
     @dg.asset(key=key("registration"), deps=[key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")], description="Fine registration of the date: composite transform, RMSE, match counts (report Table 5.3).", **dated)
     def registration(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
@@ -355,19 +342,7 @@ def project_assets(project: str) -> ProjectAssets:
             row = pipeline.registration_row(scan, reg, settings.coarse)
         table, data = codec.registration_table(reg, row)
         w = step.write("registration", table, data)
-        return dg.MaterializeResult(
-            metadata={
-                **step.file_metadata(w),
-                "rmse_m": float(reg.rmse),
-                "points_in": dg.MetadataValue.int(int(row["points_in"])),
-                "points_near_design": dg.MetadataValue.int(int(reg.points_in)),
-                "points_matched": dg.MetadataValue.int(int(reg.points_matched)),
-                "icp_iterations": int(reg.iterations),
-                "icp_converged": bool(reg.converged),
-                "method": settings.config.method,
-                "transform": _matrix_md(reg.transform),
-            }
-        )
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), **registration_metadata(row), "method": settings.config.method})
 
     @dg.asset(key=key("registered_cloud"), deps=[key("registration"), key("virtual_cloud")], description="The labelled virtual cloud moved into the scan frame by the date's composite transform.", **dated)
     def registered_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
@@ -392,7 +367,7 @@ def project_assets(project: str) -> ProjectAssets:
         table, data = codec.segments_table(seg, virtual.names)
         w = step.write("segments", table, data)
         counts = pd.DataFrame({"element": list(virtual.names), "points": np.bincount(seg.labels, minlength=len(virtual.names))})
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(seg.points)), "points_per_element": _table_metadata(counts)})
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(seg.points)), "points_per_element": table_metadata(counts)})
 
     @dg.asset(key=key("raw_poc"), deps=[key("segments"), key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("design_elements"), key("registration_settings")], description="The day's own POC per element (before the rules across dates).", **dated)
     def raw_poc(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
@@ -410,7 +385,7 @@ def project_assets(project: str) -> ProjectAssets:
             raw = pipeline.raw_rows(date, results)
         w = step.write("raw_poc", codec.frame_table(raw))
         shown = [c for c in ("element", "poc_raw", "detected", "status", "confidence") if c in raw.columns]
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "detected": int(raw["detected"].sum()), "elements": len(raw), "raw_poc": _table_metadata(raw, shown)})
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), "detected": int(raw["detected"].sum()), "elements": len(raw), "raw_poc": table_metadata(raw, shown)})
 
     # ------------------------------------------------------------------------------------------ roll-ups
 
@@ -448,7 +423,7 @@ def project_assets(project: str) -> ProjectAssets:
                 "dates_missing": ", ".join(missing) or "none",
                 "table_5_5_as_built": _element_by_date_md(poc, "poc", "As-built POC (%)  [report Table 5.5]"),
                 "table_5_6_difference": _element_by_date_md(poc, "difference", "As-built - as-planned (%)  [Table 5.6]", signed=True),
-                "poc_table": _table_metadata(poc, [c for c in POC_COLUMNS + ["status"] if c in poc.columns]),
+                "poc_table": table_metadata(poc, POC_COLUMNS),  # the rolled-up table itself (the pictures' is the report's element table)
             }
         )
 
@@ -467,7 +442,7 @@ def project_assets(project: str) -> ProjectAssets:
             table = pd.DataFrame(rows) if rows else pd.DataFrame({c: pd.Series([], dtype=object) for c in ("scan_date", "points_in", "points_matched", "rmse_m")})
         w = step.write("registration_table", codec.frame_table(table), {"dates": dates, "dates_missing": missing})
         shown = [c for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m") if c in table.columns]
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "dates": len(dates), "dates_missing": ", ".join(missing) or "none", "table_5_3": _table_metadata(table, shown)})
+        return dg.MaterializeResult(metadata={**step.file_metadata(w), "dates": len(dates), "dates_missing": ", ".join(missing) or "none", "table_5_3": table_metadata(table, shown)})
 
     @dg.asset(
         key=key("progress_report"),

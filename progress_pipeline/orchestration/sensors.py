@@ -145,7 +145,7 @@ def scan_upload_sensor(
         for name, (size, mtime, _) in observed.items():
             prev = state["files"].get(name)
             if prev and prev[0] == size and prev[1] == mtime:
-                files[name] = [size, mtime, prev[2] + 1, prev[3] if len(prev) > 3 else None]
+                files[name] = [size, mtime, prev[2] + 1, prev[3]]
             else:
                 files[name] = [size, mtime, 0, None]
         state["files"] = files

@@ -31,6 +31,7 @@ import pandas as pd
 
 from ..io.tables import write_csv_atomic
 from ..model import Project, VirtualCloud
+from ..method.transforms import parse_matrix
 from . import clouds, html, plots, views
 from .labels import label_asbuilt, label_counts
 from .progress import progress
@@ -71,7 +72,7 @@ def transform_of(registration_row: Mapping) -> np.ndarray | None:
     if value is None or (not isinstance(value, str) and pd.isna(value)):
         return None
     try:
-        return np.array([float(x) for x in str(value).split()], dtype=np.float64).reshape(4, 4)
+        return parse_matrix(value)
     except ValueError:
         return None
 

@@ -11,11 +11,11 @@ import base64
 from collections.abc import Mapping
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from dagster import MetadataValue, TableColumn, TableRecord, TableSchema
 
-from .plots import element_by_date
+from ..method.transforms import parse_matrix
+from .plots import CLOSE_ENOUGH, UNACCEPTABLE, element_by_date
 
 POC_COLUMNS = ("element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected", "status")
 
@@ -83,8 +83,8 @@ def dagster_metadata(poc_df: pd.DataFrame, heat_map_png_path: Path | bytes, s_cu
     if "difference" in poc and poc["difference"].notna().any():
         d = poc["difference"].dropna()
         meta["difference_mean_abs"] = MetadataValue.float(float(d.abs().mean()))
-        meta["cells_beyond_5"] = MetadataValue.int(int((d.abs() > 5).sum()))
-        meta["cells_beyond_10"] = MetadataValue.int(int((d.abs() > 10).sum()))
+        meta["cells_beyond_5"] = MetadataValue.int(int((d.abs() > CLOSE_ENOUGH).sum()))
+        meta["cells_beyond_10"] = MetadataValue.int(int((d.abs() > UNACCEPTABLE).sum()))
     return meta
 
 
@@ -104,7 +104,7 @@ def registration_metadata(row: Mapping) -> dict:
         )
     if row.get("transform"):
         try:
-            m = np.array([float(x) for x in str(row["transform"]).split()]).reshape(4, 4)
+            m = parse_matrix(row["transform"])
             lines = ["| | | | |", "|---:|---:|---:|---:|"] + ["| " + " | ".join(f"{v:.6f}" for v in r) + " |" for r in m]
             meta["transform"] = MetadataValue.md("Composite design → scan transform\n\n" + "\n".join(lines))
         except ValueError:

@@ -18,6 +18,7 @@ import pandas as pd
 from matplotlib.colors import to_hex
 
 from ..io._atomic import atomic_output
+from ..method.transforms import parse_matrix
 from .plots import BAND_COLOURS, CLOSE_ENOUGH, POC_CMAP, UNACCEPTABLE, date_labels, difference_band
 from .status import STATUS_COLOURS, STATUS_LABELS
 
@@ -141,7 +142,7 @@ def element_table_html(table: pd.DataFrame) -> str:
 
 def _transform_html(value) -> str:
     try:
-        m = np.array([float(x) for x in str(value).split()]).reshape(4, 4)
+        m = parse_matrix(value)
     except (ValueError, TypeError):
         return ""
     rows = "".join("<tr>" + "".join(f"<td>{v: .6f}</td>" for v in row) + "</tr>" for row in m)

@@ -110,9 +110,15 @@ def print_demo(result, project_dir: Path, out) -> dict:
     return stats
 
 
-def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
+def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
+    """A generated project's folder name: what it was generated with, so another preset or date list is
+    never scored on an old folder."""
     suffix = "" if not dates else "-" + "-".join(d.replace("-", "") for d in dates)
-    return Path(lake) / "demo" / f"truax-creek-{preset}{suffix}"
+    return f"{base}-{preset}{suffix}"
+
+
+def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
+    return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
 
 
 def run_demo(lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None) -> int:
@@ -162,7 +168,7 @@ def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[s
 
     rows = []
     for name in scenarios:
-        folder = Path(work) / name
+        folder = Path(work) / _scenario_name(name, preset, dates)
         if not (folder / "project.toml").is_file():
             generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, **SCENARIOS[name])
         project = load_project(folder)

@@ -65,17 +65,19 @@ def test_rigid_nearest_equals_fresh_queries_and_reports_changes():
     moving = moving[morton_order(moving)]
     tree = Tree(fixed)
     tracker = RigidNearest(tree, moving)
-    transform, previous = np.eye(4), None
+    transform, previous, incremental = np.eye(4), None, 0
     for step in range(12):
         transform = small_motion(rng, 0.2 / (step + 1), 0.02 / (step + 1)) @ transform
         rows, old = tracker.update(transform)
         _, i_ref = tree.query(apply(transform, moving), k=1)
         assert np.array_equal(tracker.nearest, i_ref)
         if rows is not None:
+            incremental += 1
             changed = np.flatnonzero(tracker.nearest != previous)
             assert np.array_equal(np.sort(rows), changed)
             assert np.array_equal(old, previous[rows])
         previous = tracker.nearest.copy()
+    assert incremental > 0  # the change reports were exercised, not only full refreshes
 
 
 def test_estimate_normals_match_eigh():

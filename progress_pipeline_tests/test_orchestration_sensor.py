@@ -189,11 +189,12 @@ def test_changed_project_files_refresh_the_unpartitioned_assets(landing):
 
 @pytest.mark.usefixtures("started")
 def test_odd_names_are_ignored(landing):
-    landing.write("notes.txt", b"hello")
-    landing.write("README.md", b"x")
+    for name in ("notes.txt", "README.md", "pass1.las", "2018-13-45.las", "2018-06-08.las.bak"):  # near misses
+        landing.write(name, b"x" * 10)
     landing.tick()
     result = landing.tick()
     assert not result.run_requests
+    assert landing.partitions == []
 
 
 @pytest.mark.usefixtures("started")

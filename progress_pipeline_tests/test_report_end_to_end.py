@@ -210,9 +210,11 @@ def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     write_reports(ProjectResult(poc=poc, registration=result.registration, epochs=[]), project, tmp_path)
     report = tmp_path / "report"
     page = (report / f"{DATES[0]}.html").read_text()
-    row = page[page.index(">Deck<"):][:600]
+    start = page.index(">Deck<")
+    row = page[start:page.index("</tr>", start)]
     assert "occluded" in row and "nan" not in row.lower(), row
     table = pd.read_csv(report / "elements.csv")
     deck = table[(table["element"] == "Deck") & (table["scan_date"] == DATES[0])].iloc[0]
     assert pd.isna(deck["poc"]) and deck["status"] == "occluded"
-    assert mpimg.imread(report / "heat_map.png").size and mpimg.imread(report / "s_curve.png").size
+    for picture in ("heat_map.png", "s_curve.png"):  # drawn, not crashed on the NaN
+        assert mpimg.imread(report / picture).ndim == 3

@@ -146,7 +146,9 @@ def test_views_have_fixed_size_and_colour(tmp_path):
             assert image.shape[1::-1] == views.VIEW_SIZE
             rgb = image[..., :3].reshape(-1, 3)
             assert len(np.unique(np.round(rgb, 2), axis=0)) > 20  # coloured points, not an empty frame
-    assert views.subsample(10, 5).tolist() == views.subsample(10, 5).tolist()
+    picked = views.subsample(10, 5)
+    assert len(picked) == 5 and len(set(picked)) == 5 and np.all(np.diff(picked) > 0) and picked.max() < 10
+    assert views.subsample(3, 5).tolist() == [0, 1, 2]
 
 
 def test_html_is_self_contained(tmp_path):

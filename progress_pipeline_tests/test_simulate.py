@@ -305,9 +305,9 @@ def test_trajectories_are_recorded(project):
 def test_presets_and_bad_arguments(tmp_path):
     assert PRESETS["test"] < PRESETS["report"] and 400_000 <= PRESETS["test"] <= 600_000
     assert 3_000_000 <= PRESETS["report"] <= 6_000_000
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="2018-06-23 is not a scan date"):
         generate_demo_project(tmp_path / "x", dates=["2018-06-23"])
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown layout 'nope'"):
         generate_demo_project(tmp_path / "y", layout="nope")
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "keep.txt").write_text("mine")

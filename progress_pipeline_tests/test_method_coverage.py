@@ -140,8 +140,8 @@ def _wall_cells(seen_up: int, seen_side: int):
 
 
 def test_nothing_built_needs_a_real_share_of_the_element_seen():
-    """A strip of a buried wall's top seen empty (a third of the top, 1.5 % of the wall's faces, as the demo's
-    spoil-covered wingwall showed with 1 cm noise) is no evidence the wall is not built; a third of its sides
+    """A strip of a buried wall's top seen empty (a third of the top, 1.7 % of the wall's faces; the demo's
+    spoil-covered wingwall showed 3 % with 1 cm noise) is no evidence the wall is not built; a third of its sides
     seen empty is."""
     strip = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=0), 0, "Wall")
     assert strip.status == "occluded" and strip.poc_raw is None, strip

@@ -16,6 +16,7 @@ its ``LakeResource``, so another backend (object storage) can replace the local 
 from __future__ import annotations
 
 import datetime as dt
+import filecmp
 import hashlib
 import json
 import os
@@ -212,7 +213,7 @@ class Lake:
         source = Path(source)
         dest_root = self.landing_dir(name)
         pairs: list[tuple[Path, Path]] = []
-        for rel in _contract_files(source):
+        for rel in contract_files(source):
             src, dest = source / rel, dest_root / rel
             if dest.exists():
                 if not dest.is_file() or not _same_content(src, dest):
@@ -291,7 +292,7 @@ class Lake:
         return pd.read_parquet(self.lineage_dir).sort_values("materialized_at", kind="stable").reset_index(drop=True)
 
 
-def _contract_files(source: Path) -> list[str]:
+def contract_files(source: Path) -> list[str]:
     """Relative paths of the input-contract files of a project folder (hidden/partial files left out)."""
     out = [name for name in PROJECT_FILES if (source / name).is_file()]
     for folder in PROJECT_DIRS:
@@ -302,4 +303,4 @@ def _contract_files(source: Path) -> list[str]:
 
 
 def _same_content(a: Path, b: Path) -> bool:
-    return a.stat().st_size == b.stat().st_size and sha256_file(a) == sha256_file(b)
+    return filecmp.cmp(a, b, shallow=False)  # reads each once, stops at the first difference

@@ -149,6 +149,7 @@ def point_to_plane_icp(
     skin, gravel under a slab top) is down-weighted as a whole, which a per-point kernel cannot do when
     the offset is within the scanner noise."""
     transform = initial.copy()
+    n_patch = int(fixed_patches.max()) + 1 if fixed_patches is not None and len(fixed_patches) else 0
     # Correspondences: only points whose nearest design point may have changed are queried again (exact).
     nearest = NearestTracker(fixed_tree, morton_order(apply(transform, moving)))
     total = 0
@@ -173,7 +174,6 @@ def point_to_plane_icp(
             weight = 1.0 / (1.0 + (residual / kernel) ** 2) ** 2  # Geman-McClure
             if fixed_patches is not None:
                 pid = fixed_patches[j[ok_idx]]
-                n_patch = int(fixed_patches.max()) + 1
                 cnt = np.bincount(pid, minlength=n_patch)
                 mean = np.bincount(pid, residual, minlength=n_patch) / np.maximum(cnt, 1)
                 pk = patch_kernels[stage]

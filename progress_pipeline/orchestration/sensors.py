@@ -36,7 +36,7 @@ import dagster as dg
 from dagster import SensorEvaluationContext
 
 from ..errors import InputError
-from ..io.lake import PROJECT_DIRS, PROJECT_FILES, sha256_file
+from ..io.lake import contract_files, sha256_file
 from ..io.scans import SCAN_SUFFIXES, is_ignored, scan_date
 from .assets import ProjectAssets
 from .resources import LakeResource
@@ -73,19 +73,10 @@ def _observe_scans(scans: Path) -> tuple[dict[str, tuple[int, int, str]], list[s
 def _design_fingerprint(landing: Path) -> str:
     """Size and mtime of the project's non-scan files (project.toml, design/, the CSVs)."""
     items = []
-    for name in PROJECT_FILES:
-        p = landing / name
-        if p.is_file():
-            st = p.stat()
-            items.append((name, st.st_size, st.st_mtime_ns))
-    for folder in PROJECT_DIRS:
-        d = landing / folder
-        if folder == "scans" or not d.is_dir():
-            continue
-        for p in sorted(d.iterdir()):
-            if p.is_file() and not is_ignored(p):
-                st = p.stat()
-                items.append((f"{folder}/{p.name}", st.st_size, st.st_mtime_ns))
+    for rel in contract_files(landing):
+        if not rel.startswith("scans/"):
+            st = (landing / rel).stat()
+            items.append((rel, st.st_size, st.st_mtime_ns))
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
 
 

@@ -46,8 +46,7 @@ class DateProgress:
     Call it with each date as it starts; ``stage(name)`` shows the stage within the date. ``close()`` (or
     leaving the ``with`` block) finishes the bar. Silent when stderr is not a terminal."""
 
-    def __init__(self, total: int, desc: str = "scan dates", stages: tuple[str, ...] = ()):
-        self.stages = stages
+    def __init__(self, total: int, desc: str = "scan dates"):
         self._started = 0
         self._date = ""
         self._bar = tqdm(total=total, desc=desc, unit="date", file=sys.stderr, disable=not interactive(), leave=False, dynamic_ncols=True)

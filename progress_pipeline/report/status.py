@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-STATUSES = ("not-started", "in-progress", "complete", "occluded")
 STATUS_LABELS = {"not-started": "not started", "in-progress": "in progress", "complete": "complete", "occluded": "occluded"}
 # grey, amber, green, blue (colour-blind safe enough with the labels next to them)
 STATUS_COLOURS = {"not-started": "#9e9e9e", "in-progress": "#ffb300", "complete": "#43a047", "occluded": "#1e88e5"}

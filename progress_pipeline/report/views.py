@@ -244,23 +244,19 @@ def plan_view_png(
     path: Path,
     distance: np.ndarray | None = None,
     color_by: str = "element",
-    title: str | None = None,
-    max_points: int = MAX_POINTS,
-    clip: float = DISTANCE_CLIP,
-    near: float = NEAR,
 ) -> Path:
     """Top-down view (x east, y north, metres in the scan frame), highest point per pixel, north up."""
-    title = title or ("Plan view by element" if color_by == "element" else "Plan view: distance to design")
-    points, labels, distance, keep = _prepare(points, labels, distance, max_points)
+    title = ("Plan view by element" if color_by == "element" else "Plan view: distance to design")
+    points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
         return _empty_figure(title, path)
     p = points[keep]
-    image, extent = _shaded_image(p[:, 0], p[:, 1], -p[:, 2], labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
+    image, extent = _shaded_image(p[:, 0], p[:, 1], -p[:, 2], labels[keep], None if distance is None else distance[keep], color_by, len(names), DISTANCE_CLIP, NEAR)
     fig = figure(*VIEW_SIZE)
     ax = _draw(fig, image, extent, title, axes=True, xlabel="x, east (m, scan frame)", ylabel="y, north (m, scan frame)")
     ax.annotate("N", xy=(0.96, 0.95), xytext=(0.96, 0.83), xycoords="axes fraction", ha="center", va="center", fontsize=11, weight="bold",
                 arrowprops=dict(arrowstyle="-|>", color="black", lw=1.5))
-    _legend(fig, labels, names, color_by, clip, near, distance)
+    _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
     return write_png(fig, path)
 
 
@@ -282,33 +278,27 @@ def oblique_view_png(
     path: Path,
     distance: np.ndarray | None = None,
     color_by: str = "element",
-    title: str | None = None,
-    max_points: int = MAX_POINTS,
-    clip: float = DISTANCE_CLIP,
-    near: float = NEAR,
-    elevation: float = OBLIQUE_ELEVATION,
-    azimuth: float = OBLIQUE_AZIMUTH,
 ) -> Path:
-    """Orthographic oblique view from ``elevation`` degrees up, ``azimuth`` degrees off the broadside of the
+    """Orthographic oblique view from OBLIQUE_ELEVATION degrees up, OBLIQUE_AZIMUTH degrees off the broadside of the
     cloud's long axis (of the points on elements when there are some), nearest point per pixel."""
-    title = title or ("Oblique view by element" if color_by == "element" else "Oblique view: distance to design")
-    points, labels, distance, keep = _prepare(points, labels, distance, max_points)
+    title = ("Oblique view by element" if color_by == "element" else "Oblique view: distance to design")
+    points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
         return _empty_figure(title, path)
     on = points[labels >= 0] if np.any(labels >= 0) else points
     theta = _long_axis_angle(on[subsample(len(on), 100_000), :2])
-    az = theta - np.pi / 2 + np.radians(azimuth)  # direction from the scene towards the viewer, in plan
-    el = np.radians(elevation)
+    az = theta - np.pi / 2 + np.radians(OBLIQUE_AZIMUTH)  # direction from the scene towards the viewer, in plan
+    el = np.radians(OBLIQUE_ELEVATION)
     to_viewer = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     right = np.array([-np.sin(az), np.cos(az), 0.0])
     up = np.cross(to_viewer, right)
     p = points[keep] - on.mean(axis=0)
     u, v, depth = p @ right, p @ up, -(p @ to_viewer)
-    image, extent = _shaded_image(u, v, depth, labels[keep], None if distance is None else distance[keep], color_by, len(names), clip, near)
+    image, extent = _shaded_image(u, v, depth, labels[keep], None if distance is None else distance[keep], color_by, len(names), DISTANCE_CLIP, NEAR)
     fig = figure(*VIEW_SIZE)
     _draw(fig, image, extent, title, axes=False)
     w, h = VIEW_SIZE
-    fig.text(_AXES_AT[0] / w, (_AXES_AT[1] - 22) / h, f"orthographic view from {elevation:.0f}\u00b0 above the horizon",
+    fig.text(_AXES_AT[0] / w, (_AXES_AT[1] - 22) / h, f"orthographic view from {OBLIQUE_ELEVATION:.0f}\u00b0 above the horizon",
              fontsize=8, color="#757575")
-    _legend(fig, labels, names, color_by, clip, near, distance)
+    _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
     return write_png(fig, path)

@@ -81,6 +81,7 @@ def cmd_run(args) -> int:
     """Register the folder in the lake's landing area, materialize its Dagster assets in-process for every
     scan date, print (and export) the tables read back from the lake: the same lake contents as the UI's."""
     from .io.project import load_project
+    from .io.lake import Lake
     from .orchestration.runner import run_in_lake
     from .report.progress import DateProgress
 
@@ -92,18 +93,20 @@ def cmd_run(args) -> int:
     if args.export:
         export(result, Path(args.export))
         if not args.no_report:
-            export_report(result, project, Path(args.export))
+            export_report(result, project, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
     return 0
 
 
-def export_report(result, project, directory: Path) -> None:
-    """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/."""
-    from .pipeline import build_virtual_cloud
-    from .report import reread_scans, write_reports
+def export_report(result, project, directory: Path, lake) -> None:
+    """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/, from the clouds
+    the run stored in the lake."""
+    from .orchestration.runner import LakeScans, read_virtual_cloud
+    from .report import write_reports
 
-    virtual = build_virtual_cloud(project)
-    write_reports(result, project, directory, virtual=virtual, scans=reread_scans(project, virtual))
+    name = project.config.name
+    scans = LakeScans(lake, name, [e.key for e in project.epochs])
+    write_reports(result, project, directory, virtual=read_virtual_cloud(lake, name), scans=scans)
 
 
 def cmd_backfill(args) -> int:

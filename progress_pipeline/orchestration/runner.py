@@ -9,7 +9,10 @@ persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in t
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+
+import numpy as np
 
 import dagster as dg
 
@@ -18,6 +21,7 @@ from ..io.lake import Lake
 from ..io.project import load_project
 from ..io.scans import list_epochs
 from ..pipeline import ProjectResult, method_module
+from . import codec
 from .assets import project_assets
 from .resources import LakeResource, PipelineSettings
 
@@ -113,6 +117,27 @@ def materialize_project(
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     rollups = run(pa.rollup_keys)
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+class LakeScans(Mapping):
+    """date -> the date's stored as-built points (scan frame, cropped), read from the lake on access, one date
+    at a time: what the report needs, without reading and cropping the scan files again."""
+
+    def __init__(self, lake: Lake, project: str, dates):
+        self._lake, self._project, self._dates = lake, project, list(dates)
+
+    def __getitem__(self, date: str) -> np.ndarray:
+        return codec.as_built_from(self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))).points
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._dates)
+
+    def __len__(self) -> int:
+        return len(self._dates)
+
+
+def read_virtual_cloud(lake: Lake, project: str):
+    return codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(project, "virtual_cloud")))
 
 
 def read_result(lake: Lake, project: str) -> ProjectResult:

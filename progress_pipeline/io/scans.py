@@ -401,12 +401,14 @@ def write_las(
     extra: dict[str, np.ndarray] | None = None,
     precision: float = 0.001,
     creation_date: dt.date | None = None,
+    vlrs: list | None = None,
 ) -> None:
     """Write points (metres, relative to ``origin`` metres) as LAS 1.4 point format 6, LAZ if ``.laz``.
 
     File coordinates are (points + origin) / scale in file units, stored with header scale ``precision``
     (file units) and an offset at the rounded origin, so the integers stay small and exact.
-    ``creation_date`` goes into the header (default today); pass it for byte-identical reruns.
+    ``creation_date`` goes into the header (default today); pass it for byte-identical reruns. ``vlrs``:
+    extra variable-length records for the header (e.g. a classification lookup).
     """
     path = Path(path)
     pts = np.asarray(points, dtype=np.float64)
@@ -422,6 +424,7 @@ def write_las(
     header.scales = np.full(3, float(precision))
     if creation_date is not None:
         header.creation_date = creation_date
+    header.vlrs.extend(vlrs or [])
     for name, values in (extra or {}).items():
         values = np.asarray(values)
         if values.shape != (len(pts),):

@@ -100,6 +100,7 @@ def write_labelled_las(
     if len(labels) and (labels.min() < -1 or labels.max() >= len(names)):
         raise ValueError("labels must be -1 or index the element names")
     distance32 = np.where(np.isfinite(distance), distance, -1.0).astype(np.float32)  # -1: no design to measure to
+    table = class_table(names)
     write_las(
         path,
         points,
@@ -107,15 +108,10 @@ def write_labelled_las(
         scale=scale,
         classification=element_classes(labels),
         extra={"element_id": labels.astype(np.int32), "distance_to_design": distance32},
+        # the scan date, not today, so the same input gives the same bytes
+        creation_date=dt.date.fromisoformat(str(date)[:10]) if date else dt.date(2000, 1, 1),
+        vlrs=[_classification_lookup_vlr(table)],
     )
-    table = class_table(names)
-    las = laspy.read(path)  # write_las builds its own header; add the lookup VLR and write again
-    las.header.vlrs.append(_classification_lookup_vlr(table))
-    # the header's creation date: the scan date, not today, so the same input gives the same bytes
-    las.header.creation_date = dt.date.fromisoformat(str(date)[:10]) if date else dt.date(2000, 1, 1)
-    compress = path.suffix.lower() == ".laz"
-    with atomic_output(path) as f:
-        las.write(f, do_compress=compress)
     counts = np.bincount(labels + 1, minlength=len(names) + 1)
     _write_json(
         _sidecar(path, "classes"),

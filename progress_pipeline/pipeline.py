@@ -16,9 +16,9 @@ import pandas as pd
 
 from .config import DEFAULT_METHOD, ProjectConfig
 from .errors import InputError
-from .io.scans import read_epoch_within
+from .io.scans import read_epoch, read_epoch_within
+from .method import auto_registration, coverage, planning, rules, sampling, spr811, visibility
 from .method import coarse as coarse_step
-from .method import coverage, planning, rules, sampling, spr811
 from .method.registration import Registration, crop_box
 from .method.transforms import apply, rotation_angle_deg
 from .model import ElementResult, Project, ScanEpoch, Segments, VirtualCloud
@@ -53,15 +53,41 @@ def build_virtual_cloud(project: Project) -> VirtualCloud:
     return sampling.virtual_cloud(project.elements, project.config.sampling.spacing)
 
 
-def coarse_registration(project: Project) -> coarse_step.CoarseRegistration:
-    """Step 2: design -> scan frame from control points, or identity when both share a CRS."""
+def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -> coarse_step.CoarseRegistration:
+    """Step 2: design -> scan frame from control points, identity when both share a CRS, or found from the
+    project's scans pooled over its dates (auto; ``virtual`` is built when not given)."""
     mode = project.config.registration.coarse
     if mode == "none":
         return coarse_step.identity()
     if mode == "control-points":
         cp = project.control_points
         return coarse_step.absolute_orientation(cp.design, cp.scan)
+    if mode == "auto":
+        virtual = virtual if virtual is not None else build_virtual_cloud(project)
+        scans_dir = project.root / "scans"
+        if not project.epochs:
+            raise InputError(scans_dir, "registration.coarse = \"auto\" needs at least one scan date to find the design in")
+        found = auto_registration.auto_register(virtual.points, virtual.normals, pooled_scans(project), where=scans_dir)
+        figures = {**found.figures(), "dates": len(project.epochs)}
+        return coarse_step.CoarseRegistration(found.transform, np.zeros(0), figures)
     raise InputError(project.root / "project.toml", f"registration.coarse = '{mode}' is not available in this version")
+
+
+def pooled_scans(project: Project) -> list[auto_registration.ScanDate]:
+    """Every scan date, uncropped, thinned for the automatic coarse registration, with the sensor's drive
+    recovered from the full-density scan (it orients the surface normals). One date is read at a time."""
+    dates = []
+    for epoch in project.epochs:
+        points = read_epoch(epoch, project.config.unit_scale, project.scan_origin)
+        stride = max(1, len(points) // TRAJECTORY_POINTS)  # every k-th point keeps the density pattern
+        stations = visibility.estimate_trajectory(points[::stride], visibility.ScannerModel().sensor_height)
+        thinned = points[sampling.voxel_downsample(points, auto_registration.REFINE_VOXEL)]
+        del points
+        dates.append(auto_registration.ScanDate(thinned, stations))
+    return dates
+
+
+TRAJECTORY_POINTS = 1_000_000  # the drive is recovered from at most this many points of a date
 
 
 @dataclass(frozen=True)
@@ -160,7 +186,7 @@ def run_project(project: Project, method: str | None = None, on_date=None) -> Pr
     """The whole method for every scan date of the project; ``on_date(date)`` is called as each date starts."""
     chosen = method_module(method, project.config)
     virtual = build_virtual_cloud(project)  # step 1
-    coarse = coarse_registration(project)  # step 2
+    coarse = coarse_registration(project, virtual)  # step 2
     meshes = design_meshes(project)
     epochs, raw, registrations = [], [], []
     for epoch in project.epochs:

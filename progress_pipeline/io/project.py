@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..config import COARSE_MODES
 from ..errors import InputError
 from ..model import ControlPoints, ElementMesh, Project
 from .meshes import list_design, read_element_mesh
@@ -20,8 +22,9 @@ PRECEDENCE_CSV = "precedence.csv"
 CONTROL_POINTS_CSV = "control_points.csv"
 
 
-def load_project(root: Path) -> Project:
+def load_project(root: Path, coarse: str | None = None) -> Project:
     """Read project.toml, design/, schedule.csv, precedence.csv, control_points.csv; list scans/.
+    ``coarse`` overrides project.toml's registration.coarse (``evaluate`` compares the modes on one folder).
 
     Coordinates are metres relative to two local origins (design and scan frames), so that state-plane
     magnitudes never meet float32 downstream: design_origin is the floor of the design's minimum corner;
@@ -35,6 +38,10 @@ def load_project(root: Path) -> Project:
     if not toml_path.is_file():
         raise InputError(toml_path, "file not found (every project needs a project.toml)")
     cfg = read_project_toml(toml_path)
+    if coarse is not None:
+        if coarse not in COARSE_MODES:
+            raise InputError("--coarse", f"unknown coarse registration '{coarse}'; choose one of {', '.join(COARSE_MODES)}")
+        cfg = replace(cfg, registration=replace(cfg.registration, coarse=coarse))
     scale = cfg.unit_scale
     files: dict[str, Path] = {"project.toml": toml_path}
 
@@ -75,9 +82,11 @@ def load_project(root: Path) -> Project:
         scan_origin = design_origin.copy()
     elif coarse == "control-points":
         scan_origin = np.round(control.scan.mean(axis=0))
-    else:  # auto
+    elif epochs:  # auto
         lo, hi = scan_bounds(epochs[0].files[0], scale)
         scan_origin = np.round((lo + hi) / 2.0)
+    else:  # auto, no scan yet: the coarse step says so when it runs
+        scan_origin = design_origin.copy()
     scan_origin = scan_origin.astype(np.float64)
 
     if control is not None:

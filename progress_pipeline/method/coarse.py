@@ -1,11 +1,12 @@
 """Step 2: coarse registration by absolute orientation from picked point pairs (Horn 1987; the appendix's absor).
+Without control points (coarse = "auto"), ``auto_registration`` finds the transform from the scans.
 
 As-built is fixed; the virtual cloud moves: the transform maps design coordinates onto scan coordinates.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,6 +18,7 @@ from .transforms import apply, from_rotation_translation
 class CoarseRegistration:
     transform: np.ndarray  # 4x4, design -> scan
     residuals: np.ndarray  # (N,) metres, per control-point pair after the fit
+    figures: dict = field(default_factory=dict)  # quality figures of an automatic registration (coarse = auto)
 
     @property
     def rmse(self) -> float:

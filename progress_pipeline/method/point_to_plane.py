@@ -141,13 +141,15 @@ def point_to_plane_icp(
     iterations_per_stage: int = 15,
     tolerance: float = 1e-4,
     min_normal_agreement: float = 0.7,
+    oriented: bool = False,
     fixed_patches: np.ndarray | None = None,
     patch_kernels: tuple[float, ...] | None = None,
 ) -> PlaneIcpResult:
     """``fixed_patches`` (patch id per fixed point) with ``patch_kernels`` (one per stage) add a patch-level
     Geman-McClure weight on each patch's mean residual: a coherent surface a few cm off the design (a form
     skin, gravel under a slab top) is down-weighted as a whole, which a per-point kernel cannot do when
-    the offset is within the scanner noise."""
+    the offset is within the scanner noise. ``oriented``: the moving normals face the sensor and the fixed
+    ones outward, so a scan face must not match the back of a design face (signed agreement)."""
     transform = initial.copy()
     n_patch = int(fixed_patches.max()) + 1 if fixed_patches is not None and len(fixed_patches) else 0
     # Correspondences: only points whose nearest design point may have changed are queried again (exact).
@@ -164,7 +166,8 @@ def point_to_plane_icp(
             ok = np.isfinite(d)
             n_fixed = fixed_normals[j[ok]]
             n_moving = np.einsum("ij,kj->ik", moving_normals[ok], transform[:3, :3])
-            ok_idx = np.flatnonzero(ok)[np.abs(np.einsum("ij,ij->i", n_fixed, n_moving)) >= min_normal_agreement]
+            agreement = np.einsum("ij,ij->i", n_fixed, n_moving)
+            ok_idx = np.flatnonzero(ok)[(agreement if oriented else np.abs(agreement)) >= min_normal_agreement]
             if len(ok_idx) < 6:
                 return PlaneIcpResult(transform, float("inf"), len(ok_idx), total, False)
             p = current[ok_idx]

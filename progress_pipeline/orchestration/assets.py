@@ -290,6 +290,8 @@ def project_assets(project: str) -> ProjectAssets:
         table, data = codec.settings_table(proj, config, coarse)
         w = step.write("registration_settings", table, data)
         meta = {**step.file_metadata(w), "method": config.method, "coarse": config.registration.coarse, "parameters": dg.MetadataValue.json(step.parameters), "coarse_transform": _matrix_md(data["coarse_transform"])}
+        for name, value in coarse.figures.items():  # coarse = auto: how far to trust the pose found
+            meta[f"auto_{name}"] = float(value)
         if data["control_rmse_m"] is not None:
             meta["control_rmse_m"] = float(data["control_rmse_m"])
             meta["control_points"] = table_metadata(table.to_pandas())

@@ -234,6 +234,7 @@ def settings_table(project: Project, config: ProjectConfig, coarse: CoarseRegist
         "coarse_transform": _matrix(coarse.transform),
         "coarse_residuals": residuals.tolist(),
         "control_rmse_m": coarse.rmse if len(residuals) else None,
+        "coarse_figures": dict(coarse.figures),
         "design_origin": _matrix(project.design_origin),
         "scan_origin": _matrix(project.scan_origin),
     }
@@ -251,7 +252,7 @@ class Settings:
 
 def settings_from(stored: StoredAsset) -> Settings:
     d, t = stored.data, stored.table
-    coarse = CoarseRegistration(np.asarray(d["coarse_transform"], dtype=np.float64).reshape(4, 4), np.asarray(d["coarse_residuals"], dtype=np.float64))
+    coarse = CoarseRegistration(np.asarray(d["coarse_transform"], dtype=np.float64).reshape(4, 4), np.asarray(d["coarse_residuals"], dtype=np.float64), d.get("coarse_figures") or {})
     control = None
     if t.num_rows:
         design = np.column_stack([t.column(f"design_{a}").to_numpy() for a in "xyz"]).astype(np.float64)

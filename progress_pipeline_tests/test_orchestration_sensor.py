@@ -176,6 +176,20 @@ def test_first_run_of_a_project_includes_its_unpartitioned_assets_and_others_wai
     assert dates(landing.tick()) == ["2018-06-15"]
 
 
+def test_date_uploaded_after_project_inputs_failed_tries_them_again(landing):
+    # coarse = "auto" can refuse a project with too little evidence; a later scan is more evidence.
+    landing.tick()
+    landing.write("2018-06-08.las", b"a")
+    landing.tick()
+    assert set(landing.tick().run_requests[0].asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
+    assert not landing.tick().run_requests  # that run failed: nothing materialized, nothing new to try with
+    landing.write("2018-06-15.las", b"b")
+    landing.tick()
+    result = landing.tick()
+    assert dates(result) == ["2018-06-15"]
+    assert set(result.run_requests[0].asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
+
+
 @pytest.mark.usefixtures("started")
 def test_changed_project_files_refresh_the_unpartitioned_assets(landing):
     toml = landing.lake / "landing" / PROJECT / "project.toml"

@@ -199,15 +199,21 @@ def scan_upload_sensor(
 
         deferred = 0
         requested_dates = []
+        design_asked_now = False  # one run per tick computes the project inputs
+        newest = {d: max(observed[n][1] for n in names) for d, names in by_date.items()}  # mtime, ns
         for date, hashes in ready:
             if len(runs) >= max_dates_per_tick:
                 deferred += 1
                 continue
             if design_present:
                 selection = date_keys
-            elif not state["design_requested"]:
-                selection = design_keys + date_keys  # the project's first run in this instance
-                state["design_requested"] = True
+            elif not state["design_requested"] or (newest[date] > state["design_requested"] and not design_asked_now):
+                # The project's first run in this instance; or the project inputs are still missing and this
+                # date was uploaded after they were last requested (their run failed: with coarse = "auto" a
+                # new date is more evidence to find the design in). One such run per tick.
+                selection = design_keys + date_keys
+                design_asked_now = True
+                state["design_requested"] = max(m for _, m, _ in observed.values())
             else:
                 deferred += 1  # waits until the unpartitioned assets exist
                 continue

@@ -164,7 +164,8 @@ def cmd_evaluate(args) -> int:
     methods = args.methods.split(",")
     scenarios = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
     dates = None if args.all_dates else SWEEP_DATES
-    table = evaluate(Path(args.work), methods, scenarios, dates, preset=args.preset, log=lambda line: print(line, file=sys.stderr))
+    coarse = args.coarse.split(",") if args.coarse else None
+    table = evaluate(Path(args.work), methods, scenarios, dates, preset=args.preset, log=lambda line: print(line, file=sys.stderr), coarse=coarse)
     print(markdown_table(table))
     return 0
 
@@ -201,9 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="score both methods against the simulator's ground truth (docs/accuracy.md)")
     ev.add_argument("--work", default="data_lake/evaluate", help="folder for the generated scenarios (reused if present)")
     ev.add_argument("--methods", default="coverage,spr811")
-    ev.add_argument("--scenarios", default="demo", help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed")
+    ev.add_argument("--scenarios", default="demo", help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250")
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
+    ev.add_argument("--coarse", help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run)")
     ev.set_defaults(func=cmd_evaluate)
     bench = sub.add_parser("bench", add_help=False, prefix_chars="\x00", help="speed benchmark: stage x size table (bench --help; docs/performance.md)")
     bench.add_argument("bench_args", nargs=argparse.REMAINDER)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .errors import PipelineError
 from .io.project import load_project
 from .method.transforms import apply, parse_matrix, rotation_angle_deg
 from .model import Project
@@ -81,8 +82,8 @@ def summary(compared: pd.DataFrame, registration_error: pd.DataFrame | None = No
     return out
 
 
-def score_project(project_dir: Path, result) -> tuple[pd.DataFrame, dict]:
-    project = load_project(project_dir)
+def score_project(project_dir: Path, result, project: Project | None = None) -> tuple[pd.DataFrame, dict]:
+    project = project if project is not None else load_project(project_dir)
     compared = compare(result.poc, read_truth(project_dir))
     reg = registration_errors(project, result.registration)
     return compared, summary(compared, reg)
@@ -157,12 +158,16 @@ SCENARIOS = {
     "passes-3": {"passes": 3},
     "drift-2x": {"drift": 2.0},
     "long-skewed": {"layout": "long-skewed"},
+    "bearing-250": {"bearing": 250.0},  # the bridge pointing elsewhere in the scan CRS (coarse = auto)
 }
 SWEEP_DATES = ["2018-06-22", "2018-07-13", "2018-07-24", "2018-08-22", "2018-09-04"]
 
 
-def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[str] | None, preset: str = "test", log=None) -> pd.DataFrame:
-    """Run each method on each scenario (in-process, the same stage code as the assets); one row each."""
+def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[str] | None, preset: str = "test", log=None,
+             coarse: list[str] | None = None) -> pd.DataFrame:
+    """Run each method on each scenario (in-process, the same stage code as the assets); one row each, per
+    coarse registration mode in ``coarse`` (default: the project's, control points). An ``auto`` row also
+    says how far its per-date transforms land from the control-point run's (max over design vertices)."""
     from .pipeline import run_project
     from .simulate import generate_demo_project
 
@@ -171,16 +176,46 @@ def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[s
         folder = Path(work) / _scenario_name(name, preset, dates)
         if not (folder / "project.toml").is_file():
             generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, **SCENARIOS[name])
-        project = load_project(folder)
         for method in methods:
-            started = time.perf_counter()
-            result = run_project(project, method=method)
-            seconds = time.perf_counter() - started
-            _, stats = score_project(folder, result)
-            row = {"scenario": name, "method": method, **stats, "seconds": round(seconds, 1)}
-            rows.append(row)
-            if log:
-                log(json.dumps(row))
+            by_mode = {}
+            for mode in coarse or [None]:
+                project = load_project(folder, coarse=mode)
+                started = time.perf_counter()
+                try:
+                    result = run_project(project, method=method)
+                except PipelineError as err:  # auto registration refusing a scenario is a result too
+                    rows.append({"scenario": name, "method": method, "coarse": mode or project.config.registration.coarse, "failed": str(err)})
+                    if log:
+                        log(json.dumps(rows[-1]))
+                    continue
+                seconds = time.perf_counter() - started
+                by_mode[mode] = (project, result)
+                _, stats = score_project(folder, result, project)
+                row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, **stats, "seconds": round(seconds, 1)}
+                if mode == "auto" and "control-points" in by_mode:
+                    gap = transform_gaps(*by_mode["control-points"], project, result)
+                    row["auto_vs_control_max_m"] = round(float(gap["gap_m"].max()), 4)
+                    row["auto_vs_control_max_deg"] = round(float(gap["gap_deg"].max()), 4)
+                rows.append(row)
+                if log:
+                    log(json.dumps(row))
+    return pd.DataFrame(rows)
+
+
+def transform_gaps(reference: Project, reference_result, other: Project, other_result) -> pd.DataFrame:
+    """Per date: how far two runs' design -> scan transforms place the design apart (max over its vertices,
+    in absolute scan coordinates: the two runs may use different local scan origins) and the angle between."""
+    vertices = np.vstack([e.vertices for e in reference.elements])
+    ref = reference_result.registration.set_index("scan_date")["transform"]
+    rows = []
+    for date, value in other_result.registration.set_index("scan_date")["transform"].items():
+        if date not in ref.index:
+            continue
+        a, b = parse_matrix(ref[date]), parse_matrix(value)
+        pa_ = apply(a, vertices) + reference.scan_origin
+        pb = apply(b, vertices) + other.scan_origin
+        rows.append({"scan_date": date, "gap_m": float(np.linalg.norm(pa_ - pb, axis=1).max()),
+                     "gap_deg": rotation_angle_deg(np.linalg.inv(a) @ b)})
     return pd.DataFrame(rows)
 
 

@@ -211,6 +211,7 @@ def generate_demo_project(
     noise: float | None = None,
     passes: int | None = None,
     drift: float | None = None,
+    bearing: float | None = None,
     dates=None,
     points_per_epoch: int | None = None,
     overwrite: bool = False,
@@ -225,6 +226,7 @@ def generate_demo_project(
     passes            passes per date (default: Table 5.1, 2-3)
     drift             scale of the per-date georeferencing drift (default 1: up to 3 cm, 0.05 deg yaw,
                       0.02 deg tilts; 0 = none)
+    bearing           direction of the bridge axis in the scan CRS, degrees from grid north (default 17)
     dates             subset of the nine scan dates (ISO strings or dates); default all nine
     points_per_epoch  overrides the preset's point count
     """
@@ -240,7 +242,7 @@ def generate_demo_project(
         cfg = replace(cfg, range_sigma=float(noise))
     drift_scale = 1.0 if drift is None else float(drift)
     chosen = _resolve_dates(dates)
-    georef = Georef()
+    georef = Georef() if bearing is None else Georef(bearing_deg=float(bearing))
     G = georef.matrix()
     scan_origin = np.round(np.asarray(georef.origin) / SCAN_ORIGIN_ROUND) * SCAN_ORIGIN_ROUND
 

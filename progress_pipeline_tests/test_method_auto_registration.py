@@ -81,12 +81,13 @@ def test_structure_that_looks_the_same_turned_half_a_turn_fails_loudly():
     "figures, message",
     [
         ({"support": 0.05}, "found no pose"),
-        ({"runner_up": 0.97}, "ambiguous"),
+        ({"runner_up": 0.97}, "ambiguous: a different pose"),
+        ({"rmse_ratio": 1.5}, "ambiguous: the pose explaining the most fits it 1.50x as loosely"),
         ({"slid": 0.96}, "not pinned along the structure"),
     ],
 )
 def test_each_quality_figure_fails_the_registration_on_its_own(figures, message):
-    good = dict(support=0.5, runner_up=0.8, slid=0.1)
+    good = dict(support=0.5, runner_up=0.8, rmse_ratio=1.0, slid=0.1)
     result = AutoRegistration(np.eye(4), **{**good, **figures}, weak_direction=np.array([1.0, 0, 0]), rmse=0.02, poses=())
     with pytest.raises(RegistrationError, match=message):
         check(result, "scans/")

@@ -17,8 +17,8 @@ the residual tilt is left to the 6-DOF steps. The search:
    ends of parapets and walls, which an ICP does not reach from a metre off), then ICP again;
 4. each refined pose is scored by the design points with scan support (within ``SUPPORT_DISTANCE`` along
    the normal, normals agreeing); the best is kept only when enough of the design is supported, no other
-   pose comes close (a half-turn twin) and sliding it along its weak direction loses clearly — otherwise
-   the project fails loudly, naming the figure that failed.
+   pose comes close (a half-turn twin) or fits more tightly, and sliding it along its weak direction loses
+   clearly — otherwise the project fails loudly, naming the figure that failed.
 """
 
 from __future__ import annotations
@@ -58,6 +58,8 @@ DISTINCT_TRANSLATION = 0.5  # m: two poses farther apart than this (or DISTINCT_
 DISTINCT_ROTATION = 1.0  # degrees
 MIN_SUPPORT = 0.10  # share of the design's scoring points supported by the best pose
 MAX_RUNNER_UP = 0.95  # a distinct pose with this share of the best one's support: ambiguous
+MAX_RMSE_RATIO = 1.45  # ... or the best pose's support this much looser (RMS) than the runner-up's: a wrong
+# pose gathers support from near misses (demo: wrong best poses 1.60-1.66, right ones 0.60-1.36)
 SHARP_SLIDE = 0.5  # m: the best pose slid this far (or more) along its weak direction ...
 MAX_SLID_SUPPORT = 0.90  # ... must explain less than this share of the weak-direction evidence
 MIN_PINNING = 30  # scoring points (0.1 m apart) of faces across the weak direction: below, nothing pins it
@@ -84,13 +86,14 @@ class AutoRegistration:
     transform: np.ndarray  # 4x4 design -> scan
     support: float  # share of the design's scoring points supported
     runner_up: float  # support of the best distinct pose over the best's (0: none)
+    rmse_ratio: float  # the best pose's support RMS over the runner-up's (0: none)
     slid: float  # weak-direction evidence kept when the pose slides >= SHARP_SLIDE (1: no constraint)
     weak_direction: np.ndarray  # (3,) unit vector in the design frame
     rmse: float
     poses: tuple[Pose, ...]  # every refined pose, best first
 
     def figures(self) -> dict[str, float]:
-        return {"support": self.support, "runner_up": self.runner_up, "slid": self.slid, "rmse_m": self.rmse}
+        return {"support": self.support, "runner_up": self.runner_up, "rmse_ratio": self.rmse_ratio, "slid": self.slid, "rmse_m": self.rmse}
 
 
 def _rotation_z(degrees: float) -> np.ndarray:
@@ -401,6 +404,7 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
         transform=best.transform,
         support=best.support / len(fine_design.points),
         runner_up=runner.support / max(best.support, 1) if runner is not None else 0.0,
+        rmse_ratio=best.rmse / runner.rmse if runner is not None and runner.rmse > 0 else 0.0,
         slid=pinning(fine_design, pooled.near(apply(best.transform, fine_design.points), SLIDE_RANGE + 0.1), best.transform, direction),
         weak_direction=direction,
         rmse=best.rmse,
@@ -416,5 +420,7 @@ def check(result: AutoRegistration, where: str) -> None:
         raise RegistrationError(where, f"automatic coarse registration found no pose: the best supports {result.support:.0%} of the design (need {MIN_SUPPORT:.0%}); use control points")
     if result.runner_up > MAX_RUNNER_UP:
         raise RegistrationError(where, f"automatic coarse registration is ambiguous: a different pose (often the bridge turned half a turn) fits {result.runner_up:.0%} as well as the best (limit {MAX_RUNNER_UP:.0%}); use control points or add later scans")
+    if result.rmse_ratio > MAX_RMSE_RATIO:
+        raise RegistrationError(where, f"automatic coarse registration is ambiguous: the pose explaining the most fits it {result.rmse_ratio:.2f}x as loosely (RMS) as another pose (limit {MAX_RMSE_RATIO}); use control points or add later scans")
     if result.slid > MAX_SLID_SUPPORT:
         raise RegistrationError(where, f"automatic coarse registration is not pinned along the structure: slid {SHARP_SLIDE} m it keeps {result.slid:.0%} of its support (limit {MAX_SLID_SUPPORT:.0%}); use control points")

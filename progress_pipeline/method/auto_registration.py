@@ -12,9 +12,11 @@ the residual tilt is left to the 6-DOF steps. The search:
    the design; for every heading in 2-degree steps one FFT cross-correlation gives the best plan offsets;
 2. for the strongest headings and their half-turn twins, a 3-D FFT correlation of voxel occupancy gives
    the translations, each refined by a robust point-to-plane ICP on the thinned cloud;
-3. the distinct poses that survive are refined on the pooled scan at 5 cm: robust point-to-plane ICP, then
-   a 1-D search along the direction the fit constrains least (along a bridge it is pinned only by the
-   ends of parapets and walls, which an ICP does not reach from a metre off), then ICP again;
+3. the distinct poses that survive are refined on the pooled scan (normals turned towards each date's
+   drive, design faces turned down left out): robust point-to-plane ICP on 0.1 m, then a 1-D search along
+   the direction the fit constrains least (along a bridge it is pinned only by the ends of parapets and
+   walls, which an ICP does not reach from a metre off), then ICP again; the best and the best different
+   pose are polished on 5 cm;
 4. each refined pose is scored by the design points with scan support (within ``SUPPORT_DISTANCE`` along
    the normal, normals agreeing); the best is kept only when enough of the design is supported, no other
    pose comes close (a half-turn twin) or fits more tightly, and sliding it along its weak direction loses

@@ -22,7 +22,7 @@ def _lake_root(args) -> Path:
     """``--lake``, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
     from .io.lake import default_lake_root
 
-    return Path(args.lake) if args.lake else default_lake_root()
+    return default_lake_root(args.lake)
 
 
 def _dates(args) -> list[str] | None:

@@ -43,12 +43,16 @@ def registration_errors(project: Project, registration: pd.DataFrame) -> pd.Data
     vertices = np.vstack([e.vertices for e in project.elements])
     rows = []
     for _, r in registration.iterrows():
-        estimated = parse_matrix(r["transform"])
-        true = truth[r["scan_date"]]
-        error = np.linalg.norm(apply(estimated, vertices) - apply(true, vertices), axis=1)
-        rows.append({"scan_date": r["scan_date"], "registration_error_m": float(error.max()),
-                     "rotation_error_deg": rotation_angle_deg(np.linalg.inv(true) @ estimated)})
+        moved, degrees = pose_gap(truth[r["scan_date"]], parse_matrix(r["transform"]), vertices)
+        rows.append({"scan_date": r["scan_date"], "registration_error_m": moved, "rotation_error_deg": degrees})
     return pd.DataFrame(rows)
+
+
+def pose_gap(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, shift=0.0) -> tuple[float, float]:
+    """How far two design -> scan transforms place the design apart: the largest vertex displacement (m;
+    ``shift`` is added to ``b``'s side, for another local scan origin) and the angle between (degrees)."""
+    moved = np.linalg.norm(apply(b, vertices) + shift - apply(a, vertices), axis=1).max()
+    return float(moved), rotation_angle_deg(np.linalg.inv(a) @ b)
 
 
 def compare(poc: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -211,11 +215,8 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
     for date, value in other_result.registration.set_index("scan_date")["transform"].items():
         if date not in ref.index:
             continue
-        a, b = parse_matrix(ref[date]), parse_matrix(value)
-        pa_ = apply(a, vertices) + reference.scan_origin
-        pb = apply(b, vertices) + other.scan_origin
-        rows.append({"scan_date": date, "gap_m": float(np.linalg.norm(pa_ - pb, axis=1).max()),
-                     "gap_deg": rotation_angle_deg(np.linalg.inv(a) @ b)})
+        moved, degrees = pose_gap(parse_matrix(ref[date]), parse_matrix(value), vertices, other.scan_origin - reference.scan_origin)
+        rows.append({"scan_date": date, "gap_m": moved, "gap_deg": degrees})
     return pd.DataFrame(rows)
 
 

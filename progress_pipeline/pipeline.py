@@ -16,6 +16,7 @@ import pandas as pd
 
 from .config import DEFAULT_METHOD, ProjectConfig
 from .errors import InputError
+from .io.project import SCANS_DIR
 from .io.scans import read_epoch, read_epoch_within
 from .method import auto_registration, coverage, planning, rules, sampling, spr811, visibility
 from .method import coarse as coarse_step
@@ -64,7 +65,7 @@ def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -
         return coarse_step.absolute_orientation(cp.design, cp.scan)
     if mode == "auto":
         virtual = virtual if virtual is not None else build_virtual_cloud(project)
-        scans_dir = project.root / "scans"
+        scans_dir = project.root / SCANS_DIR
         if not project.epochs:
             raise InputError(scans_dir, "registration.coarse = \"auto\" needs at least one scan date to find the design in")
         found = auto_registration.auto_register(virtual.points, virtual.normals, pooled_scans(project), where=scans_dir)

@@ -66,7 +66,7 @@ def test_known_heading_and_offset_recovered_without_control_points():
     found = auto_register(design.points, design.normals, scan_of(boxes), "small scene")
     moved, degrees = pose_error(found.transform, design.points)
     assert moved < 0.02 and degrees < 0.1, (moved, degrees)
-    assert found.runner_up < 0.95 and found.slid < 0.9  # unique and pinned: what let it through
+    assert found.support > 0.3  # half of the faces seen from the lane explained (0.50 measured); the rest is hidden
 
 
 def test_structure_that_looks_the_same_turned_half_a_turn_fails_loudly():

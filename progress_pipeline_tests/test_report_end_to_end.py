@@ -213,6 +213,7 @@ def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     start = page.index(">Deck<")
     row = page[start:page.index("</tr>", start)]
     assert "occluded" in row and "nan" not in row.lower(), row
+    assert "<b>\u2013</b>" in row and "<b>0</b>" not in row, row  # the POC cell: unknown, not 0
     table = pd.read_csv(report / "elements.csv")
     deck = table[(table["element"] == "Deck") & (table["scan_date"] == DATES[0])].iloc[0]
     assert pd.isna(deck["poc"]) and deck["status"] == "occluded"

@@ -80,9 +80,9 @@ class MissingInLake(PipelineError):
     """An asset file the step needs has not been materialized (yet) in the lake."""
 
 
-def default_lake_root() -> Path:
-    """``$PROGRESS_PIPELINE_LAKE`` or ``./data_lake``."""
-    return Path(os.environ.get(LAKE_ENV) or DEFAULT_LAKE)
+def default_lake_root(given: str | Path | None = None) -> Path:
+    """``given`` if set, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
+    return Path(given or os.environ.get(LAKE_ENV) or DEFAULT_LAKE)
 
 
 def sha256_file(path: Path) -> str:

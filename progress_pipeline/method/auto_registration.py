@@ -372,14 +372,12 @@ def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, poole
     return distinct
 
 
-def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: list[ScanDate], where: str,
-                  starts: list[np.ndarray] | None = None) -> AutoRegistration:
+def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: list[ScanDate], where: str) -> AutoRegistration:
     """Design -> scan transform found without control points (module docstring). ``design_points`` and
     ``design_normals``: the virtual cloud (design frame); ``dates``: the project's scans (scan frame,
-    uncropped). Raises RegistrationError (naming ``where``) when the result is not trustworthy. ``starts``:
-    candidate poses already found (``candidate_poses``)."""
+    uncropped). Raises RegistrationError (naming ``where``) when the result is not trustworthy."""
     pooled = _Surface.of_dates(dates)
-    distinct = candidate_poses(design_points, design_normals, pooled, where) if starts is None else starts
+    distinct = candidate_poses(design_points, design_normals, pooled, where)
     fine_design = _Design(design_points, design_normals, SCORE_VOXEL)
     fitting = pooled.thinned(FIT_VOXEL)
     refined = []

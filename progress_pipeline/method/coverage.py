@@ -252,13 +252,12 @@ def support(
 
 
 def _near_faces(
-    virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, tree: Tree | None = None, ordered: bool = False
+    virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, ordered: bool = False
 ):
     """The geometric half of ``support``: points within ``threshold`` of their nearest design point and over
     its face. Returns (point index, design point index, signed offset along the face normal).
     ``ordered``: ``points`` are already in a spatially coherent order."""
-    tree = tree if tree is not None else design_tree(virtual)
-    d, j = tree.query(points, k=1, distance_upper_bound=threshold, ordered=ordered)
+    d, j = design_tree(virtual).query(points, k=1, distance_upper_bound=threshold, ordered=ordered)
     near = np.flatnonzero(np.isfinite(d))
     j = j[near]
     n_design = virtual.normals[j]
@@ -386,7 +385,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         face = UP if groups[UP][1] >= groups[SIDE][1] else SIDE
     else:  # barely seen: take what there is, with its low confidence
         face = UP if groups[UP][2] >= groups[SIDE][2] else SIDE
-    total, seen, built, well_seen = groups[face]
+    total, seen, built, _ = groups[face]
     confidence = float(seen / total) if total > 0 else 0.0
     # Nothing built is a verdict on the whole element: it needs a real share of all its measurable faces
     # seen empty, not a few cells of one face (a top strip above spoil that buries the rest of a wall).

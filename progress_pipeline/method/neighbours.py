@@ -20,7 +20,7 @@ except ImportError:  # pragma: no cover
     _PyKDTree = None
 from scipy.spatial import cKDTree
 
-from .transforms import apply
+from .transforms import apply, rotation_angle
 
 BACKEND = "pykdtree" if _PyKDTree is not None else "scipy.cKDTree"
 _MORTON_BITS = 16  # per axis; the finest grid used is extent / 2^16 (a few mm over a bridge site)
@@ -257,8 +257,6 @@ def _motion_bound(transform: np.ndarray, reference: np.ndarray, centre: np.ndarr
     rigid transform changed from ``reference`` to ``transform``: 2 sin(angle / 2) |p - centre| + |centre
     shift|, with a relative 1e-12 of slack for rounding."""
     change = np.asarray(transform, dtype=np.float64) @ np.linalg.inv(reference)
-    r = change[:3, :3]
-    sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
-    angle = np.arctan2(sin, (np.trace(r) - 1.0) / 2.0)
-    shift = np.linalg.norm(r @ centre + change[:3, 3] - centre)
+    angle = rotation_angle(change)
+    shift = np.linalg.norm(change[:3, :3] @ centre + change[:3, 3] - centre)
     return (2.0 * np.sin(angle / 2.0) * (1 + 1e-12)) * radius + (shift + 1e-12)

@@ -29,8 +29,8 @@ def from_rotation_translation(rotation: np.ndarray, translation: np.ndarray) -> 
     return t
 
 
-def rotation_angle_deg(transform: np.ndarray) -> float:
-    """Angle of the rotation part, degrees.
+def rotation_angle(transform: np.ndarray) -> float:
+    """Angle of the rotation part, radians.
 
     As atan2(sin, cos), sin from the skew part (|R - R^T| = 2 sqrt(2) sin): accurate for tiny angles, where
     arccos((trace - 1) / 2) only knows 0 or ~1e-6 degrees (cos differs from 1 by less than float64
@@ -38,7 +38,12 @@ def rotation_angle_deg(transform: np.ndarray) -> float:
     r = np.asarray(transform, dtype=np.float64)[:3, :3]
     cos = (np.trace(r) - 1.0) / 2.0
     sin = np.linalg.norm(r - r.T) / (2.0 * np.sqrt(2.0))
-    return float(np.degrees(np.arctan2(sin, cos)))
+    return float(np.arctan2(sin, cos))
+
+
+def rotation_angle_deg(transform: np.ndarray) -> float:
+    """Angle of the rotation part, degrees (``rotation_angle``)."""
+    return float(np.degrees(rotation_angle(transform)))
 
 
 def rigid_fit_from_moments(h: np.ndarray, cs: np.ndarray, ct: np.ndarray) -> np.ndarray:

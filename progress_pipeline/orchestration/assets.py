@@ -200,13 +200,15 @@ def _picture_metadata(poc: pd.DataFrame, view) -> dict:
         return {}
     import tempfile
 
-    from ..report import element_table, write_project_pictures
+    from ..report import element_table, plots
     from ..report.dagster_meta import dagster_metadata
 
     table = element_table(poc, view.schedule)
+    weights = plots.element_weights(view.elements, by="area")
     with tempfile.TemporaryDirectory() as scratch:
-        pictures = write_project_pictures(table, view, Path(scratch))
-        return dagster_metadata(table, pictures["heat_map"].read_bytes(), pictures["s_curve"].read_bytes())
+        heat_map = plots.heat_map_png(table, Path(scratch) / "heat_map.png")
+        s_curve = plots.s_curve_png(table, weights, Path(scratch) / "s_curve.png", schedule=view.schedule, weights_label="design surface area")
+        return dagster_metadata(table, heat_map.read_bytes(), s_curve.read_bytes())
 
 
 def _matrix_md(values) -> dg.MetadataValue:
@@ -448,7 +450,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     @dg.asset(
         key=key("progress_report"),
-        deps=[key("poc_table"), key("registration_table"), key("virtual_cloud")],
+        deps=[key("poc_table"), key("registration_table")],
         automation_condition=dg.AutomationCondition.eager(),
         description="What ops staff open: heat map, difference map, S-curve, schedule variance and one HTML page per scan date with an index (report/index.html under <lake>/reports/<project>/).",
         **common,
@@ -466,8 +468,7 @@ def project_assets(project: str) -> ProjectAssets:
             )
             if result.poc.empty:
                 return dg.MaterializeResult(metadata={"dates": 0})
-            virtual = step.virtual_cloud()
-            files = write_reports(result, view, step.lake.report_dir(project), virtual=virtual)
+            files = write_reports(result, view, step.lake.report_dir(project))  # no per-date clouds here (run --export)
         listing = pd.DataFrame(
             [{"name": name, "file": step.lake.relpath(Path(path)), "sha256": step.lake.hash_source(Path(path))[1]} for name, path in sorted(files.items())]
         )

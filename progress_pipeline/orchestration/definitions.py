@@ -37,8 +37,7 @@ def project_jobs(pa: ProjectAssets) -> list:
 
 
 def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_seconds: int = 30) -> dg.Definitions:
-    root = Path(lake_root) if lake_root else default_lake_root()
-    root = root.absolute()
+    root = default_lake_root(lake_root).absolute()
     projects = [project_assets(name) for name in Lake(root).landing_projects()]
     sensors = [scan_upload_sensor(pa, minimum_interval_seconds=sensor_interval_seconds) for pa in projects]
     if projects:

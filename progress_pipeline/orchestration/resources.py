@@ -3,7 +3,6 @@ per-run pipeline settings (the ``--method`` override). No module-level state: ev
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import dagster as dg
 from pydantic import Field
@@ -18,7 +17,7 @@ class LakeResource(dg.ConfigurableResource):
 
     @property
     def lake(self) -> Lake:
-        return Lake(Path(self.root) if self.root else default_lake_root())
+        return Lake(default_lake_root(self.root))
 
 
 class PipelineSettings(dg.ConfigurableResource):

@@ -129,6 +129,9 @@ class LakeScans(Mapping):
     def __getitem__(self, date: str) -> np.ndarray:
         return codec.as_built_from(self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))).points
 
+    def __contains__(self, date) -> bool:  # without reading the cloud (Mapping's default reads it)
+        return date in self._dates
+
     def __iter__(self) -> Iterator[str]:
         return iter(self._dates)
 

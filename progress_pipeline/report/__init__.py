@@ -81,18 +81,21 @@ class reread_scans(Mapping):  # noqa: N801 - used like a function returning a ma
     """date -> the date's as-built points (scan frame, cropped), read again from the project's scan files on
     access, one date at a time (nothing is kept: a project's scans may not fit in memory together)."""
 
-    def __init__(self, project: Project, virtual: VirtualCloud | None = None, coarse=None):
+    def __init__(self, project: Project, virtual: VirtualCloud | None = None):
         from .. import pipeline
 
         self._project = project
         self._virtual = virtual if virtual is not None else pipeline.build_virtual_cloud(project)
-        self._coarse = coarse if coarse is not None else pipeline.coarse_registration(project, self._virtual)
+        self._coarse = pipeline.coarse_registration(project, self._virtual)
         self._epochs = {e.key: e for e in project.epochs}
 
     def __getitem__(self, date: str) -> np.ndarray:
         from .. import pipeline
 
         return pipeline.ingest(self._project, self._epochs[date], self._virtual, self._coarse).points
+
+    def __contains__(self, date) -> bool:  # without reading the scan (Mapping's default reads it)
+        return date in self._epochs
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._epochs)

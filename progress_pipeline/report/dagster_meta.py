@@ -96,12 +96,9 @@ def registration_metadata(row: Mapping) -> dict:
         ("icp_iterations", "int"), ("icp_converged", "bool"), ("fine_translation_m", "float"),
         ("fine_rotation_deg", "float"), ("control_rmse_m", "float"),
     ):  # fmt: skip
-        value = row.get(key)
-        if value is None or (not isinstance(value, str) and pd.isna(value)):
-            continue
-        meta[key] = {"float": MetadataValue.float, "int": MetadataValue.int, "bool": MetadataValue.bool}[kind](
-            {"float": float, "int": int, "bool": bool}[kind](value)
-        )
+        value = _cell(row.get(key), kind)
+        if value is not None:
+            meta[key] = {"float": MetadataValue.float, "int": MetadataValue.int, "bool": MetadataValue.bool}[kind](value)
     if row.get("transform"):
         try:
             m = parse_matrix(row["transform"])

@@ -119,11 +119,10 @@ class NearestTracker:
     instead of measured point by point. The fixed points must be distinct (duplicates make d1 = d2:
     nothing settles, still correct).
 
-    ``order``: the Morton order of the moving points (queries in cache-friendly order); ``presorted=True``:
-    the moving points are already in such an order."""
+    ``order``: the Morton order of the moving points (queries in cache-friendly order)."""
 
-    def __init__(self, tree: Tree, order: np.ndarray | None = None, slack: float = 0.02, refresh: float = 0.25, presorted: bool = False):
-        self.tree, self.order, self.slack, self.refresh, self.presorted = tree, order, slack, refresh, presorted
+    def __init__(self, tree: Tree, order: np.ndarray, slack: float = 0.02, refresh: float = 0.25):
+        self.tree, self.order, self.slack, self.refresh = tree, order, slack, refresh
         self.reference = None
         self.bound = None
         self.queries = 0  # moving points queried, for the record
@@ -135,11 +134,7 @@ class NearestTracker:
         reach = self._reach(bound)
         k = 2 if self.tree.n >= 2 else 1
         upper = None if bound is None else reach
-        if self.presorted:
-            d, i = self.tree.query(current, k=k, distance_upper_bound=upper, ordered=True)
-        else:
-            order = self.order if self.order is not None else morton_order(current)
-            d, i = self.tree.query_in_order(current, order, k=k, distance_upper_bound=upper)
+        d, i = self.tree.query_in_order(current, self.order, k=k, distance_upper_bound=upper)
         if k == 1:
             d, i = d[:, None], i[:, None]
             d = np.hstack([d, np.full_like(d, np.inf)])
@@ -160,12 +155,10 @@ class NearestTracker:
         delta = current - self.reference
         return np.sqrt(np.einsum("ij,ij->i", delta, delta))
 
-    def query(
-        self, current: np.ndarray, bound: float | None = None, distances: bool = True, transform: np.ndarray | None = None
-    ) -> tuple[np.ndarray | None, np.ndarray]:
+    def query(self, current: np.ndarray, bound: float | None = None, transform: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(distance, index) of the nearest fixed point of each row of ``current``; beyond ``bound`` (strict):
         distance inf and index ``tree.n``, as ``Tree.query(current, distance_upper_bound=bound)``.
-        ``distances=False`` (unbounded only): skip them, return (None, index). ``transform``: see the class."""
+        ``transform``: see the class."""
         n = len(current)
         fresh = self.reference is None or bound != self.bound or len(current) != len(self.reference)
         if not fresh:
@@ -182,10 +175,8 @@ class NearestTracker:
             settled_hit = self.has
         index = np.where(settled_hit, self.nearest, self.tree.n)
         if len(unsettled):
-            index[unsettled] = self.tree.query(current[unsettled], k=1, distance_upper_bound=bound, ordered=self.presorted)[1]
+            index[unsettled] = self.tree.query(current[unsettled], k=1, distance_upper_bound=bound)[1]
             self.queries += len(unsettled)
-        if bound is None and not distances:
-            return None, index
         hit = np.flatnonzero(index < self.tree.n)
         delta = current[hit] - self.tree.points[index[hit]]
         dist2 = delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1] + delta[:, 2] * delta[:, 2]

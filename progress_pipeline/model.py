@@ -87,6 +87,10 @@ class Segments:
         return self.points[self.labels == index]
 
 
+# Element status on a date (methods that can tell; ``report.status`` derives it for the others).
+NOT_STARTED, IN_PROGRESS, COMPLETE, OCCLUDED = "not-started", "in-progress", "complete", "occluded"
+
+
 @dataclass(frozen=True)
 class ElementResult:
     """One element's measurement on one scan date (before the rules across dates)."""

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 
 from ..config import ProjectConfig
 from ..errors import RegistrationError
-from ..model import ElementResult, Segments, VirtualCloud
+from ..model import COMPLETE, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order
 from .point_to_plane import estimate_normals, point_to_plane_icp
@@ -392,12 +392,12 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     seen_all = groups[UP][1] + groups[SIDE][1]
     seen_enough = seen_all >= MIN_SEEN_EMPTY * (groups[UP][0] + groups[SIDE][0])
     if built == 0 and not ((groups[UP][3] or groups[SIDE][3]) and seen_enough):
-        return ElementResult(name, False, None, 0.0, seen, 0, status="occluded", confidence=round(confidence, 3))
+        return ElementResult(name, False, None, 0.0, seen, 0, status=OCCLUDED, confidence=round(confidence, 3))
     if built == 0:
-        return ElementResult(name, False, None, 0.0, seen, 0, status="not-started", confidence=round(confidence, 3))
+        return ElementResult(name, False, None, 0.0, seen, 0, status=NOT_STARTED, confidence=round(confidence, 3))
     poc = float(min(100.0, np.floor(100.0 * built / seen + 0.5)))
     group = mine & (cells.face == face)
-    status = "complete" if poc >= 95 else "in-progress"
+    status = COMPLETE if poc >= 95 else IN_PROGRESS
     return ElementResult(name, True, poc, built, seen, int(np.count_nonzero(group & evidence.covered)), status, round(confidence, 3))
 
 

@@ -16,6 +16,8 @@ from collections.abc import Sequence
 
 import pandas as pd
 
+from ..model import OCCLUDED
+
 
 def apply_rules(
     raw: pd.DataFrame, elements: Sequence[str], precedence: Sequence[tuple[str, str]], successor_complete: float = 80.0
@@ -26,7 +28,7 @@ def apply_rules(
     # (date, element) -> (detected, poc_raw), looked up once per cell (a dict, not a pandas .loc per cell)
     statuses = raw["status"] if "status" in raw.columns else [""] * len(raw)
     measured_of = {
-        key: (bool(detected), poc_raw, status == "occluded")
+        key: (bool(detected), poc_raw, status == OCCLUDED)
         for key, detected, poc_raw, status in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"], statuses)
     }
     if len(measured_of) != len(raw):

@@ -37,7 +37,7 @@ import numpy as np
 from ..io._atomic import atomic_output
 from ..io.scans import write_las
 from ..method.transforms import apply
-from ..model import ElementMesh
+from ..model import NOT_STARTED, ElementMesh
 from .status import STATUS_COLOURS, status_rgba
 
 CLASS_BASE = 64  # first ASPRS user-definable class
@@ -175,7 +175,7 @@ def write_status_meshes(
     T = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
     parts, listing = [], []
     for index, element in enumerate(elements):
-        s = status.get(element.name, "not-started")
+        s = status.get(element.name, NOT_STARTED)
         rgba = np.array(status_rgba(s), dtype=np.uint8)
         parts.append((element, apply(T, np.asarray(element.vertices, dtype=np.float64)), rgba))
         listing.append({"index": index, "element": element.name, "status": s, "colour": STATUS_COLOURS.get(s, "#424242")})

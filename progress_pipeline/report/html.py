@@ -19,6 +19,7 @@ from matplotlib.colors import to_hex
 
 from ..io._atomic import atomic_output
 from ..method.transforms import parse_matrix
+from ..model import COMPLETE, IN_PROGRESS
 from .plots import BAND_COLOURS, CLOSE_ENOUGH, POC_CMAP, UNACCEPTABLE, date_labels, difference_band
 from .status import STATUS_COLOURS, STATUS_LABELS
 
@@ -93,7 +94,7 @@ def _num(v, fmt: str = "{:.0f}", missing: str = "\u2013") -> str:
 
 def _badge(status: str) -> str:
     colour = STATUS_COLOURS.get(status, "#424242")
-    dark = " dark" if status == "in-progress" else ""
+    dark = " dark" if status == IN_PROGRESS else ""
     return f'<span class="badge{dark}" style="background:{colour}">{_e(STATUS_LABELS.get(status, status))}</span>'
 
 
@@ -188,7 +189,7 @@ def write_scan_report(
     day = dt.date.fromisoformat(str(date)[:10])
     if summary is None:
         n = len(element_table)
-        complete = int((element_table.get("status", pd.Series(dtype=str)) == "complete").sum())
+        complete = int((element_table.get("status", pd.Series(dtype=str)) == COMPLETE).sum())
         diff = element_table["difference"] if "difference" in element_table else pd.Series(dtype=float)
         flagged = int((diff.abs() > UNACCEPTABLE).sum())
         summary = {

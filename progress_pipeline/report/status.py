@@ -18,9 +18,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-STATUS_LABELS = {"not-started": "not started", "in-progress": "in progress", "complete": "complete", "occluded": "occluded"}
+from ..model import COMPLETE, IN_PROGRESS, NOT_STARTED, OCCLUDED
+
+STATUS_LABELS = {NOT_STARTED: "not started", IN_PROGRESS: "in progress", COMPLETE: "complete", OCCLUDED: "occluded"}
 # grey, amber, green, blue (colour-blind safe enough with the labels next to them)
-STATUS_COLOURS = {"not-started": "#9e9e9e", "in-progress": "#ffb300", "complete": "#43a047", "occluded": "#1e88e5"}
+STATUS_COLOURS = {NOT_STARTED: "#9e9e9e", IN_PROGRESS: "#ffb300", COMPLETE: "#43a047", OCCLUDED: "#1e88e5"}
 COMPLETE_AT = 95.0
 
 
@@ -28,12 +30,12 @@ def derive_status(poc: float, detected: bool) -> str:
     if poc is None or (isinstance(poc, float) and np.isnan(poc)):
         poc = 0.0
     if not detected and poc <= 0:
-        return "not-started"
+        return NOT_STARTED
     if poc >= COMPLETE_AT:
-        return "complete"
+        return COMPLETE
     if not detected:
-        return "occluded"
-    return "in-progress"
+        return OCCLUDED
+    return IN_PROGRESS
 
 
 def element_status(poc_df: pd.DataFrame) -> pd.Series:

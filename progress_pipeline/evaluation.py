@@ -63,7 +63,7 @@ def compare(poc: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
 
 def summary(compared: pd.DataFrame, registration_error: pd.DataFrame | None = None) -> dict:
     """Errors over the cells that have a value; cells the method leaves unknown (occluded before it was first
-    seen, rule d) are counted apart, and what they would cost read as 0 % is reported beside."""
+    seen, rule d; in forms, rule e) are counted apart, and what they would cost read as 0 % is reported beside."""
     err = compared["error"].abs()
     unknown = compared["poc"].isna()
     built = compared["true_poc"] > 0
@@ -107,7 +107,7 @@ def print_demo(result, project_dir: Path, out) -> dict:
     print(
         f"against truth: mean |error| {stats['mean_abs_error']:.1f} points, max {stats['max_abs_error']:.0f}, "
         f"{stats['cells_over_5']} of {stats['cells']} cells beyond 5 points, {stats['cells_over_10']} beyond 10"
-        + (f", {stats['cells_unknown']} unknown (occluded before first seen; as 0 % the mean would be {stats['mean_abs_error_unknown_as_0']:.1f})" if stats["cells_unknown"] else "")
+        + (f", {stats['cells_unknown']} unknown (occluded before first seen, or in forms; as 0 % the mean would be {stats['mean_abs_error_unknown_as_0']:.1f})" if stats["cells_unknown"] else "")
         + "; "
         f"registration within {stats.get('registration_error_max_m', float('nan')) * 100:.1f} cm of the true georeference",
         file=out,

@@ -87,8 +87,9 @@ class Segments:
         return self.points[self.labels == index]
 
 
-# Element status on a date (methods that can tell; ``report.status`` derives it for the others).
-NOT_STARTED, IN_PROGRESS, COMPLETE, OCCLUDED = "not-started", "in-progress", "complete", "occluded"
+# Element status on a date (methods that can tell; ``report.status`` derives it for the others). In forms:
+# formwork stands around it and nothing of its concrete shows (what is inside cannot be seen).
+NOT_STARTED, IN_PROGRESS, COMPLETE, OCCLUDED, IN_FORMS = "not-started", "in-progress", "complete", "occluded", "in-forms"
 
 
 @dataclass(frozen=True)
@@ -101,5 +102,5 @@ class ElementResult:
     built_area: float  # m², what the method measured as built (A in equation 4-1)
     design_area: float  # m², the design counterpart (A')
     fragment_points: int
-    status: str = ""  # not-started | in-progress | complete | occluded (methods that can tell)
+    status: str = ""  # not-started | in-progress | complete | occluded | in-forms (methods that can tell)
     confidence: float | None = None

@@ -10,8 +10,9 @@ import pytest
 
 from progress_pipeline.config import ProjectConfig, RegistrationConfig
 from progress_pipeline.method import coverage
-from progress_pipeline.method.coarse import identity
+from progress_pipeline.method.coarse import CoarseRegistration, identity
 from progress_pipeline.method.sampling import virtual_cloud
+from progress_pipeline.method.transforms import apply
 from progress_pipeline.model import ElementMesh
 from progress_pipeline.simulate.bridge import get_layout
 from progress_pipeline.simulate.lidar import ScannerConfig, lane_trajectory, simulate_pass
@@ -95,8 +96,16 @@ def test_fill_flush_with_a_slab_bottom_is_not_concrete():
 
 
 def test_formwork_skins_are_not_concrete():
+    """Forms around the wall, nothing of its concrete showing: not read as built, and not as 0 % either -
+    in forms (a lift cast inside would scan the same)."""
     results = measure(scan([ground(), mesh(SLAB_C, *SLAB), *skins(*WALL)]), {"Wall": WALL, "Slab": SLAB})
-    assert not results["Wall"].detected or results["Wall"].poc_raw <= 10, results["Wall"]
+    assert not results["Wall"].detected and results["Wall"].status == "in-forms", results["Wall"]
+    assert results["Slab"].poc_raw >= 95
+
+
+def test_a_wall_seen_empty_is_not_in_forms():
+    results = measure(scan([ground(), mesh(SLAB_C, *SLAB)]), {"Wall": WALL, "Slab": SLAB})
+    assert not results["Wall"].detected and results["Wall"].status == "not-started", results["Wall"]
 
 
 @pytest.mark.parametrize("built", [True, False], ids=["built", "not-built"])
@@ -157,3 +166,61 @@ def test_noisy_slab_edges_do_not_overrule_its_top():
     assert abs(slab.poc_raw - 37) <= 1, slab
     parapet = coverage.element_poc(*_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet")
     assert parapet.poc_raw == 60, parapet
+
+
+# ------------------------------------------------------------------ the fine step against forms
+
+
+def test_wall_shift_reads_the_shift_whatever_stands_proud_of_both_faces():
+    """Four walls (normals at 0, 30, 90, 120 degrees), two of them in forms 4 cm proud of both faces; the
+    scan sits 3 cm east and 2 cm north of the design: half the difference of each wall's two faces tells it."""
+    shift = np.array([0.03, 0.02, 0.0])
+    angles = np.radians([0, 30, 90, 120])
+    proud = np.array([0.0, 0.04, 0.0, 0.04])
+    normal = np.vstack([np.c_[np.cos(angles), np.sin(angles), np.zeros(4)], -np.c_[np.cos(angles), np.sin(angles), np.zeros(4)]])
+    mean = np.r_[proud, proud] + normal @ shift
+    opposite = np.r_[np.arange(4, 8), np.arange(4)]
+    count = np.full(8, 50)
+    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal), shift, atol=1e-9)
+    count[[0, 4]] = 3  # a wall with too little support on one face is not read: the other three still pin it
+    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal), shift, atol=1e-9)
+
+
+def test_opposite_patches_pair_the_two_faces_of_a_wall_or_plate_only():
+    wall, slab = ((0.0, 0.0, 0.0), (6.0, 0.4, 3.0)), ((10.0, 0.0, 0.0), (16.0, 6.0, 0.4))
+    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {"Wall": wall, "Slab": slab}.items()]
+    virtual = virtual_cloud(design, CONFIG.sampling.spacing)
+    patch_of = np.unique(coverage._cell_keys(virtual, coverage.PATCH), return_inverse=True)[1].ravel()
+    opposite, normal = coverage.opposite_patches(virtual.points, virtual.normals, virtual.labels, patch_of)
+    labels = virtual.labels[np.unique(patch_of, return_index=True)[1]]
+    long_faces = (labels == 0) & (np.abs(normal[:, 1]) > 0.99)
+    assert np.all(opposite[long_faces] >= 0)
+    assert np.all(np.einsum("ij,ij->i", normal[opposite[long_faces]], normal[long_faces]) < -0.99)  # the face behind
+    slab_sides = (labels == 1) & (np.abs(normal[:, 2]) < 0.5)
+    assert np.all(opposite[slab_sides] == -1)  # 6 m apart: not a wall's two faces
+    slab_paired = (labels == 1) & (opposite >= 0)
+    assert slab_paired.any() and np.all(np.abs(normal[slab_paired, 2]) > 0.99)  # top and bottom, 0.4 m apart
+
+
+def _error_along(registration, vertices) -> float:
+    return float(np.linalg.norm(apply(registration.transform, vertices) - vertices, axis=1).max())
+
+
+def test_forms_on_both_faces_of_a_wall_do_not_pull_the_fine_step():
+    """A built wall and a wall standing in forms 3-5 cm proud, scanned from both sides; the start is 4 cm off
+    across the walls. Judged at that start the built wall's faces sit 4 cm off (trimmed as not concrete) and
+    one side's forms on the face: the plain trimmed fit slid onto the forms. The walls' two faces tell the
+    shift whatever stands proud of them."""
+    built, formed = ((14.0, 2.0, 0.0), (24.0, 2.4, 3.0)), ((28.0, 2.0, 0.0), (38.0, 2.4, 3.0))
+    meshes = [ground(), mesh(SLAB_C, *SLAB), mesh(WALL_C, *built), *skins(*formed)]
+    scene = Scene(get_layout("truax"), None, tuple(meshes), Crop(xi=(-1e4, 1e4), y=(-1e4, 1e4)), water_z=-1e9)
+    cfg = ScannerConfig(speed_mps=4.0, azimuth_steps=500)
+    rng = np.random.default_rng(7)
+    points = np.vstack([simulate_pass(scene, lane_trajectory(-10, 50, y, 2.0, 4.0), cfg, rng, max_points=300_000)[0] for y in (-6.0, 10.0)])
+    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {"Slab": SLAB, "Built": built, "Formed": formed}.items()]
+    virtual = virtual_cloud(design, CONFIG.sampling.spacing)
+    start = np.eye(4)
+    start[1, 3] = 0.04
+    registration = coverage.register(virtual, points, CoarseRegistration(start, np.zeros(0)), CONFIG, "small scene")
+    vertices = np.vstack([e.vertices for e in design])
+    assert _error_along(registration, vertices) < 0.01, registration.transform

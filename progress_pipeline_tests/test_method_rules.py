@@ -42,6 +42,22 @@ def test_occluded_before_first_seen_is_unknown_not_zero():
     assert table(result, "Deck") == [0, 0, 40]  # seen empty, then occluded: keeps its observed 0
 
 
+def test_in_forms_is_unknown_that_date_and_keeps_what_was_known_for_later():
+    """Seen empty, then standing in forms (a lift may be cast inside: unknown, not 0 % and not its last 0),
+    then stripped and read; an element complete before stays complete in forms (a parapet re-formed)."""
+    rows = raw([("Wall", DATES[0], None), ("Wall", DATES[1], None), ("Wall", DATES[2], 100),
+                ("Slab", DATES[0], 100), ("Slab", DATES[1], None), ("Slab", DATES[2], None)])
+    rows["status"] = ["not-started", "in-forms", "complete", "complete", "in-forms", "not-started"]
+    result = apply_rules(rows, ["Wall", "Slab"], [])
+    wall = table(result, "Wall")
+    assert wall[0] == 0 and np.isnan(wall[1]) and wall[2] == 100
+    assert table(result, "Slab") == [100, 100, 100]
+    rows = raw([("Wall", DATES[0], 30), ("Wall", DATES[1], None), ("Wall", DATES[2], None)])
+    rows["status"] = ["in-progress", "in-forms", "not-started"]
+    assert np.isnan(table(apply_rules(rows, ["Wall"], []), "Wall")[1])
+    assert table(apply_rules(rows, ["Wall"], []), "Wall")[2] == 30  # the forms stripped, not seen: keeps 30
+
+
 def test_precedence_completes_an_unknown_predecessor():
     rows = raw([("Wall", DATES[0], None), ("Panel", DATES[0], 90)])
     rows["status"] = ["occluded", "in-progress"]

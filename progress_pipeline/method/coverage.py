@@ -1,6 +1,7 @@
 """The default method: design-surface coverage. For one scan date:
 
-    register  robust point-to-plane ICP of the scan onto the design surfaces (after the coarse transform)
+    register  robust point-to-plane ICP of the scan onto the design surfaces (after the coarse transform),
+              trimmed of patches off their faces; started where the walls seen on both faces put the scan
     segment   scan points that support a design surface: within the match distance, with a normal that
               agrees with the face's; per element
     measure   per design-surface cell (0.25 m): covered when supported on average on the face (not a
@@ -11,7 +12,8 @@
 
 It fixes the report's known limits: no convex hull (L-shaped and gappy pours get their true share), no
 largest-cluster step (sparse parts count), vertical progress is measured, and an element the scanner could
-not see is *occluded* (keeps its last value) instead of *not built*.
+not see is *occluded* (keeps its last value) instead of *not built*; one standing in forms with nothing of
+it showing is *in forms* (what is inside cannot be seen: unknown that date).
 """
 
 from __future__ import annotations
@@ -24,13 +26,13 @@ from scipy.spatial import cKDTree
 
 from ..config import ProjectConfig
 from ..errors import RegistrationError
-from ..model import COMPLETE, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
+from ..model import COMPLETE, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order
 from .point_to_plane import estimate_normals, point_to_plane_icp
 from .sampling import voxel_downsample
 from .registration import Registration, check_registration
-from .transforms import apply
+from .transforms import apply, from_rotation_translation
 from .visibility import ScannerModel, estimate_trajectory, mesh_self_occlusion, observation_weight
 
 NAME = "coverage"
@@ -51,13 +53,24 @@ BEARING_REACH = 1.5  # m, a built element's top this close above a bearing cell 
 BEARING_PLAN_REACH = 0.2  # m, in plan: the cell right above
 MIN_SEEN_FRACTION = 0.25  # below this share of its faces observed, an element with no support is occluded
 SIDES_MATTER = 0.25  # seen side area / seen top area below which forms at the sides do not decide the face
+MIN_FORMED_SHARE = 0.5  # of its seen side area standing in forms (off the face, proud), nothing built: in forms
+MIN_FORMED_AREA = 1.0  # m²
+MAX_BUILT_IN_FORMS = 0.1  # built area over formed area still read as in forms (a stray covered cell or two)
 MIN_SEEN_EMPTY = 0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
 REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
 PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
 TRIM_ROUNDS = 4
-TRIM_INITIAL = 0.03  # m: at the coarse alignment, a patch this far off its face on average is not concrete
+TRIM_INITIAL = 0.03  # m: at the start, a patch this far off its face on average is not concrete
 TRIM_OFFSET = 0.015  # m: after ICP, a patch whose support sits this far off its face on average is not trusted
 TRIM_MIN_POINTS = 5
+TRIM_PASSES = 3
+TRIM_PAIR_POINTS = 8  # support of each face before a wall's two faces are compared (thickness, shift)
+TRIM_THICKER = 0.02  # m: a wall's faces this far proud of the design on average are forms, not concrete
+WALL_THICKNESS = 2.0  # m, the thickest wall whose two faces are compared
+WALL_SHIFT_HUBER = 0.01  # m
+WALL_AGREEMENT = 0.03  # m: a fit the two-faced walls place farther off than this has slid (they read 0.3-1.5 cm at right fits)
+WALL_SHIFT_SPAN = 0.01  # of the best-pinned direction's weight, to be shifted along (at 5 % a pinned one was left out)
+TRIM_SETTLED = 0.01  # m, a fit this close to the start it was trimmed at is not judged again
 DESIGN_REGISTRATION_VOXEL = 0.10  # m, the design is thinned for registration: planes need no dense points
 REGISTRATION_REACH = 0.5  # m: scan points farther than this from the design at the coarse alignment never pair
 
@@ -140,17 +153,72 @@ def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
     return _per_cloud(virtual, ("cells", spacing), lambda: surface_cells(virtual, spacing))
 
 
-def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray, Tree]:
-    """The thinned design points the registration fits to (indices), the patch of each and their KD-tree
-    (built once per cloud)."""
+def opposite_patches(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For each patch, the patch of the same element on the other face of the wall behind it (normals
+    opposed, straight across within PATCH, at most WALL_THICKNESS back), or -1; and each patch's normal."""
+    n_patch = patch_of.max() + 1
+    count = np.bincount(patch_of, minlength=n_patch).astype(float)
+    centre = np.stack([np.bincount(patch_of, points[:, k], minlength=n_patch) for k in range(3)], axis=1) / count[:, None]
+    normal = np.stack([np.bincount(patch_of, normals[:, k], minlength=n_patch) for k in range(3)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    element = labels[np.unique(patch_of, return_index=True)[1]]
+    pairs = cKDTree(centre).query_pairs(WALL_THICKNESS + PATCH, output_type="ndarray")
+    a, b = pairs[:, 0], pairs[:, 1]
+    gap = centre[b] - centre[a]
+    across = np.einsum("ij,ij->i", gap, normal[a])
+    lateral = np.linalg.norm(gap - across[:, None] * normal[a], axis=1)
+    # b behind a's face (and so a behind b's): opposed normals, same element
+    ok = (element[a] == element[b]) & (np.einsum("ij,ij->i", normal[a], normal[b]) < -0.9)
+    ok &= (across < 0) & (-across <= WALL_THICKNESS) & (lateral < PATCH / 2)
+    a, b, lateral = a[ok], b[ok], lateral[ok]
+    opposite = np.full(n_patch, -1, dtype=np.int64)
+    order = np.argsort(-lateral)  # the straightest-across pair written last wins
+    opposite[a[order]] = b[order]
+    opposite[b[order]] = a[order]
+    return opposite, normal
+
+
+def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray], Tree]:
+    """The thinned design points the registration fits to (indices), the patch of each, (the opposite patch,
+    the normal) of each patch (``opposite_patches``) and their KD-tree (built once per cloud)."""
 
     def build():
         design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
         design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
         patch_of = np.unique(_cell_keys(virtual, PATCH, design), return_inverse=True)[1].ravel()
-        return design, patch_of, Tree(virtual.points[design])
+        opposite, patch_normal = opposite_patches(virtual.points[design], virtual.normals[design], virtual.labels[design], patch_of)
+        return design, patch_of, (opposite, patch_normal), Tree(virtual.points[design])
 
     return _per_cloud(virtual, "registration-design", build)
+
+
+def wall_shift(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Where a scan sits off the design, told by walls seen on both faces: half the difference of the two
+    faces' mean offsets is the shift along the wall's normal, whatever stands proud of both (forms, a skin of
+    noise). Least squares over the walls (Huber-weighted), in the directions they span; 0 along the others.
+    ``mean``, ``count``: per patch at the current pose."""
+    a = np.flatnonzero((opposite >= 0) & (count >= TRIM_PAIR_POINTS))
+    a = a[count[opposite[a]] >= TRIM_PAIR_POINTS]
+    if len(a) < 3:
+        return np.zeros(3)
+    n = normal[a]
+    along = (mean[a] - mean[opposite[a]]) / 2
+    base = np.minimum(count[a], count[opposite[a]]).astype(float)
+    shift = np.zeros(3)
+    for _ in range(5):
+        residual = along - n @ shift
+        w = base * np.minimum(1.0, WALL_SHIFT_HUBER / np.maximum(np.abs(residual), 1e-12))
+        h = (n * w[:, None]).T @ n
+        values, vectors = np.linalg.eigh(h)
+        spanned = values > WALL_SHIFT_SPAN * values[-1]
+        g = vectors.T @ ((n * w[:, None]).T @ along)
+        shift = vectors[:, spanned] @ (g[spanned] / values[spanned])
+    return shift
+
+
+def _box_corners(points: np.ndarray) -> np.ndarray:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def register(
@@ -161,9 +229,11 @@ def register(
     of a face, or fill and gravel a few cm under a slab top, pull a plain robust ICP by centimetres and tenths
     of a degree (measured on the demo). After each round, design patches whose support sits off the face on
     average are dropped and the scan registered again onto the rest: the built concrete is the largest
-    self-consistent part of the design."""
+    self-consistent part of the design. Which patches are off is judged at the start, so the start is first
+    moved to where the walls seen on both faces put the scan (``wall_shift``: forms stand proud of both faces
+    alike), and the judgement is made again from the fit until it settles."""
     t = config.thresholds
-    design, patch_of, thinned_tree = _registration_design(virtual)
+    design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual)
     thin = scan[voxel_downsample(scan, REGISTRATION_VOXEL)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > MIN_PLANARITY
@@ -190,30 +260,70 @@ def register(
         count = np.bincount(patch_of[jj], minlength=n_patch)
         return np.bincount(patch_of[jj], offset, minlength=n_patch) / np.maximum(count, 1), count
 
-    # Trim before the first ICP: at the coarse alignment (a few cm off) a form skin or gravel already sits
-    # 3-7 cm off its face, concrete within the drift; once ICP has slid onto the forms it is too late.
-    mean, count = patch_offsets(to_design)
-    usable = ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_INITIAL))[patch_of]
-    result = None
-    for _ in range(TRIM_ROUNDS):
-        kept = design[usable]
-        result = point_to_plane_icp(
-            moving, moving_normals, Tree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
-            initial=to_design, stages=REGISTRATION_STAGES, min_normal_agreement=0.9,
-            fixed_patches=patch_of[usable], patch_kernels=PATCH_KERNELS,
-        )
-        if not np.isfinite(result.rmse):
-            raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
-        to_design = result.transform
-        if reach is not None:
-            moved = np.max(np.linalg.norm(apply(to_design, all_moving) - at_start, axis=1))
-            if moved > reach - REGISTRATION_STAGES[0]:
-                return register(virtual, scan, coarse, config, where, reach=None)
+    def trimmed_fit(to_design):
+        """Trim before the first ICP: at a start a few cm off, a form skin or gravel already sits 3-7 cm off
+        its face, concrete within the start's error; once ICP has slid onto the forms it is too late."""
         mean, count = patch_offsets(to_design)
-        new_usable = usable & ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_OFFSET))[patch_of]
-        if np.array_equal(new_usable, usable):
-            break
-        usable = new_usable
+        usable = ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_INITIAL))[patch_of]
+        # A wall in forms scans thicker than designed on both faces; the sum of the two faces' offsets does
+        # not depend on where the start is (a shift moves one face out as far as the other in).
+        paired = (opposite >= 0) & (count >= TRIM_PAIR_POINTS) & (count[opposite] >= TRIM_PAIR_POINTS)
+        thicker = paired & ((mean + mean[opposite]) / 2 > TRIM_THICKER)
+        usable &= ~thicker[patch_of]
+        result = None
+        for _ in range(TRIM_ROUNDS):
+            kept = design[usable]
+            result = point_to_plane_icp(
+                moving, moving_normals, Tree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
+                initial=to_design, stages=REGISTRATION_STAGES, min_normal_agreement=0.9,
+                fixed_patches=patch_of[usable], patch_kernels=PATCH_KERNELS,
+            )
+            if not np.isfinite(result.rmse):
+                raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
+            to_design = result.transform
+            if reach is not None:
+                moved = np.max(np.linalg.norm(apply(to_design, all_moving) - at_start, axis=1))
+                if moved > reach - REGISTRATION_STAGES[0]:
+                    return None
+            mean, count = patch_offsets(to_design)
+            new_usable = usable & ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_OFFSET))[patch_of]
+            if np.array_equal(new_usable, usable):
+                break
+            usable = new_usable
+        return result
+
+    corners = _box_corners(virtual.points[design])
+
+    def settled_fit(to_design):
+        """The first trim is only as good as the start it is judged at (control points or the automatic
+        search leave 3-7 cm): while the fit moved farther than TRIM_SETTLED from its start, judge it again
+        from the fit."""
+        for _ in range(TRIM_PASSES):
+            result = trimmed_fit(to_design)
+            if result is None:
+                return None
+            moved = np.linalg.norm(apply(result.transform, corners) - apply(to_design, corners), axis=1).max()
+            to_design = result.transform
+            if moved < TRIM_SETTLED:
+                break
+        return result
+
+    def walls_disagree(transform):
+        """How far the walls seen on both faces say the scan still sits off the design (m)."""
+        return float(np.linalg.norm(wall_shift(*patch_offsets(transform), opposite, patch_normal)))
+
+    # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
+    # they still disagree with slid along a direction little concrete pins (forms and gravel pulling
+    # together): then the fit from the start as given is tried too, and the one the walls agree with kept.
+    walls_say = wall_shift(*patch_offsets(to_design), opposite, patch_normal)
+    shifted = from_rotation_translation(np.eye(3), -walls_say) @ to_design
+    result = settled_fit(shifted)
+    if result is not None and walls_disagree(result.transform) > WALL_AGREEMENT:
+        other = settled_fit(to_design)
+        if other is None or walls_disagree(other.transform) < walls_disagree(result.transform):
+            result = other
+    if result is None:
+        return register(virtual, scan, coarse, config, where, reach=None)
     design_to_scan = np.linalg.inv(result.transform)
     registration = Registration(
         coarse=coarse.transform,
@@ -282,6 +392,7 @@ class CellEvidence:
     covered: np.ndarray  # (C,) bool
     observed: np.ndarray  # (C,) bool: covered, or should have been seen if built
     off_face: np.ndarray  # (C,) bool: a coherent surface just off the face (forms, sub-grade)
+    formed: np.ndarray | None = None  # (C,) bool: off a side face and proud of it (a form skin)
 
 
 def cell_evidence(
@@ -330,7 +441,8 @@ def cell_evidence(
     patch_expected = np.bincount(cells.patch, np.where(empty_candidate, expected, 0.0), minlength=n_patch)
     seen_empty = empty_candidate & ((expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS))
     observed = covered | off_face | seen_empty
-    return CellEvidence(covered, observed, off_face)
+    formed = off_face & (cells.face == SIDE) & (patch_offset[cells.patch] > MAX_MEAN_OFFSET)
+    return CellEvidence(covered, observed, off_face, formed)
 
 
 def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
@@ -391,6 +503,12 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     # seen empty, not a few cells of one face (a top strip above spoil that buries the rest of a wall).
     seen_all = groups[UP][1] + groups[SIDE][1]
     seen_enough = seen_all >= MIN_SEEN_EMPTY * (groups[UP][0] + groups[SIDE][0])
+    # Standing in forms, nothing of it showing but a stray cell: the forms hide whether a lift is cast inside
+    # (a wall in its forms with nothing poured and one with its first lift cast scan alike). Unknown, not 0 %.
+    formed = cells.area[mine & (cells.face == SIDE) & evidence.formed].sum() if evidence.formed is not None else 0.0
+    built_any = groups[UP][2] + groups[SIDE][2]
+    if formed >= MIN_FORMED_AREA and formed >= MIN_FORMED_SHARE * groups[SIDE][1] and built_any <= MAX_BUILT_IN_FORMS * formed:
+        return ElementResult(name, False, None, 0.0, seen, 0, status=IN_FORMS, confidence=round(confidence, 3))
     if built == 0 and not ((groups[UP][3] or groups[SIDE][3]) and seen_enough):
         return ElementResult(name, False, None, 0.0, seen, 0, status=OCCLUDED, confidence=round(confidence, 3))
     if built == 0:

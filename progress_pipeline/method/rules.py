@@ -7,6 +7,10 @@
 (d) Beyond the report: an element the method reports *occluded* (nothing of it could be seen) before any
     date has observed it has no POC yet - unknown (NaN), not 0 %: nobody saw it, built or not. Methods
     that cannot tell occlusion (spr811) never report it, so their tables are the report's.
+(e) Beyond the report: an element the method reports *in forms* (formwork around it, none of its concrete
+    showing) has no POC on that date - unknown (NaN): the forms are there to be filled, so neither its last
+    value nor 0 % can be read through them. What is known is kept for the dates after; an element complete
+    (or set complete by precedence) stays complete.
 """
 
 from __future__ import annotations
@@ -16,19 +20,20 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from ..model import OCCLUDED
+from ..model import IN_FORMS, OCCLUDED
 
 
 def apply_rules(
     raw: pd.DataFrame, elements: Sequence[str], precedence: Sequence[tuple[str, str]], successor_complete: float = 80.0
 ) -> pd.DataFrame:
     """``raw``: element, scan_date, poc_raw (NaN when not detected), detected, optionally status. Returns it
-    with a ``poc`` column (NaN: not observed yet, rule d), ordered by date then element order."""
+    with a ``poc`` column (NaN: not observed yet, rule d, or in forms that date, rule e), ordered by date then
+    element order."""
     dates = sorted(raw["scan_date"].unique())
-    # (date, element) -> (detected, poc_raw), looked up once per cell (a dict, not a pandas .loc per cell)
+    # (date, element) -> (detected, poc_raw, status), looked up once per cell (a dict, not a pandas .loc per cell)
     statuses = raw["status"] if "status" in raw.columns else [""] * len(raw)
     measured_of = {
-        key: (bool(detected), poc_raw, status == OCCLUDED)
+        key: (bool(detected), poc_raw, status)
         for key, detected, poc_raw, status in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"], statuses)
     }
     if len(measured_of) != len(raw):
@@ -37,11 +42,11 @@ def apply_rules(
     rows = []
     for date in dates:
         for element in elements:
-            detected, poc_raw, occluded = measured_of.get((date, element), (False, None, False))
+            detected, poc_raw, status = measured_of.get((date, element), (False, None, ""))
             if detected:
                 measured = float(poc_raw)
-            elif occluded:
-                measured = None  # rule (d): no observation, keep what is known (possibly nothing)
+            elif status in (OCCLUDED, IN_FORMS):
+                measured = None  # rules (d), (e): no observation, keep what is known (possibly nothing)
             else:
                 measured = 0.0
             if measured is not None:
@@ -53,7 +58,10 @@ def apply_rules(
                 if (current[successor] or 0.0) > successor_complete and (current[predecessor] or 0.0) < 100.0:
                     current[predecessor] = 100.0
                     changed = True
-        rows.extend({"scan_date": date, "element": e, "poc": math.nan if current[e] is None else current[e]} for e in elements)
+        for e in elements:
+            in_forms = measured_of.get((date, e), (False, None, ""))[2] == IN_FORMS and (current[e] or 0.0) < 100.0
+            poc = math.nan if current[e] is None or in_forms else current[e]  # rules (d), (e)
+            rows.append({"scan_date": date, "element": e, "poc": poc})
     final = pd.DataFrame(rows)
     merged = final.merge(raw, on=["scan_date", "element"], how="left")
     merged["detected"] = merged["detected"].fillna(False).astype(bool)

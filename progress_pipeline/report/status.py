@@ -1,4 +1,4 @@
-"""Element status for the pictures (not started / in progress / complete / occluded), and its colours.
+"""Element status for the pictures (not started / in progress / complete / occluded / in forms), and its colours.
 
 A method that can tell the status itself fills ``ElementResult.status`` (the ``status`` column of the POC
 table); that value wins. Otherwise it is derived from the final POC (after the rules) and the day's
@@ -18,11 +18,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..model import COMPLETE, IN_PROGRESS, NOT_STARTED, OCCLUDED
+from ..model import COMPLETE, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED
 
-STATUS_LABELS = {NOT_STARTED: "not started", IN_PROGRESS: "in progress", COMPLETE: "complete", OCCLUDED: "occluded"}
-# grey, amber, green, blue (colour-blind safe enough with the labels next to them)
-STATUS_COLOURS = {NOT_STARTED: "#9e9e9e", IN_PROGRESS: "#ffb300", COMPLETE: "#43a047", OCCLUDED: "#1e88e5"}
+STATUS_LABELS = {NOT_STARTED: "not started", IN_PROGRESS: "in progress", COMPLETE: "complete", OCCLUDED: "occluded", IN_FORMS: "in forms"}
+# grey, amber, green, blue, purple (colour-blind safe enough with the labels next to them)
+STATUS_COLOURS = {NOT_STARTED: "#9e9e9e", IN_PROGRESS: "#ffb300", COMPLETE: "#43a047", OCCLUDED: "#1e88e5", IN_FORMS: "#8e24aa"}
 COMPLETE_AT = 95.0
 
 

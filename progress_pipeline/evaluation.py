@@ -15,7 +15,7 @@ import pandas as pd
 
 from .errors import PipelineError
 from .io.project import load_project
-from .method.transforms import apply, parse_matrix, rotation_angle_deg
+from .method.transforms import parse_matrix, pose_gap
 from .model import Project
 
 
@@ -46,13 +46,6 @@ def registration_errors(project: Project, registration: pd.DataFrame) -> pd.Data
         moved, degrees = pose_gap(truth[r["scan_date"]], parse_matrix(r["transform"]), vertices)
         rows.append({"scan_date": r["scan_date"], "registration_error_m": moved, "rotation_error_deg": degrees})
     return pd.DataFrame(rows)
-
-
-def pose_gap(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, shift=0.0) -> tuple[float, float]:
-    """How far two design -> scan transforms place the design apart: the largest vertex displacement (m;
-    ``shift`` is added to ``b``'s side, for another local scan origin) and the angle between (degrees)."""
-    moved = np.linalg.norm(apply(b, vertices) + shift - apply(a, vertices), axis=1).max()
-    return float(moved), rotation_angle_deg(np.linalg.inv(a) @ b)
 
 
 def compare(poc: pd.DataFrame, truth: pd.DataFrame) -> pd.DataFrame:
@@ -187,19 +180,16 @@ def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[s
                 started = time.perf_counter()
                 try:
                     result = run_project(project, method=method)
+                    seconds = time.perf_counter() - started
+                    by_mode[mode] = (project, result)
+                    _, stats = score_project(folder, result, project)
+                    row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, **stats, "seconds": round(seconds, 1)}
+                    if mode == "auto" and "control-points" in by_mode:
+                        gap = transform_gaps(*by_mode["control-points"], project, result)
+                        row["auto_vs_control_max_m"] = round(float(gap["gap_m"].max()), 4)
+                        row["auto_vs_control_max_deg"] = round(float(gap["gap_deg"].max()), 4)
                 except PipelineError as err:  # auto registration refusing a scenario is a result too
-                    rows.append({"scenario": name, "method": method, "coarse": mode or project.config.registration.coarse, "failed": str(err)})
-                    if log:
-                        log(json.dumps(rows[-1]))
-                    continue
-                seconds = time.perf_counter() - started
-                by_mode[mode] = (project, result)
-                _, stats = score_project(folder, result, project)
-                row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, **stats, "seconds": round(seconds, 1)}
-                if mode == "auto" and "control-points" in by_mode:
-                    gap = transform_gaps(*by_mode["control-points"], project, result)
-                    row["auto_vs_control_max_m"] = round(float(gap["gap_m"].max()), 4)
-                    row["auto_vs_control_max_deg"] = round(float(gap["gap_deg"].max()), 4)
+                    row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, "failed": str(err)}
                 rows.append(row)
                 if log:
                     log(json.dumps(row))

@@ -64,10 +64,10 @@ def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -
         cp = project.control_points
         return coarse_step.absolute_orientation(cp.design, cp.scan)
     if mode == "auto":
-        virtual = virtual if virtual is not None else build_virtual_cloud(project)
         scans_dir = project.root / SCANS_DIR
         if not project.epochs:
             raise InputError(scans_dir, "registration.coarse = \"auto\" needs at least one scan date to find the design in")
+        virtual = virtual if virtual is not None else build_virtual_cloud(project)
         found = auto_registration.auto_register(virtual.points, virtual.normals, pooled_scans(project), where=scans_dir)
         figures = {**found.figures(), "dates": len(project.epochs)}
         return coarse_step.CoarseRegistration(found.transform, np.zeros(0), figures)

@@ -12,7 +12,7 @@ from progress_pipeline.evaluation import transform_gaps
 from progress_pipeline.io.project import load_project
 from progress_pipeline.method.auto_registration import REFINE_VOXEL, AutoRegistration, ScanDate, auto_register, check
 from progress_pipeline.method.sampling import virtual_cloud, voxel_downsample
-from progress_pipeline.method.transforms import apply, from_rotation_translation, rotation_angle_deg
+from progress_pipeline.method.transforms import apply, from_rotation_translation, pose_gap, rotation_z
 from progress_pipeline.method.visibility import estimate_trajectory
 from progress_pipeline.model import ElementMesh
 from progress_pipeline.pipeline import run_project
@@ -31,13 +31,8 @@ BLOCK = ((30.0, 1.0, 0.0), (33.0, 3.0, 1.5))
 NAMES = ("Deck", "Abutment_N", "Wingwall_SL")
 
 
-def _rotation_z(degrees: float) -> np.ndarray:
-    a = np.radians(degrees)
-    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
-
-
 # Scan frame = this transform of the design frame: an unrelated heading and an origin hundreds of metres off.
-TRUE = from_rotation_translation(_rotation_z(137.0), np.array([412.0, -265.0, 7.5]))
+TRUE = from_rotation_translation(rotation_z(137.0), np.array([412.0, -265.0, 7.5]))
 
 
 def scan_of(boxes, seed=3) -> list[ScanDate]:
@@ -55,16 +50,11 @@ def design_of(boxes):
     return virtual_cloud([ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in zip(NAMES, boxes)], 0.03)
 
 
-def pose_error(found: np.ndarray, points: np.ndarray) -> tuple[float, float]:
-    """Max displacement of the design points (m) and rotation angle (degrees) between ``found`` and TRUE."""
-    return float(np.linalg.norm(apply(found, points) - apply(TRUE, points), axis=1).max()), rotation_angle_deg(np.linalg.inv(TRUE) @ found)
-
-
 def test_known_heading_and_offset_recovered_without_control_points():
     boxes = (SLAB, WALL, BLOCK)
     design = design_of(boxes)
     found = auto_register(design.points, design.normals, scan_of(boxes), "small scene")
-    moved, degrees = pose_error(found.transform, design.points)
+    moved, degrees = pose_gap(TRUE, found.transform, design.points)
     assert moved < 0.02 and degrees < 0.1, (moved, degrees)
     assert found.support > 0.3  # half of the faces seen from the lane explained (0.50 measured); the rest is hidden
 
@@ -88,10 +78,10 @@ def test_structure_that_looks_the_same_turned_half_a_turn_fails_loudly():
 )
 def test_each_quality_figure_fails_the_registration_on_its_own(figures, message):
     good = dict(support=0.5, runner_up=0.8, rmse_ratio=1.0, slid=0.1)
-    result = AutoRegistration(np.eye(4), **{**good, **figures}, weak_direction=np.array([1.0, 0, 0]), rmse=0.02, poses=())
+    result = AutoRegistration(np.eye(4), **{**good, **figures}, rmse=0.02)
     with pytest.raises(RegistrationError, match=message):
         check(result, "scans/")
-    check(AutoRegistration(np.eye(4), **good, weak_direction=np.array([1.0, 0, 0]), rmse=0.02, poses=()), "scans/")
+    check(AutoRegistration(np.eye(4), **good, rmse=0.02), "scans/")
 
 
 @pytest.fixture(scope="module")

@@ -103,7 +103,7 @@ def test_formwork_skins_are_not_concrete():
     assert results["Slab"].poc_raw >= 95
 
 
-def test_a_wall_seen_empty_is_not_in_forms():
+def test_an_unbuilt_wall_without_forms_reads_not_started():
     results = measure(scan([ground(), mesh(SLAB_C, *SLAB)]), {"Wall": WALL, "Slab": SLAB})
     assert not results["Wall"].detected and results["Wall"].status == "not-started", results["Wall"]
 
@@ -139,7 +139,7 @@ def _cells(up: int, side: int, seen_up: int, seen_side: int, built_up: int = 0, 
     observed = np.r_[i_up < seen_up, i_side < seen_side]
     covered = np.r_[i_up < built_up, i_side < built_side]
     off_face = np.r_[np.zeros(up, bool), (i_side >= seen_side - formed_side) & (i_side < seen_side)]
-    evidence = coverage.CellEvidence(covered=covered, observed=observed, off_face=off_face)
+    evidence = coverage.CellEvidence(covered=covered, observed=observed, off_face=off_face, formed=np.zeros(n, bool))
     return cells, evidence
 
 

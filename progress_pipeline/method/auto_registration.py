@@ -34,7 +34,7 @@ from ..errors import RegistrationError
 from .neighbours import Tree
 from .point_to_plane import estimate_normals, point_to_plane_icp
 from .sampling import voxel_downsample
-from .transforms import apply, from_rotation_translation, rotation_angle_deg
+from .transforms import apply, from_rotation_translation, pose_gap, rotation_z
 
 SEARCH_VOXEL = 0.2  # m: both clouds thinned to this for the global search (a pose to ~0.5 m needs no more)
 REFINE_VOXEL = 0.05  # m: each date's scan thinned to this (the normals are estimated at this density)
@@ -90,26 +90,24 @@ class AutoRegistration:
     runner_up: float  # support of the best distinct pose over the best's (0: none)
     rmse_ratio: float  # the best pose's support RMS over the runner-up's (0: none)
     slid: float  # weak-direction evidence kept when the pose slides >= SHARP_SLIDE (1: no constraint)
-    weak_direction: np.ndarray  # (3,) unit vector in the design frame
-    rmse: float
-    poses: tuple[Pose, ...]  # every refined pose, best first
+    rmse: float  # m, the best pose's support RMS
 
     def figures(self) -> dict[str, float]:
         return {"support": self.support, "runner_up": self.runner_up, "rmse_ratio": self.rmse_ratio, "slid": self.slid, "rmse_m": self.rmse}
 
 
-def _rotation_z(degrees: float) -> np.ndarray:
-    a = np.radians(degrees)
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+def _grid_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, ...], cell: float) -> np.ndarray:
+    """Points per cell of a regular grid (2-D or 3-D) from ``low``; points outside are dropped."""
+    index = np.floor((points - low) / cell).astype(np.int64)
+    ok = np.all((index >= 0) & (index < np.array(shape)), axis=1)
+    flat = np.ravel_multi_index(tuple(index[ok].T), shape)
+    return np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
 
 
 def _plan_image(xy: np.ndarray, low: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Occupancy counts per cell, capped (a dense wall must not outweigh the shape), then smoothed so that
     half a cell of misfit still overlaps."""
-    ij = np.floor((xy - low) / CELL).astype(np.int64)
-    ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
-    image = np.bincount(ij[ok, 0] * shape[1] + ij[ok, 1], minlength=shape[0] * shape[1]).reshape(shape).astype(float)
+    image = _grid_counts(xy, low, shape, CELL).astype(float)
     return ndimage.gaussian_filter(np.minimum(image, 3.0), 1.0)
 
 
@@ -125,7 +123,7 @@ def heading_candidates(design_walls: np.ndarray, scan_walls: np.ndarray) -> list
     anchor = low + np.ceil(radius / CELL) * CELL
     found = []
     for heading in np.arange(0.0, 360.0, HEADING_STEP):
-        rotated = (design_walls[:, :2] - centre) @ _rotation_z(heading)[:2, :2].T + anchor
+        rotated = (design_walls[:, :2] - centre) @ rotation_z(heading)[:2, :2].T + anchor
         image = _plan_image(rotated, low, shape)
         correlation = fft.irfft2(scan_spectrum * np.conj(fft.rfft2(image, workers=-1)), s=shape, workers=-1)
         correlation /= np.sqrt((image**2).sum())
@@ -152,10 +150,7 @@ def _angle_gap(a: float, b: float) -> float:
 
 
 def _voxel_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
-    ijk = np.floor((points - low) / GRID).astype(np.int64)
-    ok = np.all((ijk >= 0) & (ijk < np.array(shape)), axis=1)
-    flat = (ijk[ok, 0] * shape[1] + ijk[ok, 1]) * shape[2] + ijk[ok, 2]
-    return np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape).astype(np.float32)
+    return _grid_counts(points, low, shape, GRID).astype(np.float32)
 
 
 class TranslationSearch:
@@ -335,9 +330,8 @@ def pinning(design: _Design, scan: _Surface, transform: np.ndarray, direction: n
 
 def _distinct(a: np.ndarray, b: np.ndarray, at: np.ndarray, translation: float = DISTINCT_TRANSLATION) -> bool:
     """Whether two design -> scan poses place the design (``at``: its points) differently."""
-    relative = np.linalg.inv(a) @ b
-    moved = np.max(np.linalg.norm(apply(relative, at) - at, axis=1))
-    return moved > translation or rotation_angle_deg(relative) > DISTINCT_ROTATION
+    moved, degrees = pose_gap(a, b, at)
+    return moved > translation or degrees > DISTINCT_ROTATION
 
 
 def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, pooled: _Surface, where: str) -> list[np.ndarray]:
@@ -354,7 +348,7 @@ def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, poole
     search = TranslationSearch(thin, radius, float(np.ptp(coarse_design.points[:, 2])))
     starts = []
     for heading in heading_candidates(coarse_design.points[design_walls], coarse_scan.points[walls]):
-        rotation = _rotation_z(heading)  # within a step of the truth: the first ICP stage takes the rest
+        rotation = rotation_z(heading)  # within a step of the truth: the first ICP stage takes the rest
         turned = coarse_design.points @ rotation.T
         for shift in search.peaks(turned[design_walls], turned[~design_walls], PEAKS_IN_3D):
             starts.append(from_rotation_translation(rotation, shift))
@@ -395,10 +389,10 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
         transform = polish(fine_design, near, transform)
         supported, rmse = _supported(fine_design, near, transform)
         poses.append(Pose(transform, int(supported.sum()), rmse))
-        directions.append((direction, near))
+        directions.append(direction)
     order = np.argsort([-p.support for p in poses], kind="stable")
     best = poses[order[0]]
-    direction, near = directions[order[0]]
+    direction = directions[order[0]]
     runner = poses[order[1]] if len(poses) > 1 else None
     result = AutoRegistration(
         transform=best.transform,
@@ -406,9 +400,7 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
         runner_up=runner.support / max(best.support, 1) if runner is not None else 0.0,
         rmse_ratio=best.rmse / runner.rmse if runner is not None and runner.rmse > 0 else 0.0,
         slid=pinning(fine_design, pooled.near(apply(best.transform, fine_design.points), SLIDE_RANGE + 0.1), best.transform, direction),
-        weak_direction=direction,
         rmse=best.rmse,
-        poses=tuple(poses[i] for i in order),
     )
     check(result, where)
     return result

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..config import ProjectConfig
 from ..errors import RegistrationError
-from ..model import COMPLETE, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
+from ..model import COMPLETE, COMPLETE_AT, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order
 from .point_to_plane import estimate_normals, point_to_plane_icp
@@ -103,13 +103,20 @@ def _cell_keys(virtual: VirtualCloud, size: float, subset: np.ndarray | None = N
     return (key * dims[1] + voxel[:, 1]) * dims[2] + voxel[:, 2]
 
 
+def _centre_and_normal(group: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per group (``group``: 0..G-1 per point): point count, centroid and unit mean normal."""
+    n = group.max() + 1
+    count = np.bincount(group, minlength=n).astype(float)
+    centre = np.stack([np.bincount(group, points[:, k], minlength=n) for k in range(3)], axis=1) / count[:, None]
+    normal = np.stack([np.bincount(group, normals[:, k], minlength=n) for k in range(3)], axis=1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    return count, centre, normal
+
+
 def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> SurfaceCells:
     _, first, of_point = np.unique(_cell_keys(virtual, cell), return_index=True, return_inverse=True)
     of_point = of_point.ravel()
-    count = np.bincount(of_point).astype(float)
-    centre = np.stack([np.bincount(of_point, virtual.points[:, k]) for k in range(3)], axis=1) / count[:, None]
-    normal = np.stack([np.bincount(of_point, virtual.normals[:, k]) for k in range(3)], axis=1)
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    count, centre, normal = _centre_and_normal(of_point, virtual.points, virtual.normals)
     face = np.where(normal[:, 2] > 0.7, UP, np.where(normal[:, 2] < -0.7, DOWN, SIDE))
     _, patch = np.unique(_cell_keys(virtual, PATCH, first), return_inverse=True)
     element = virtual.labels[first]
@@ -156,11 +163,7 @@ def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
 def opposite_patches(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """For each patch, the patch of the same element on the other face of the wall behind it (normals
     opposed, straight across within PATCH, at most WALL_THICKNESS back), or -1; and each patch's normal."""
-    n_patch = patch_of.max() + 1
-    count = np.bincount(patch_of, minlength=n_patch).astype(float)
-    centre = np.stack([np.bincount(patch_of, points[:, k], minlength=n_patch) for k in range(3)], axis=1) / count[:, None]
-    normal = np.stack([np.bincount(patch_of, normals[:, k], minlength=n_patch) for k in range(3)], axis=1)
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    _, centre, normal = _centre_and_normal(patch_of, points, normals)
     element = labels[np.unique(patch_of, return_index=True)[1]]
     pairs = cKDTree(centre).query_pairs(WALL_THICKNESS + PATCH, output_type="ndarray")
     a, b = pairs[:, 0], pairs[:, 1]
@@ -171,7 +174,7 @@ def opposite_patches(points: np.ndarray, normals: np.ndarray, labels: np.ndarray
     ok = (element[a] == element[b]) & (np.einsum("ij,ij->i", normal[a], normal[b]) < -0.9)
     ok &= (across < 0) & (-across <= WALL_THICKNESS) & (lateral < PATCH / 2)
     a, b, lateral = a[ok], b[ok], lateral[ok]
-    opposite = np.full(n_patch, -1, dtype=np.int64)
+    opposite = np.full(len(centre), -1, dtype=np.int64)
     order = np.argsort(-lateral)  # the straightest-across pair written last wins
     opposite[a[order]] = b[order]
     opposite[b[order]] = a[order]
@@ -192,13 +195,17 @@ def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray,
     return _per_cloud(virtual, "registration-design", build)
 
 
+def _paired(count: np.ndarray, opposite: np.ndarray) -> np.ndarray:
+    """Patches whose wall is seen on both faces (each with TRIM_PAIR_POINTS of support)."""
+    return (opposite >= 0) & (count >= TRIM_PAIR_POINTS) & (count[opposite] >= TRIM_PAIR_POINTS)
+
+
 def wall_shift(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """Where a scan sits off the design, told by walls seen on both faces: half the difference of the two
     faces' mean offsets is the shift along the wall's normal, whatever stands proud of both (forms, a skin of
     noise). Least squares over the walls (Huber-weighted), in the directions they span; 0 along the others.
     ``mean``, ``count``: per patch at the current pose."""
-    a = np.flatnonzero((opposite >= 0) & (count >= TRIM_PAIR_POINTS))
-    a = a[count[opposite[a]] >= TRIM_PAIR_POINTS]
+    a = np.flatnonzero(_paired(count, opposite))
     if len(a) < 3:
         return np.zeros(3)
     n = normal[a]
@@ -267,8 +274,7 @@ def register(
         usable = ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_INITIAL))[patch_of]
         # A wall in forms scans thicker than designed on both faces; the sum of the two faces' offsets does
         # not depend on where the start is (a shift moves one face out as far as the other in).
-        paired = (opposite >= 0) & (count >= TRIM_PAIR_POINTS) & (count[opposite] >= TRIM_PAIR_POINTS)
-        thicker = paired & ((mean + mean[opposite]) / 2 > TRIM_THICKER)
+        thicker = _paired(count, opposite) & ((mean + mean[opposite]) / 2 > TRIM_THICKER)
         usable &= ~thicker[patch_of]
         result = None
         for _ in range(TRIM_ROUNDS):
@@ -308,9 +314,9 @@ def register(
                 break
         return result
 
-    def walls_disagree(transform):
-        """How far the walls seen on both faces say the scan still sits off the design (m)."""
-        return float(np.linalg.norm(wall_shift(*patch_offsets(transform), opposite, patch_normal)))
+    def walls_disagree(fit):
+        """How far the walls seen on both faces say a fit still sits off the design (m); inf for no fit."""
+        return np.inf if fit is None else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal)))
 
     # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
     # they still disagree with slid along a direction little concrete pins (forms and gravel pulling
@@ -318,9 +324,10 @@ def register(
     walls_say = wall_shift(*patch_offsets(to_design), opposite, patch_normal)
     shifted = from_rotation_translation(np.eye(3), -walls_say) @ to_design
     result = settled_fit(shifted)
-    if result is not None and walls_disagree(result.transform) > WALL_AGREEMENT:
+    disagreement = walls_disagree(result)
+    if result is not None and disagreement > WALL_AGREEMENT:
         other = settled_fit(to_design)
-        if other is None or walls_disagree(other.transform) < walls_disagree(result.transform):
+        if other is None or walls_disagree(other) < disagreement:
             result = other
     if result is None:
         return register(virtual, scan, coarse, config, where, reach=None)
@@ -392,7 +399,7 @@ class CellEvidence:
     covered: np.ndarray  # (C,) bool
     observed: np.ndarray  # (C,) bool: covered, or should have been seen if built
     off_face: np.ndarray  # (C,) bool: a coherent surface just off the face (forms, sub-grade)
-    formed: np.ndarray | None = None  # (C,) bool: off a side face and proud of it (a form skin)
+    formed: np.ndarray  # (C,) bool: off a side face and proud of it (a form skin)
 
 
 def cell_evidence(
@@ -505,7 +512,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     seen_enough = seen_all >= MIN_SEEN_EMPTY * (groups[UP][0] + groups[SIDE][0])
     # Standing in forms, nothing of it showing but a stray cell: the forms hide whether a lift is cast inside
     # (a wall in its forms with nothing poured and one with its first lift cast scan alike). Unknown, not 0 %.
-    formed = cells.area[mine & (cells.face == SIDE) & evidence.formed].sum() if evidence.formed is not None else 0.0
+    formed = cells.area[mine & (cells.face == SIDE) & evidence.formed].sum()
     built_any = groups[UP][2] + groups[SIDE][2]
     if formed >= MIN_FORMED_AREA and formed >= MIN_FORMED_SHARE * groups[SIDE][1] and built_any <= MAX_BUILT_IN_FORMS * formed:
         return ElementResult(name, False, None, 0.0, seen, 0, status=IN_FORMS, confidence=round(confidence, 3))
@@ -515,7 +522,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         return ElementResult(name, False, None, 0.0, seen, 0, status=NOT_STARTED, confidence=round(confidence, 3))
     poc = float(min(100.0, np.floor(100.0 * built / seen + 0.5)))
     group = mine & (cells.face == face)
-    status = COMPLETE if poc >= 95 else IN_PROGRESS
+    status = COMPLETE if poc >= COMPLETE_AT else IN_PROGRESS
     return ElementResult(name, True, poc, built, seen, int(np.count_nonzero(group & evidence.covered)), status, round(confidence, 3))
 
 

@@ -41,8 +41,11 @@ def apply_rules(
     current: dict[str, float | None] = {e: None for e in elements}  # None: not observed yet
     rows = []
     for date in dates:
+        in_forms = set()
         for element in elements:
             detected, poc_raw, status = measured_of.get((date, element), (False, None, ""))
+            if status == IN_FORMS:
+                in_forms.add(element)
             if detected:
                 measured = float(poc_raw)
             elif status in (OCCLUDED, IN_FORMS):
@@ -59,9 +62,8 @@ def apply_rules(
                     current[predecessor] = 100.0
                     changed = True
         for e in elements:
-            in_forms = measured_of.get((date, e), (False, None, ""))[2] == IN_FORMS and (current[e] or 0.0) < 100.0
-            poc = math.nan if current[e] is None or in_forms else current[e]  # rules (d), (e)
-            rows.append({"scan_date": date, "element": e, "poc": poc})
+            unknown = current[e] is None or (e in in_forms and current[e] < 100.0)  # rules (d), (e)
+            rows.append({"scan_date": date, "element": e, "poc": math.nan if unknown else current[e]})
     final = pd.DataFrame(rows)
     merged = final.merge(raw, on=["scan_date", "element"], how="left")
     merged["detected"] = merged["detected"].fillna(False).astype(bool)

@@ -53,3 +53,17 @@ def rigid_fit_from_moments(h: np.ndarray, cs: np.ndarray, ct: np.ndarray) -> np.
     d = np.sign(np.linalg.det(vt.T @ u.T))
     rotation = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
     return from_rotation_translation(rotation, ct - rotation @ cs)
+
+
+def rotation_z(degrees: float) -> np.ndarray:
+    """3x3 rotation about the vertical axis (counter-clockwise seen from above)."""
+    a = np.radians(degrees)
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def pose_gap(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, shift=0.0) -> tuple[float, float]:
+    """How far two design -> scan transforms place the design apart: the largest vertex displacement (m;
+    ``shift`` is added to ``b``'s side, for another local scan origin) and the angle between (degrees)."""
+    moved = np.linalg.norm(apply(b, vertices) + shift - apply(a, vertices), axis=1).max()
+    return float(moved), rotation_angle_deg(np.linalg.inv(a) @ b)

@@ -81,7 +81,7 @@ def _design_fingerprint(landing: Path) -> str:
 
 
 def _new_cursor() -> dict:
-    return {"v": CURSOR_VERSION, "files": {}, "done": {}, "design": None, "design_done": None, "design_stable": 0, "design_requested": False}
+    return {"v": CURSOR_VERSION, "files": {}, "done": {}, "design": None, "design_done": None, "design_stable": 0, "design_requested": 0}
 
 
 def scan_upload_sensor(
@@ -184,7 +184,7 @@ def scan_upload_sensor(
         runs: list[dg.RunRequest] = []
         design_present = all(context.instance.get_latest_materialization_event(k) is not None for k in design_keys)
         if design_present:
-            state["design_requested"] = False
+            state["design_requested"] = 0
         # project.toml, design/ or a CSV changed (and stable for a tick): refresh the unpartitioned assets
         if design_fp != state["design"]:
             state["design"], state["design_stable"] = design_fp, 0
@@ -195,11 +195,10 @@ def scan_upload_sensor(
             if design_present:
                 runs.append(dg.RunRequest(run_key=f"design:{design_fp}", asset_selection=design_keys, tags={**tags, TAG_TRIGGER: "project-files-changed"}))
             else:
-                state["design_requested"] = False  # a fixed project folder: let the next date's run try again
+                state["design_requested"] = 0  # a fixed project folder: let the next date's run try again
 
         deferred = 0
         requested_dates = []
-        design_asked_now = False  # one run per tick computes the project inputs
         newest = {d: max(observed[n][1] for n in names) for d, names in by_date.items()}  # mtime, ns
         for date, hashes in ready:
             if len(runs) >= max_dates_per_tick:
@@ -207,12 +206,12 @@ def scan_upload_sensor(
                 continue
             if design_present:
                 selection = date_keys
-            elif not state["design_requested"] or (newest[date] > state["design_requested"] and not design_asked_now):
+            elif not state["design_requested"] or newest[date] > state["design_requested"]:
                 # The project's first run in this instance; or the project inputs are still missing and this
                 # date was uploaded after they were last requested (their run failed: with coarse = "auto" a
-                # new date is more evidence to find the design in). One such run per tick.
+                # new date is more evidence to find the design in). One such run per tick: a request stamps
+                # the newest upload seen, so no other date of this tick is newer.
                 selection = design_keys + date_keys
-                design_asked_now = True
                 state["design_requested"] = max(m for _, m, _ in observed.values())
             else:
                 deferred += 1  # waits until the unpartitioned assets exist

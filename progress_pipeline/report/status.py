@@ -18,12 +18,11 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from ..model import COMPLETE, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED
+from ..model import COMPLETE, COMPLETE_AT, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED
 
 STATUS_LABELS = {NOT_STARTED: "not started", IN_PROGRESS: "in progress", COMPLETE: "complete", OCCLUDED: "occluded", IN_FORMS: "in forms"}
 # grey, amber, green, blue, purple (colour-blind safe enough with the labels next to them)
 STATUS_COLOURS = {NOT_STARTED: "#9e9e9e", IN_PROGRESS: "#ffb300", COMPLETE: "#43a047", OCCLUDED: "#1e88e5", IN_FORMS: "#8e24aa"}
-COMPLETE_AT = 95.0
 
 
 def derive_status(poc: float, detected: bool) -> str:

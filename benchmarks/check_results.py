@@ -24,8 +24,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from progress_pipeline.io.project import load_project  # noqa: E402
-from progress_pipeline.pipeline import build_virtual_cloud, run_project  # noqa: E402
 from progress_pipeline.simulate.demo import generate_demo_project  # noqa: E402
+from progress_pipeline.stages import build_virtual_cloud, run_project  # noqa: E402
 
 BASELINE = Path(__file__).with_name("baseline_results.json")
 DATES = ["2018-06-22", "2018-07-13", "2018-08-22"]

@@ -24,11 +24,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from progress_pipeline import pipeline as P  # noqa: E402
-from progress_pipeline.bench import workload  # noqa: E402
-from progress_pipeline.io.project import load_project  # noqa: E402
-from progress_pipeline.method.neighbours import morton_order  # noqa: E402
-from progress_pipeline.method.transforms import apply  # noqa: E402
+from progress_pipeline import stages as P
+from progress_pipeline.io.project import load_project
+from progress_pipeline.method.neighbours import morton_order
+from progress_pipeline.method.transforms import apply
+from progress_pipeline.tools.bench import workload
 
 
 def best(fn, repeat):
@@ -43,8 +43,12 @@ def best(fn, repeat):
 def libraries():
     from scipy.spatial import cKDTree
 
-    libs = {"scipy cKDTree": (lambda pts: cKDTree(pts, balanced_tree=False, compact_nodes=False),
-                              lambda t, q, k, b: t.query(q, k=k, distance_upper_bound=np.inf if b is None else b, workers=-1))}
+    libs = {
+        "scipy cKDTree": (
+            lambda pts: cKDTree(pts, balanced_tree=False, compact_nodes=False),
+            lambda t, q, k, b: t.query(q, k=k, distance_upper_bound=np.inf if b is None else b, workers=-1),
+        )
+    }
     try:
         from pykdtree.kdtree import KDTree
 
@@ -81,7 +85,9 @@ def main(argv=None) -> int:
     parser.add_argument("--points", type=float, default=6, help="million points per epoch (default 6)")
     parser.add_argument("--workdir", default="/tmp/progress_pipeline_bench")
     parser.add_argument("--repeat", type=int, default=2)
-    parser.add_argument("--skip", default="small_gicp:near1", help="comma-separated 'library:shape' pairs to skip (slow ones)")
+    parser.add_argument(
+        "--skip", default="small_gicp:near1", help="comma-separated 'library:shape' pairs to skip (slow ones)"
+    )
     args = parser.parse_args(argv)
     project = load_project(workload(Path(args.workdir), args.points))
     virtual = P.build_virtual_cloud(project)

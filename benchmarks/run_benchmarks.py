@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from progress_pipeline.bench import main  # noqa: E402
+from progress_pipeline.tools.bench import main
 
 if __name__ == "__main__":
     sys.exit(main())

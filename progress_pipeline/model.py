@@ -89,7 +89,13 @@ class Segments:
 
 # Element status on a date (methods that can tell; ``report.status`` derives it for the others). In forms:
 # formwork stands around it and nothing of its concrete shows (what is inside cannot be seen).
-NOT_STARTED, IN_PROGRESS, COMPLETE, OCCLUDED, IN_FORMS = "not-started", "in-progress", "complete", "occluded", "in-forms"
+NOT_STARTED, IN_PROGRESS, COMPLETE, OCCLUDED, IN_FORMS = (
+    "not-started",
+    "in-progress",
+    "complete",
+    "occluded",
+    "in-forms",
+)
 COMPLETE_AT = 95.0  # % read as complete: the report reads 96-99 % on a finished slab (section 5.2)
 
 

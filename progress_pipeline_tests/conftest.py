@@ -14,9 +14,7 @@ FIXTURES = Path(
 LAS_FIXTURES = sorted((FIXTURES / "las").glob("*.la[sz]"))
 IFC_FIXTURES = sorted((FIXTURES / "ifc").glob("*.ifc"))
 
-requires_fixtures = pytest.mark.skipif(
-    not LAS_FIXTURES, reason="../shared/fixtures not found (real LAS/IFC test data)"
-)
+requires_fixtures = pytest.mark.skipif(not LAS_FIXTURES, reason="../shared/fixtures not found (real LAS/IFC test data)")
 
 
 # `progress-pipeline run` goes through a data lake (default $PROGRESS_PIPELINE_LAKE or ./data_lake): keep tests
@@ -32,3 +30,11 @@ def _session_lake(tmp_path_factory):
 @pytest.fixture(autouse=True)
 def _test_lake(tmp_path, monkeypatch):
     monkeypatch.setenv("PROGRESS_PIPELINE_LAKE", str(tmp_path / "data_lake"))
+
+
+@pytest.fixture
+def tiny_project(tmp_path) -> Path:
+    """The tiny bridge (``builders.make_project``) as a fresh project folder of this test."""
+    from progress_pipeline_tests.builders import make_project
+
+    return make_project(tmp_path / "tiny")

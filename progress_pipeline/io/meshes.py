@@ -88,7 +88,9 @@ def _check_stl(path: Path) -> None:
         return  # binary STL (its 80-byte header may even start with "solid")
     if head.lstrip()[:5].lower() == b"solid":
         return  # ASCII STL
-    raise InputError(path, "not an STL file: neither binary (size does not match the triangle count) nor ASCII ('solid ...')")
+    raise InputError(
+        path, "not an STL file: neither binary (size does not match the triangle count) nor ASCII ('solid ...')"
+    )
 
 
 def write_stl(path: Path, vertices: np.ndarray, faces: np.ndarray) -> None:

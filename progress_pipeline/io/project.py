@@ -40,7 +40,9 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
     cfg = read_project_toml(toml_path)
     if coarse is not None:
         if coarse not in COARSE_MODES:
-            raise InputError("--coarse", f"unknown coarse registration '{coarse}'; choose one of {', '.join(COARSE_MODES)}")
+            raise InputError(
+                "--coarse", f"unknown coarse registration '{coarse}'; choose one of {', '.join(COARSE_MODES)}"
+            )
         cfg = replace(cfg, registration=replace(cfg.registration, coarse=coarse))
     scale = cfg.unit_scale
     files: dict[str, Path] = {"project.toml": toml_path}
@@ -50,9 +52,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
         files[f"design/{mesh.name}"] = mesh.source
     names = [m.name for m in meshes]
     design_origin = np.floor(np.min([m.vertices.min(axis=0) for m in meshes], axis=0)).astype(np.float64)
-    elements = tuple(
-        ElementMesh(m.name, m.vertices - design_origin, m.faces, m.source) for m in meshes
-    )
+    elements = tuple(ElementMesh(m.name, m.vertices - design_origin, m.faces, m.source) for m in meshes)
 
     schedule_path = root / SCHEDULE_CSV
     if not schedule_path.is_file():
@@ -70,7 +70,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
     cp_path = root / CONTROL_POINTS_CSV
     control: ControlPoints | None = None
     if coarse == "control-points" and not cp_path.is_file():
-        raise InputError(cp_path, "file not found (required by registration.coarse = \"control-points\")")
+        raise InputError(cp_path, 'file not found (required by registration.coarse = "control-points")')
     # With a shared CRS (none) control points are meaningless; with auto they are read if present.
     if coarse != "none" and cp_path.exists():
         control = read_control_points(cp_path, scale)

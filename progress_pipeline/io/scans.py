@@ -154,7 +154,11 @@ def _header_transform(path: Path, header: laspy.LasHeader) -> tuple[np.ndarray, 
 
 
 def _read_las_into(
-    path: Path, scale: float, origin: np.ndarray, out: np.ndarray | None = None, box: tuple[np.ndarray, np.ndarray] | None = None
+    path: Path,
+    scale: float,
+    origin: np.ndarray,
+    out: np.ndarray | None = None,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Decode a LAS/LAZ file chunk by chunk straight into a float64 (N, 3) array (``out`` if given).
 
@@ -171,7 +175,8 @@ def _read_las_into(
             need = reader.header.offset_to_point_data + n * reader.header.point_format.size
             if need > path.stat().st_size:
                 raise InputError(
-                    path, f"truncated LAS file: the header says {n} points ({need} bytes), the file has {path.stat().st_size}"
+                    path,
+                    f"truncated LAS file: the header says {n} points ({need} bytes), the file has {path.stat().st_size}",
                 )
         # Shift to the local origin in file units *before* the unit scale, all in float64:
         # metres = (X * sx + (ox - origin / scale)) * scale keeps sub-mm at 10^7.
@@ -326,7 +331,9 @@ def read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray) -> np.ndarray
     return _read_epoch(epoch, scale, origin, None)[0]
 
 
-def read_epoch_within(epoch: ScanEpoch, scale: float, origin: np.ndarray, low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, int]:
+def read_epoch_within(
+    epoch: ScanEpoch, scale: float, origin: np.ndarray, low: np.ndarray, high: np.ndarray
+) -> tuple[np.ndarray, int]:
     """The points of all passes of an epoch inside the box [low, high] (metres, relative to ``origin``; bounds
     included), and the number of points read. LAS/LAZ passes are cropped while they are decoded."""
     box = (np.asarray(low, dtype=np.float64).reshape(3), np.asarray(high, dtype=np.float64).reshape(3))

@@ -175,7 +175,9 @@ def _csv_rows(path: Path, header: Sequence[str]) -> list[tuple[int, list[str]]]:
                 continue
             if not seen_header:
                 if cells != list(header):
-                    raise InputError(path, f"line {reader.line_num}: header must be {','.join(header)}, got {','.join(cells)}")
+                    raise InputError(
+                        path, f"line {reader.line_num}: header must be {','.join(header)}, got {','.join(cells)}"
+                    )
                 seen_header = True
                 continue
             if len(cells) != len(header):
@@ -217,7 +219,8 @@ def read_schedule(path: Path, element_names: Sequence[str]) -> pd.DataFrame:
             raise InputError(path, f"line {line}: planned_poc must be a number from 0 to 100, got {poc_text!r}")
         if (element, date) in first_line:
             raise InputError(
-                path, f"line {line}: duplicate row for '{element}' on {date} (first on line {first_line[element, date]})"
+                path,
+                f"line {line}: duplicate row for '{element}' on {date} (first on line {first_line[element, date]})",
             )
         first_line[element, date] = line
         elements.append(element)

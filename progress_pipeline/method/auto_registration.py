@@ -93,7 +93,13 @@ class AutoRegistration:
     rmse: float  # m, the best pose's support RMS
 
     def figures(self) -> dict[str, float]:
-        return {"support": self.support, "runner_up": self.runner_up, "rmse_ratio": self.rmse_ratio, "slid": self.slid, "rmse_m": self.rmse}
+        return {
+            "support": self.support,
+            "runner_up": self.runner_up,
+            "rmse_ratio": self.rmse_ratio,
+            "slid": self.slid,
+            "rmse_m": self.rmse,
+        }
 
 
 def _grid_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, ...], cell: float) -> np.ndarray:
@@ -171,8 +177,14 @@ class TranslationSearch:
     def peaks(self, walls: np.ndarray, others: np.ndarray, count: int) -> list[np.ndarray]:
         """The ``count`` best translations (at least 2 m apart) taking the turned design onto the scan."""
         d_low = np.vstack([walls, others]).min(axis=0)
-        maps = [fft.irfftn(self.spectrum * np.conj(fft.rfftn(_voxel_counts(part, d_low, self.shape), workers=-1)), s=self.shape, workers=-1)
-                for part in (walls, others)]
+        maps = [
+            fft.irfftn(
+                self.spectrum * np.conj(fft.rfftn(_voxel_counts(part, d_low, self.shape), workers=-1)),
+                s=self.shape,
+                workers=-1,
+            )
+            for part in (walls, others)
+        ]
         score = (np.maximum(maps[0], 0) * np.maximum(maps[1], 0)).ravel()
         top = np.argpartition(score, -PEAK_POOL)[-PEAK_POOL:]
         top = top[np.argsort(score[top])[::-1]]
@@ -196,7 +208,7 @@ class _Surface:
         self.points, self.normals = points, normals
 
     @classmethod
-    def of_dates(cls, dates: list[ScanDate]) -> "_Surface":
+    def of_dates(cls, dates: list[ScanDate]) -> _Surface:
         """Every date's planar points, normals oriented towards that date's drive, merged on REFINE_VOXEL."""
         points, normals = [], []
         for date in dates:
@@ -212,16 +224,18 @@ class _Surface:
         keep = voxel_downsample(p, REFINE_VOXEL)
         return cls(p[keep], n[keep])
 
-    def thinned(self, voxel: float) -> "_Surface":
+    def thinned(self, voxel: float) -> _Surface:
         keep = voxel_downsample(self.points, voxel)
         return _Surface(self.points[keep], self.normals[keep])
 
-    def near(self, design: np.ndarray, margin: float) -> "_Surface":
+    def near(self, design: np.ndarray, margin: float) -> _Surface:
         """The points within ``margin`` of the box around ``design`` (the rest cannot take part in a fit)."""
-        inside = np.all((self.points >= design.min(axis=0) - margin) & (self.points <= design.max(axis=0) + margin), axis=1)
+        inside = np.all(
+            (self.points >= design.min(axis=0) - margin) & (self.points <= design.max(axis=0) + margin), axis=1
+        )
         return _Surface(self.points[inside], self.normals[inside])
 
-    def facing(self, direction: np.ndarray) -> "_Surface":
+    def facing(self, direction: np.ndarray) -> _Surface:
         """The points whose normal has a component along ``direction`` (scan frame)."""
         keep = np.abs(self.normals @ direction) > 0.3
         return _Surface(self.points[keep], self.normals[keep])
@@ -241,9 +255,18 @@ class _Design:
 
 def _fit(design: _Design, scan: _Surface, transform: np.ndarray, stages) -> np.ndarray:
     """Robust point-to-plane ICP of the scan onto the design from ``transform`` (design -> scan)."""
-    result = point_to_plane_icp(scan.points, scan.normals, design.tree, design.points, design.normals,
-                                np.linalg.inv(transform), stages=stages, iterations_per_stage=20,
-                                min_normal_agreement=NORMAL_AGREEMENT, oriented=True)
+    result = point_to_plane_icp(
+        scan.points,
+        scan.normals,
+        design.tree,
+        design.points,
+        design.normals,
+        np.linalg.inv(transform),
+        stages=stages,
+        iterations_per_stage=20,
+        min_normal_agreement=NORMAL_AGREEMENT,
+        oriented=True,
+    )
     return np.linalg.inv(result.transform)
 
 
@@ -279,7 +302,9 @@ def _slide(transform: np.ndarray, direction: np.ndarray, distance: float) -> np.
     return transform @ shift
 
 
-def slide_profile(design: _Design, scan: _Surface, transform: np.ndarray, direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def slide_profile(
+    design: _Design, scan: _Surface, transform: np.ndarray, direction: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Offsets along ``direction`` and the weak-direction evidence at each: scoring design points with
     support whose normal has a component along ``direction`` (the only ones that respond to the slide)."""
     along = np.abs(design.normals @ direction) > 0.3
@@ -315,7 +340,9 @@ def refine(design: _Design, scan: _Surface, start: np.ndarray) -> tuple[np.ndarr
 
 def polish(design: _Design, scan: _Surface, transform: np.ndarray) -> np.ndarray:
     """The last centimetres, on the full-density pooled scan near the design."""
-    return _fit(design, _within(design, scan, transform, FINAL_STAGES[0] + REACH_MARGIN, POLISH_POINTS), transform, FINAL_STAGES)
+    return _fit(
+        design, _within(design, scan, transform, FINAL_STAGES[0] + REACH_MARGIN, POLISH_POINTS), transform, FINAL_STAGES
+    )
 
 
 def pinning(design: _Design, scan: _Surface, transform: np.ndarray, direction: np.ndarray) -> float:
@@ -334,7 +361,9 @@ def _distinct(a: np.ndarray, b: np.ndarray, at: np.ndarray, translation: float =
     return moved > translation or degrees > DISTINCT_ROTATION
 
 
-def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, pooled: _Surface, where: str) -> list[np.ndarray]:
+def candidate_poses(
+    design_points: np.ndarray, design_normals: np.ndarray, pooled: _Surface, where: str
+) -> list[np.ndarray]:
     """Steps 1-2: up to REFINED_POSES distinct design -> scan poses, to ~0.5 m, best supported first."""
     coarse_scan = pooled.thinned(SEARCH_VOXEL)
     thin = coarse_scan.points
@@ -342,7 +371,9 @@ def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, poole
     walls = np.abs(coarse_scan.normals[:, 2]) < VERTICAL
     design_walls = np.abs(coarse_design.normals[:, 2]) < VERTICAL
     if walls.sum() < 50 or design_walls.sum() < 50:
-        raise RegistrationError(where, "automatic coarse registration: too few vertical surfaces in the scans or the design")
+        raise RegistrationError(
+            where, "automatic coarse registration: too few vertical surfaces in the scans or the design"
+        )
     plan = coarse_design.points[:, :2]
     radius = float(np.linalg.norm(plan - plan.mean(axis=0), axis=1).max())
     search = TranslationSearch(thin, radius, float(np.ptp(coarse_design.points[:, 2])))
@@ -366,7 +397,9 @@ def candidate_poses(design_points: np.ndarray, design_normals: np.ndarray, poole
     return distinct
 
 
-def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: list[ScanDate], where: str) -> AutoRegistration:
+def auto_register(
+    design_points: np.ndarray, design_normals: np.ndarray, dates: list[ScanDate], where: str
+) -> AutoRegistration:
     """Design -> scan transform found without control points (module docstring). ``design_points`` and
     ``design_normals``: the virtual cloud (design frame); ``dates``: the project's scans (scan frame,
     uncropped). Raises RegistrationError (naming ``where``) when the result is not trustworthy."""
@@ -381,7 +414,9 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
         refined.append((int(_supported(fine_design, near, transform)[0].sum()), transform, direction))
     refined.sort(key=lambda r: -r[0])
     # The best pose and the best that differs from it, polished and scored alike on the full-density scan.
-    finalists = [refined[0]] + [next((r for r in refined[1:] if _distinct(refined[0][1], r[1], fine_design.points)), None)]
+    finalists = [refined[0]] + [
+        next((r for r in refined[1:] if _distinct(refined[0][1], r[1], fine_design.points)), None)
+    ]
     poses, directions = [], []
     for finalist in filter(None, finalists):
         _, transform, direction = finalist
@@ -399,7 +434,12 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
         support=best.support / len(fine_design.points),
         runner_up=runner.support / max(best.support, 1) if runner is not None else 0.0,
         rmse_ratio=best.rmse / runner.rmse if runner is not None and runner.rmse > 0 else 0.0,
-        slid=pinning(fine_design, pooled.near(apply(best.transform, fine_design.points), SLIDE_RANGE + 0.1), best.transform, direction),
+        slid=pinning(
+            fine_design,
+            pooled.near(apply(best.transform, fine_design.points), SLIDE_RANGE + 0.1),
+            best.transform,
+            direction,
+        ),
         rmse=best.rmse,
     )
     check(result, where)
@@ -409,10 +449,22 @@ def auto_register(design_points: np.ndarray, design_normals: np.ndarray, dates: 
 def check(result: AutoRegistration, where: str) -> None:
     """Fail loudly unless the pose is supported, unique and pinned along its weak direction."""
     if result.support < MIN_SUPPORT:
-        raise RegistrationError(where, f"automatic coarse registration found no pose: the best supports {result.support:.0%} of the design (need {MIN_SUPPORT:.0%}); use control points")
+        raise RegistrationError(
+            where,
+            f"automatic coarse registration found no pose: the best supports {result.support:.0%} of the design (need {MIN_SUPPORT:.0%}); use control points",
+        )
     if result.runner_up > MAX_RUNNER_UP:
-        raise RegistrationError(where, f"automatic coarse registration is ambiguous: a different pose (often the bridge turned half a turn) fits {result.runner_up:.0%} as well as the best (limit {MAX_RUNNER_UP:.0%}); use control points or add later scans")
+        raise RegistrationError(
+            where,
+            f"automatic coarse registration is ambiguous: a different pose (often the bridge turned half a turn) fits {result.runner_up:.0%} as well as the best (limit {MAX_RUNNER_UP:.0%}); use control points or add later scans",
+        )
     if result.rmse_ratio > MAX_RMSE_RATIO:
-        raise RegistrationError(where, f"automatic coarse registration is ambiguous: the pose explaining the most fits it {result.rmse_ratio:.2f}x as loosely (RMS) as another pose (limit {MAX_RMSE_RATIO}); use control points or add later scans")
+        raise RegistrationError(
+            where,
+            f"automatic coarse registration is ambiguous: the pose explaining the most fits it {result.rmse_ratio:.2f}x as loosely (RMS) as another pose (limit {MAX_RMSE_RATIO}); use control points or add later scans",
+        )
     if result.slid > MAX_SLID_SUPPORT:
-        raise RegistrationError(where, f"automatic coarse registration is not pinned along the structure: slid {SHARP_SLIDE} m it keeps {result.slid:.0%} of its support (limit {MAX_SLID_SUPPORT:.0%}); use control points")
+        raise RegistrationError(
+            where,
+            f"automatic coarse registration is not pinned along the structure: slid {SHARP_SLIDE} m it keeps {result.slid:.0%} of its support (limit {MAX_SLID_SUPPORT:.0%}); use control points",
+        )

@@ -31,12 +31,16 @@ def absolute_orientation(design: np.ndarray, scan: np.ndarray) -> CoarseRegistra
     if design.shape != scan.shape or design.ndim != 2 or design.shape[1] != 3:
         raise RegistrationError("control points", "design and scan point lists must both be (N, 3)")
     if len(design) < 3:
-        raise RegistrationError("control points", f"coarse registration needs at least 3 point pairs, got {len(design)}")
+        raise RegistrationError(
+            "control points", f"coarse registration needs at least 3 point pairs, got {len(design)}"
+        )
     cd, cs = design.mean(axis=0), scan.mean(axis=0)
     a, b = design - cd, scan - cs
     sv = np.linalg.svd(a, compute_uv=False)
     if sv[1] < 1e-6 * max(sv[0], 1e-12):
-        raise RegistrationError("control points", "the control points are collinear; pick at least 3 non-collinear pairs")
+        raise RegistrationError(
+            "control points", "the control points are collinear; pick at least 3 non-collinear pairs"
+        )
     m = a.T @ b  # M[i, j] = sum a_i b_j
     sxx, sxy, sxz = m[0]
     syx, syy, syz = m[1]

@@ -26,12 +26,22 @@ from scipy.spatial import cKDTree
 
 from ..config import ProjectConfig
 from ..errors import RegistrationError
-from ..model import COMPLETE, COMPLETE_AT, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED, ElementResult, Segments, VirtualCloud
+from ..model import (
+    COMPLETE,
+    COMPLETE_AT,
+    IN_FORMS,
+    IN_PROGRESS,
+    NOT_STARTED,
+    OCCLUDED,
+    ElementResult,
+    Segments,
+    VirtualCloud,
+)
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order
 from .point_to_plane import estimate_normals, point_to_plane_icp
-from .sampling import voxel_downsample
 from .registration import Registration, check_registration
+from .sampling import voxel_downsample
 from .transforms import apply, from_rotation_translation
 from .visibility import ScannerModel, estimate_trajectory, mesh_self_occlusion, observation_weight
 
@@ -56,7 +66,9 @@ SIDES_MATTER = 0.25  # seen side area / seen top area below which forms at the s
 MIN_FORMED_SHARE = 0.5  # of its seen side area standing in forms (off the face, proud), nothing built: in forms
 MIN_FORMED_AREA = 1.0  # m²
 MAX_BUILT_IN_FORMS = 0.1  # built area over formed area still read as in forms (a stray covered cell or two)
-MIN_SEEN_EMPTY = 0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
+MIN_SEEN_EMPTY = (
+    0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
+)
 REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
 PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
 TRIM_ROUNDS = 4
@@ -68,7 +80,9 @@ TRIM_PAIR_POINTS = 8  # support of each face before a wall's two faces are compa
 TRIM_THICKER = 0.02  # m: a wall's faces this far proud of the design on average are forms, not concrete
 WALL_THICKNESS = 2.0  # m, the thickest wall whose two faces are compared
 WALL_SHIFT_HUBER = 0.01  # m
-WALL_AGREEMENT = 0.03  # m: a fit the two-faced walls place farther off than this has slid (they read 0.3-1.5 cm at right fits)
+WALL_AGREEMENT = (
+    0.03  # m: a fit the two-faced walls place farther off than this has slid (they read 0.3-1.5 cm at right fits)
+)
 WALL_SHIFT_SPAN = 0.01  # of the best-pinned direction's weight, to be shifted along (at 5 % a pinned one was left out)
 TRIM_SETTLED = 0.01  # m, a fit this close to the start it was trimmed at is not judged again
 DESIGN_REGISTRATION_VOXEL = 0.10  # m, the design is thinned for registration: planes need no dense points
@@ -99,11 +113,15 @@ def _cell_keys(virtual: VirtualCloud, size: float, subset: np.ndarray | None = N
     face_key = np.round(normals * 2).astype(np.int64) + 2  # separates opposite and differently oriented faces
     voxel = np.floor((points - lo) / size).astype(np.int64)
     dims = np.floor((hi - lo) / size).astype(np.int64) + 1
-    key = (labels.astype(np.int64) * 125 + (face_key[:, 0] * 25 + face_key[:, 1] * 5 + face_key[:, 2])) * dims[0] + voxel[:, 0]
+    key = (labels.astype(np.int64) * 125 + (face_key[:, 0] * 25 + face_key[:, 1] * 5 + face_key[:, 2])) * dims[
+        0
+    ] + voxel[:, 0]
     return (key * dims[1] + voxel[:, 1]) * dims[2] + voxel[:, 2]
 
 
-def _centre_and_normal(group: np.ndarray, points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _centre_and_normal(
+    group: np.ndarray, points: np.ndarray, normals: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per group (``group``: 0..G-1 per point): point count, centroid and unit mean normal."""
     n = group.max() + 1
     count = np.bincount(group, minlength=n).astype(float)
@@ -160,7 +178,9 @@ def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
     return _per_cloud(virtual, ("cells", spacing), lambda: surface_cells(virtual, spacing))
 
 
-def opposite_patches(points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def opposite_patches(
+    points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """For each patch, the patch of the same element on the other face of the wall behind it (normals
     opposed, straight across within PATCH, at most WALL_THICKNESS back), or -1; and each patch's normal."""
     _, centre, normal = _centre_and_normal(patch_of, points, normals)
@@ -187,9 +207,13 @@ def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray,
 
     def build():
         design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
-        design = design[virtual.normals[design, 2] > -0.7]  # bottoms touch the ground: they attract terrain, not concrete
+        design = design[
+            virtual.normals[design, 2] > -0.7
+        ]  # bottoms touch the ground: they attract terrain, not concrete
         patch_of = np.unique(_cell_keys(virtual, PATCH, design), return_inverse=True)[1].ravel()
-        opposite, patch_normal = opposite_patches(virtual.points[design], virtual.normals[design], virtual.labels[design], patch_of)
+        opposite, patch_normal = opposite_patches(
+            virtual.points[design], virtual.normals[design], virtual.labels[design], patch_of
+        )
         return design, patch_of, (opposite, patch_normal), Tree(virtual.points[design])
 
     return _per_cloud(virtual, "registration-design", build)
@@ -229,7 +253,11 @@ def _box_corners(points: np.ndarray) -> np.ndarray:
 
 
 def register(
-    virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str,
+    virtual: VirtualCloud,
+    scan: np.ndarray,
+    coarse: CoarseRegistration,
+    config: ProjectConfig,
+    where: str,
     reach: float | None = REGISTRATION_REACH,
 ) -> Registration:
     """Robust point-to-plane ICP of the scan onto the design, trimmed by patches: formwork skins 3-5 cm proud
@@ -280,9 +308,16 @@ def register(
         for _ in range(TRIM_ROUNDS):
             kept = design[usable]
             result = point_to_plane_icp(
-                moving, moving_normals, Tree(virtual.points[kept]), virtual.points[kept], virtual.normals[kept],
-                initial=to_design, stages=REGISTRATION_STAGES, min_normal_agreement=0.9,
-                fixed_patches=patch_of[usable], patch_kernels=PATCH_KERNELS,
+                moving,
+                moving_normals,
+                Tree(virtual.points[kept]),
+                virtual.points[kept],
+                virtual.normals[kept],
+                initial=to_design,
+                stages=REGISTRATION_STAGES,
+                min_normal_agreement=0.9,
+                fixed_patches=patch_of[usable],
+                patch_kernels=PATCH_KERNELS,
             )
             if not np.isfinite(result.rmse):
                 raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
@@ -316,7 +351,11 @@ def register(
 
     def walls_disagree(fit):
         """How far the walls seen on both faces say a fit still sits off the design (m); inf for no fit."""
-        return np.inf if fit is None else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal)))
+        return (
+            np.inf
+            if fit is None
+            else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal)))
+        )
 
     # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
     # they still disagree with slid along a direction little concrete pins (forms and gravel pulling
@@ -345,9 +384,7 @@ def register(
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 
-def support(
-    virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float
-):
+def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float):
     """Scan points that support a design surface: (scan index, design point index, signed offset).
 
     A supporting point lies within ``threshold`` of the face along its normal, over the face (its nearest
@@ -368,9 +405,7 @@ def support(
     return index[back], design_index[ok][back], offset[ok][back]
 
 
-def _near_faces(
-    virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, ordered: bool = False
-):
+def _near_faces(virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, ordered: bool = False):
     """The geometric half of ``support``: points within ``threshold`` of their nearest design point and over
     its face. Returns (point index, design point index, signed offset along the face normal).
     ``ordered``: ``points`` are already in a spatially coherent order."""
@@ -385,7 +420,9 @@ def _near_faces(
     return near[over], j[over], offset[over]
 
 
-def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None) -> Segments:
+def segment(
+    virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None
+) -> Segments:
     """Scan points supporting each element's design surfaces (scan frame)."""
     if scan is None:
         raise ValueError("the coverage method segments the as-built scan; pass scan=")
@@ -425,18 +462,27 @@ def cell_evidence(
     # On a top face, a layer a few cm *above* it (wearing surface, spoil) rests on concrete: still built.
     # Beside a wall the same offset is a form skin, and below a top it is sub-grade: not built.
     patch_up = np.bincount(cells.patch, cells.face == UP, minlength=n_patch) > 0
-    overlay = patch_up & (patch_count >= MIN_PATCH_SUPPORT) & (patch_offset > MAX_MEAN_OFFSET) & (patch_offset <= MAX_OVERLAY)
+    overlay = (
+        patch_up & (patch_count >= MIN_PATCH_SUPPORT) & (patch_offset > MAX_MEAN_OFFSET) & (patch_offset <= MAX_OVERLAY)
+    )
     on_face |= overlay
     covered = (count >= MIN_SUPPORT) & on_face[cells.patch] & (cells.face != DOWN)
     covered |= _bearing_inferred(cells, covered)
     # A coherent surface just off the face (a form skin outside it, sub-grade below a slab top) shows the
     # place is not concrete yet: seen, and empty.
-    off_face = (count >= MIN_SUPPORT) & (patch_count[cells.patch] >= MIN_PATCH_SUPPORT) & ~on_face[cells.patch] & (cells.face != DOWN)
+    off_face = (
+        (count >= MIN_SUPPORT)
+        & (patch_count[cells.patch] >= MIN_PATCH_SUPPORT)
+        & ~on_face[cells.patch]
+        & (cells.face != DOWN)
+    )
 
     stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
     occluders = scan_in_design[voxel_downsample(scan_in_design, 0.05)]
     self_occ = mesh_self_occlusion(meshes) if meshes else None
-    weight, through = observation_weight(cells.centre, cells.normal, cells.element, occluders, stations, scanner, self_occ)
+    weight, through = observation_weight(
+        cells.centre, cells.normal, cells.element, occluders, stations, scanner, self_occ
+    )
     # Calibrate returns per unit weight and area on what was seen built, then predict what an empty place
     # would have returned had it been built, counting only beams that went past it.
     calib = covered & (weight > 0)
@@ -446,7 +492,9 @@ def cell_evidence(
     # but a patch of such cells that should have returned several and returned none is empty.
     empty_candidate = ~covered & (through > 0) & (cells.face != DOWN)
     patch_expected = np.bincount(cells.patch, np.where(empty_candidate, expected, 0.0), minlength=n_patch)
-    seen_empty = empty_candidate & ((expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS))
+    seen_empty = empty_candidate & (
+        (expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS)
+    )
     observed = covered | off_face | seen_empty
     formed = off_face & (cells.face == SIDE) & (patch_offset[cells.patch] > MAX_MEAN_OFFSET)
     return CellEvidence(covered, observed, off_face, formed)
@@ -468,7 +516,9 @@ def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
         if h:
             others = built[h]
             above = cells.centre[others, 2] - cells.centre[c, 2]
-            inferred[c] = bool(np.any((cells.element[others] == cells.bearing[c]) & (above > 0) & (above < BEARING_REACH)))
+            inferred[c] = bool(
+                np.any((cells.element[others] == cells.bearing[c]) & (above > 0) & (above < BEARING_REACH))
+            )
     return inferred
 
 
@@ -481,6 +531,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         seen = cells.area[g & evidence.observed].sum()
         built = cells.area[g & evidence.covered].sum()
         groups[f] = (total, seen, built, bool(total > 0 and seen >= 0.25 and seen >= MIN_SEEN_FRACTION * total))
+
     # Measure on the top faces when they are seen and show work (slabs, seats, parapet tops: the report's
     # choice); on the side faces when only they show it (a wall poured in lifts has an empty top). When
     # forms stand against its sides, the lesser share: forms around the rest of a parapet hide its top.
@@ -514,7 +565,11 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     # (a wall in its forms with nothing poured and one with its first lift cast scan alike). Unknown, not 0 %.
     formed = cells.area[mine & (cells.face == SIDE) & evidence.formed].sum()
     built_any = groups[UP][2] + groups[SIDE][2]
-    if formed >= MIN_FORMED_AREA and formed >= MIN_FORMED_SHARE * groups[SIDE][1] and built_any <= MAX_BUILT_IN_FORMS * formed:
+    if (
+        formed >= MIN_FORMED_AREA
+        and formed >= MIN_FORMED_SHARE * groups[SIDE][1]
+        and built_any <= MAX_BUILT_IN_FORMS * formed
+    ):
         return ElementResult(name, False, None, 0.0, seen, 0, status=IN_FORMS, confidence=round(confidence, 3))
     if built == 0 and not ((groups[UP][3] or groups[SIDE][3]) and seen_enough):
         return ElementResult(name, False, None, 0.0, seen, 0, status=OCCLUDED, confidence=round(confidence, 3))
@@ -523,7 +578,9 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     poc = float(min(100.0, np.floor(100.0 * built / seen + 0.5)))
     group = mine & (cells.face == face)
     status = COMPLETE if poc >= COMPLETE_AT else IN_PROGRESS
-    return ElementResult(name, True, poc, built, seen, int(np.count_nonzero(group & evidence.covered)), status, round(confidence, 3))
+    return ElementResult(
+        name, True, poc, built, seen, int(np.count_nonzero(group & evidence.covered)), status, round(confidence, 3)
+    )
 
 
 def measure(

@@ -59,7 +59,7 @@ def point_to_point_icp(
     converged = False
     iterations = 0
     cross = t_sum = None
-    for iterations in range(1, max_iterations + 1):
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 - the count is returned
         local[:3, :3] = transform[:3, :3]
         local[:3, 3] = transform[:3, :3] @ moving_centre + transform[:3, 3]
         rows, old = closest.update(local)

@@ -89,7 +89,9 @@ class Tree:
             return self._raw_query(query, k, distance_upper_bound)
         return self.query_in_order(query, morton_order(query), k, distance_upper_bound)
 
-    def query_in_order(self, query: np.ndarray, order: np.ndarray, k: int = 1, distance_upper_bound: float | None = None):
+    def query_in_order(
+        self, query: np.ndarray, order: np.ndarray, k: int = 1, distance_upper_bound: float | None = None
+    ):
         """``query`` with the queries visited in ``order`` (a permutation, e.g. from ``morton_order`` of an
         earlier position of the same points — ICP moves them little); results in the caller's order."""
         query = np.ascontiguousarray(query, dtype=np.float64)
@@ -155,7 +157,9 @@ class NearestTracker:
         delta = current - self.reference
         return np.sqrt(np.einsum("ij,ij->i", delta, delta))
 
-    def query(self, current: np.ndarray, bound: float | None = None, transform: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def query(
+        self, current: np.ndarray, bound: float | None = None, transform: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(distance, index) of the nearest fixed point of each row of ``current``; beyond ``bound`` (strict):
         distance inf and index ``tree.n``, as ``Tree.query(current, distance_upper_bound=bound)``.
         ``transform``: see the class."""

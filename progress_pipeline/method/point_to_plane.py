@@ -8,11 +8,10 @@ terrain, formwork and vehicles near the design pull little.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
-from concurrent.futures import ThreadPoolExecutor
-
 from scipy.spatial.transform import Rotation
 
 from .neighbours import NearestTracker, Tree, morton_order

@@ -48,7 +48,8 @@ def check_registration(registration: Registration, min_matches: int, max_rmse: f
         )
     if not np.isfinite(registration.rmse) or registration.rmse > max_rmse:
         raise RegistrationError(
-            where, f"fine registration RMSE {registration.rmse:.3f} m exceeds {max_rmse:.3f} m; alignment is not trustworthy"
+            where,
+            f"fine registration RMSE {registration.rmse:.3f} m exceeds {max_rmse:.3f} m; alignment is not trustworthy",
         )
     return registration
 
@@ -66,7 +67,9 @@ def register_point_to_point(
     moved = apply(coarse.transform, virtual_points)
     matches = NeighbourIndex(scan).nearest_within(moved, match_threshold)
     if len(matches) < 3:
-        return Registration(coarse.transform, np.eye(4), float("inf"), len(scan), len(matches), 0, False, matches.query_index)
+        return Registration(
+            coarse.transform, np.eye(4), float("inf"), len(scan), len(matches), 0, False, matches.query_index
+        )
     subsampled_virtual = moved[matches.query_index]
     # The subsampled as-built cloud, scan[matches.target_index], repeats a scan point for every virtual point
     # matched to it; its closest points are those of its distinct points (same coordinates), a smaller tree.

@@ -34,11 +34,13 @@ def apply_rules(
     statuses = raw["status"] if "status" in raw.columns else [""] * len(raw)
     measured_of = {
         key: (bool(detected), poc_raw, status)
-        for key, detected, poc_raw, status in zip(zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"], statuses)
+        for key, detected, poc_raw, status in zip(
+            zip(raw["scan_date"], raw["element"]), raw["detected"], raw["poc_raw"], statuses
+        )
     }
     if len(measured_of) != len(raw):
         raise ValueError("raw POC holds more than one row for an element and scan date")
-    current: dict[str, float | None] = {e: None for e in elements}  # None: not observed yet
+    current: dict[str, float | None] = dict.fromkeys(elements)  # None: not observed yet
     rows = []
     for date in dates:
         in_forms = set()
@@ -67,4 +69,7 @@ def apply_rules(
     final = pd.DataFrame(rows)
     merged = final.merge(raw, on=["scan_date", "element"], how="left")
     merged["detected"] = merged["detected"].fillna(False).astype(bool)
-    return merged[["element", "scan_date", "poc", "poc_raw", "detected"] + [c for c in raw.columns if c not in ("element", "scan_date", "poc_raw", "detected")]]
+    return merged[
+        ["element", "scan_date", "poc", "poc_raw", "detected"]
+        + [c for c in raw.columns if c not in ("element", "scan_date", "poc_raw", "detected")]
+    ]

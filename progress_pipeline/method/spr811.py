@@ -1,8 +1,8 @@
 """The report's method for one scan date (SPR 811, Figures 4.4 and 4.5), step by step:
 
-    register  match the coarse-aligned virtual cloud to the scan within 7 cm, point-to-point ICP  (steps 3-4)
-    segment   each element's registered top slice matched to the subsampled virtual cloud     (step 5)
-    measure   equation 4-1 on the largest cluster of each top slice                             (step 6)
+register  match the coarse-aligned virtual cloud to the scan within 7 cm, point-to-point ICP  (steps 3-4)
+segment   each element's registered top slice matched to the subsampled virtual cloud     (step 5)
+measure   equation 4-1 on the largest cluster of each top slice                             (step 6)
 """
 
 from __future__ import annotations
@@ -21,25 +21,33 @@ from .transforms import apply
 NAME = "spr811"
 
 
-def register(virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str) -> Registration:
+def register(
+    virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str
+) -> Registration:
     t, r = config.thresholds, config.registration
     registration = register_point_to_point(virtual.points, scan, coarse, t.match, r.icp_tolerance, r.icp_max_iterations)
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 
-def segment(virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None) -> Segments:
+def segment(
+    virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray | None = None
+) -> Segments:
     """(The report segments the subsampled *virtual* cloud; ``scan`` is not needed.)"""
     t = config.thresholds
     subsampled = NeighbourIndex(apply(registration.transform, virtual.points[registration.matched_virtual]))
     fragments, labels = [], []
     for index in range(len(virtual.names)):
-        fragment = element_fragment(apply(registration.transform, virtual.element(index)), subsampled, t.match, t.top_slice)
+        fragment = element_fragment(
+            apply(registration.transform, virtual.element(index)), subsampled, t.match, t.top_slice
+        )
         fragments.append(fragment)
         labels.append(np.full(len(fragment), index, dtype=np.int32))
     return Segments(points=np.concatenate(fragments), labels=np.concatenate(labels))
 
 
-def measure(virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig, **_unused) -> list[ElementResult]:
+def measure(
+    virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig, **_unused
+) -> list[ElementResult]:
     t = config.thresholds
     results = []
     for index, name in enumerate(virtual.names):

@@ -27,7 +27,9 @@ class ScannerModel:
     occluder_margin: float = 0.25  # m: a scan return this much closer than the cell hides it
 
 
-def estimate_trajectory(points: np.ndarray, sensor_height: float, cell: float = 1.0, bin_length: float = 2.0) -> np.ndarray:
+def estimate_trajectory(
+    points: np.ndarray, sensor_height: float, cell: float = 1.0, bin_length: float = 2.0
+) -> np.ndarray:
     """Sensor stations (K, 3) along the drive, from the scan's ground returns (points in any frame, z up).
 
     A spinning scanner leaves a ring of dense ground returns on both sides of the vehicle (its lowest beam
@@ -120,7 +122,9 @@ def observation_weight(
         v = cell_centres - station
         r, el, cbins = _spherical(v, model)
         cos_inc = -np.einsum("ij,ij->i", v, cell_normals) / np.maximum(r, 1e-9)
-        candidate = (cos_inc > 0.05) & (r < model.max_range) & (el <= model.elevation_max_deg) & (el >= model.elevation_min_deg)
+        candidate = (
+            (cos_inc > 0.05) & (r < model.max_range) & (el <= model.elevation_max_deg) & (el >= model.elevation_min_deg)
+        )
         idx = np.flatnonzero(candidate)
         if len(idx) == 0:
             continue

@@ -16,8 +16,6 @@ executor). The roll-ups read the dates whose upstream file exists, so a failed o
 block them; they refresh by an automation condition whenever a date lands.
 """
 
-
-
 import contextlib
 import dataclasses
 import datetime as dt
@@ -26,17 +24,19 @@ import hashlib
 from pathlib import Path
 
 import dagster as dg
-from dagster import AssetExecutionContext
 import numpy as np
 import pandas as pd
+from dagster import AssetExecutionContext
 
-from .. import __version__, pipeline
+from .. import __version__
+from .. import stages as pipeline
 from ..errors import PipelineError
 from ..io.lake import Lake, Provenance, StoredAsset, Written, to_json
 from ..io.project import load_project
 from ..io.scans import list_epochs
-from ..report.dagster_meta import POC_COLUMNS, registration_metadata, table_metadata
+from ..report.text import element_date_text
 from . import codec
+from .metadata import POC_COLUMNS, registration_metadata, table_metadata
 from .partitions import dagster_name, scan_dates
 from .resources import LakeResource, PipelineSettings
 
@@ -89,7 +89,9 @@ def one_line_failures():
     try:
         yield
     except PipelineError as err:
-        raise dg.Failure(description=str(err), metadata={"where": err.where or "", "problem": err.problem}, allow_retries=False) from None
+        raise dg.Failure(
+            description=str(err), metadata={"where": err.where or "", "problem": err.problem}, allow_retries=False
+        ) from None
 
 
 class Step:
@@ -201,13 +203,15 @@ def _picture_metadata(poc: pd.DataFrame, view) -> dict:
     import tempfile
 
     from ..report import element_table, plots
-    from ..report.dagster_meta import dagster_metadata
+    from .metadata import dagster_metadata
 
     table = element_table(poc, view.schedule)
     weights = plots.element_weights(view.elements, by="area")
     with tempfile.TemporaryDirectory() as scratch:
         heat_map = plots.heat_map_png(table, Path(scratch) / "heat_map.png")
-        s_curve = plots.s_curve_png(table, weights, Path(scratch) / "s_curve.png", schedule=view.schedule, weights_label="design surface area")
+        s_curve = plots.s_curve_png(
+            table, weights, Path(scratch) / "s_curve.png", schedule=view.schedule, weights_label="design surface area"
+        )
         return dagster_metadata(table, heat_map.read_bytes(), s_curve.read_bytes())
 
 
@@ -217,11 +221,9 @@ def _matrix_md(values) -> dg.MetadataValue:
 
 
 def _element_by_date_md(poc: pd.DataFrame, column: str, title: str, signed: bool = False) -> dg.MetadataValue:
-    from ..cli import element_by_date, format_table
-
     if poc.empty:
         return dg.MetadataValue.md(f"{title}: no scan date yet")
-    return dg.MetadataValue.md("```\n" + format_table(element_by_date(poc, column), title, signed=signed) + "\n```")
+    return dg.MetadataValue.md("```\n" + element_date_text(poc, column, title, signed=signed) + "\n```")
 
 
 # -------------------------------------------------------------------------------------------- factory
@@ -257,10 +259,20 @@ def project_assets(project: str) -> ProjectAssets:
     @dg.multi_asset(
         name=f"{prefix}__project_inputs",
         specs=[
-            dg.AssetSpec(key("design_elements"), description="Design meshes per element (metres, design frame), names, areas, file hashes.", **common),
-            dg.AssetSpec(key("schedule"), description="The schedule: planned (as-planned) POC per element and date.", **common),
+            dg.AssetSpec(
+                key("design_elements"),
+                description="Design meshes per element (metres, design frame), names, areas, file hashes.",
+                **common,
+            ),
+            dg.AssetSpec(
+                key("schedule"), description="The schedule: planned (as-planned) POC per element and date.", **common
+            ),
             dg.AssetSpec(key("precedence"), description="Predecessor -> successor pairs, validated acyclic.", **common),
-            dg.AssetSpec(key("registration_settings"), description="The configuration in force (method, thresholds), frame origins, coarse transform and control-point residuals.", **common),
+            dg.AssetSpec(
+                key("registration_settings"),
+                description="The configuration in force (method, thresholds), frame origins, coarse transform and control-point residuals.",
+                **common,
+            ),
         ],
         can_subset=False,
     )
@@ -269,7 +281,9 @@ def project_assets(project: str) -> ProjectAssets:
         with one_line_failures():
             proj = load_project(step.landing)
             if proj.config.name != project:
-                raise PipelineError(proj.files["project.toml"], f"name '{proj.config.name}' differs from its landing folder '{project}'")
+                raise PipelineError(
+                    proj.files["project.toml"], f"name '{proj.config.name}' differs from its landing folder '{project}'"
+                )
             pipeline.method_module(pipeline_settings.method or None, proj.config)  # unknown method: one-line error
             config = dataclasses.replace(proj.config, method=pipeline_settings.method or proj.config.method)
             coarse = pipeline.coarse_registration(proj)
@@ -279,19 +293,33 @@ def project_assets(project: str) -> ProjectAssets:
         table, data = codec.design_elements_table(proj, lambda p: hashes[str(p)])
         w = step.write("design_elements", table, data)
         df = table.drop_columns(["vertices", "faces"]).to_pandas()
-        yield dg.MaterializeResult(asset_key=key("design_elements"), metadata={**step.file_metadata(w), "elements": table_metadata(df), "element_count": len(df)})
+        yield dg.MaterializeResult(
+            asset_key=key("design_elements"),
+            metadata={**step.file_metadata(w), "elements": table_metadata(df), "element_count": len(df)},
+        )
 
         w = step.write("schedule", codec.schedule_table(proj.schedule))
         sched = proj.schedule.assign(date=proj.schedule["date"].astype(str))
-        yield dg.MaterializeResult(asset_key=key("schedule"), metadata={**step.file_metadata(w), "schedule": table_metadata(sched)})
+        yield dg.MaterializeResult(
+            asset_key=key("schedule"), metadata={**step.file_metadata(w), "schedule": table_metadata(sched)}
+        )
 
         w = step.write("precedence", codec.precedence_table(proj.precedence))
         prec = pd.DataFrame(proj.precedence, columns=["predecessor", "successor"])
-        yield dg.MaterializeResult(asset_key=key("precedence"), metadata={**step.file_metadata(w), "edges": len(prec), "acyclic": True, "precedence": table_metadata(prec)})
+        yield dg.MaterializeResult(
+            asset_key=key("precedence"),
+            metadata={**step.file_metadata(w), "edges": len(prec), "acyclic": True, "precedence": table_metadata(prec)},
+        )
 
         table, data = codec.settings_table(proj, config, coarse)
         w = step.write("registration_settings", table, data)
-        meta = {**step.file_metadata(w), "method": config.method, "coarse": config.registration.coarse, "parameters": dg.MetadataValue.json(step.parameters), "coarse_transform": _matrix_md(data["coarse_transform"])}
+        meta = {
+            **step.file_metadata(w),
+            "method": config.method,
+            "coarse": config.registration.coarse,
+            "parameters": dg.MetadataValue.json(step.parameters),
+            "coarse_transform": _matrix_md(data["coarse_transform"]),
+        }
         for name, value in coarse.figures.items():  # coarse = auto: how far to trust the pose found
             meta[f"auto_{name}"] = float(value)
         if data["control_rmse_m"] is not None:
@@ -301,7 +329,12 @@ def project_assets(project: str) -> ProjectAssets:
 
     # --------------------------------------------------------------------------------- step 1: virtual cloud
 
-    @dg.asset(key=key("virtual_cloud"), deps=[key("design_elements"), key("registration_settings")], description="The labelled virtual point cloud: design surfaces sampled at the configured spacing (design frame).", **common)
+    @dg.asset(
+        key=key("virtual_cloud"),
+        deps=[key("design_elements"), key("registration_settings")],
+        description="The labelled virtual point cloud: design surfaces sampled at the configured spacing (design frame).",
+        **common,
+    )
     def virtual_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
         step = Step(context, lake.lake, project, prefix)
         with one_line_failures():
@@ -310,8 +343,17 @@ def project_assets(project: str) -> ProjectAssets:
             virtual = pipeline.build_virtual_cloud(codec.project_view(step.landing, settings, elements))
         table, data = codec.virtual_cloud_table(virtual)
         w = step.write("virtual_cloud", table, data)
-        counts = pd.DataFrame({"element": list(virtual.names), "points": np.bincount(virtual.labels, minlength=len(virtual.names))})
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(virtual.points)), "spacing_m": settings.config.sampling.spacing, "points_per_element": table_metadata(counts)})
+        counts = pd.DataFrame(
+            {"element": list(virtual.names), "points": np.bincount(virtual.labels, minlength=len(virtual.names))}
+        )
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "points": dg.MetadataValue.int(len(virtual.points)),
+                "spacing_m": settings.config.sampling.spacing,
+                "points_per_element": table_metadata(counts),
+            }
+        )
 
     # ------------------------------------------------------------------------------------------ per date
 
@@ -319,7 +361,12 @@ def project_assets(project: str) -> ProjectAssets:
         """The materialization of one scan date's partition, and the date."""
         return Step(context, lake.lake, project, prefix, context.partition_key), context.partition_key
 
-    @dg.asset(key=key("as_built_cloud"), deps=[key("virtual_cloud"), key("registration_settings")], description="The date's scan: passes merged, in metres relative to the scan origin, cropped to the design's surroundings.", **dated)
+    @dg.asset(
+        key=key("as_built_cloud"),
+        deps=[key("virtual_cloud"), key("registration_settings")],
+        description="The date's scan: passes merged, in metres relative to the scan origin, cropped to the design's surroundings.",
+        **dated,
+    )
     def as_built_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
         step, date = dated_step(context, lake)
         with one_line_failures():
@@ -327,14 +374,34 @@ def project_assets(project: str) -> ProjectAssets:
             virtual = step.virtual_cloud()
             epochs = [e for e in list_epochs(step.lake.scans_dir(project)) if e.key == date]
             if not epochs:
-                raise PipelineError(step.lake.scans_dir(project), f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)")
-            files = pd.DataFrame([(p.name, *step.source(p)) for p in epochs[0].files], columns=["file", "lake_path", "sha256"])
-            scan = pipeline.ingest(codec.project_view(step.landing, settings, epochs=epochs), epochs[0], virtual, settings.coarse)
+                raise PipelineError(
+                    step.lake.scans_dir(project),
+                    f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)",
+                )
+            files = pd.DataFrame(
+                [(p.name, *step.source(p)) for p in epochs[0].files], columns=["file", "lake_path", "sha256"]
+            )
+            scan = pipeline.ingest(
+                codec.project_view(step.landing, settings, epochs=epochs), epochs[0], virtual, settings.coarse
+            )
         table, data = codec.as_built_table(scan)
         w = step.write("as_built_cloud", table, data)
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points_read": dg.MetadataValue.int(scan.points_read), "points_kept": dg.MetadataValue.int(len(scan.points)), "passes": len(files), "scan_files": table_metadata(files)})
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "points_read": dg.MetadataValue.int(scan.points_read),
+                "points_kept": dg.MetadataValue.int(len(scan.points)),
+                "passes": len(files),
+                "scan_files": table_metadata(files),
+            }
+        )
 
-    @dg.asset(key=key("registration"), deps=[key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")], description="Fine registration of the date: composite transform, RMSE, match counts (report Table 5.3).", **dated)
+    @dg.asset(
+        key=key("registration"),
+        deps=[key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")],
+        description="Fine registration of the date: composite transform, RMSE, match counts (report Table 5.3).",
+        **dated,
+    )
     def registration(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
         step, date = dated_step(context, lake)
         with one_line_failures():
@@ -346,21 +413,35 @@ def project_assets(project: str) -> ProjectAssets:
             row = pipeline.registration_row(scan, reg, settings.coarse)
         table, data = codec.registration_table(reg, row)
         w = step.write("registration", table, data)
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), **registration_metadata(row), "method": settings.config.method})
+        return dg.MaterializeResult(
+            metadata={**step.file_metadata(w), **registration_metadata(row), "method": settings.config.method}
+        )
 
-    @dg.asset(key=key("registered_cloud"), deps=[key("registration"), key("virtual_cloud")], description="The labelled virtual cloud moved into the scan frame by the date's composite transform.", **dated)
+    @dg.asset(
+        key=key("registered_cloud"),
+        deps=[key("registration"), key("virtual_cloud")],
+        description="The labelled virtual cloud moved into the scan frame by the date's composite transform.",
+        **dated,
+    )
     def registered_cloud(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        step, date = dated_step(context, lake)
+        step, _date = dated_step(context, lake)
         with one_line_failures():
             virtual = step.virtual_cloud()
             moved = codec.registered_cloud(virtual, step.registration())
         table, data = codec.virtual_cloud_table(moved)
         w = step.write("registered_cloud", table, {**data, "frame": "scan"})
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(moved.points))})
+        return dg.MaterializeResult(
+            metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(moved.points))}
+        )
 
-    @dg.asset(key=key("segments"), deps=[key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")], description="Per-element fragments of the date (scan frame), labelled.", **dated)
+    @dg.asset(
+        key=key("segments"),
+        deps=[key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("registration_settings")],
+        description="Per-element fragments of the date (scan frame), labelled.",
+        **dated,
+    )
     def segments(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
-        step, date = dated_step(context, lake)
+        step, _date = dated_step(context, lake)
         with one_line_failures():
             settings = step.settings()
             virtual = step.virtual_cloud()
@@ -370,10 +451,30 @@ def project_assets(project: str) -> ProjectAssets:
             seg = pipeline.segment_epoch(method, virtual, reg, settings.config, scan.points)
         table, data = codec.segments_table(seg, virtual.names)
         w = step.write("segments", table, data)
-        counts = pd.DataFrame({"element": list(virtual.names), "points": np.bincount(seg.labels, minlength=len(virtual.names))})
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "points": dg.MetadataValue.int(len(seg.points)), "points_per_element": table_metadata(counts)})
+        counts = pd.DataFrame(
+            {"element": list(virtual.names), "points": np.bincount(seg.labels, minlength=len(virtual.names))}
+        )
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "points": dg.MetadataValue.int(len(seg.points)),
+                "points_per_element": table_metadata(counts),
+            }
+        )
 
-    @dg.asset(key=key("raw_poc"), deps=[key("segments"), key("registration"), key("as_built_cloud"), key("virtual_cloud"), key("design_elements"), key("registration_settings")], description="The day's own POC per element (before the rules across dates).", **dated)
+    @dg.asset(
+        key=key("raw_poc"),
+        deps=[
+            key("segments"),
+            key("registration"),
+            key("as_built_cloud"),
+            key("virtual_cloud"),
+            key("design_elements"),
+            key("registration_settings"),
+        ],
+        description="The day's own POC per element (before the rules across dates).",
+        **dated,
+    )
     def raw_poc(context: AssetExecutionContext, lake: LakeResource) -> dg.MaterializeResult:
         step, date = dated_step(context, lake)
         with one_line_failures():
@@ -389,7 +490,14 @@ def project_assets(project: str) -> ProjectAssets:
             raw = pipeline.raw_rows(date, results)
         w = step.write("raw_poc", codec.frame_table(raw))
         shown = [c for c in ("element", "poc_raw", "detected", "status", "confidence") if c in raw.columns]
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "detected": int(raw["detected"].sum()), "elements": len(raw), "raw_poc": table_metadata(raw, shown)})
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "detected": int(raw["detected"].sum()),
+                "elements": len(raw),
+                "raw_poc": table_metadata(raw, shown),
+            }
+        )
 
     # ------------------------------------------------------------------------------------------ roll-ups
 
@@ -411,7 +519,13 @@ def project_assets(project: str) -> ProjectAssets:
             settings = step.settings()
             dates, missing = _dates(context, step.lake, "raw_poc")
             elements = step.design_elements()
-            view = codec.project_view(step.landing, settings, elements, codec.schedule_from(step.read("schedule")), codec.precedence_from(step.read("precedence")))
+            view = codec.project_view(
+                step.landing,
+                settings,
+                elements,
+                codec.schedule_from(step.read("schedule")),
+                codec.precedence_from(step.read("precedence")),
+            )
             if dates:
                 raw = pd.concat([step.read("raw_poc", d).to_pandas() for d in dates], ignore_index=True)
                 poc = pipeline.roll_up(raw, view)
@@ -426,8 +540,12 @@ def project_assets(project: str) -> ProjectAssets:
                 "dates_included": ", ".join(dates) or "none",
                 "dates_missing": ", ".join(missing) or "none",
                 "table_5_5_as_built": _element_by_date_md(poc, "poc", "As-built POC (%)  [report Table 5.5]"),
-                "table_5_6_difference": _element_by_date_md(poc, "difference", "As-built - as-planned (%)  [Table 5.6]", signed=True),
-                "poc_table": table_metadata(poc, POC_COLUMNS),  # the rolled-up table itself (the pictures' is the report's element table)
+                "table_5_6_difference": _element_by_date_md(
+                    poc, "difference", "As-built - as-planned (%)  [Table 5.6]", signed=True
+                ),
+                "poc_table": table_metadata(
+                    poc, POC_COLUMNS
+                ),  # the rolled-up table itself (the pictures' is the report's element table)
             }
         )
 
@@ -443,10 +561,27 @@ def project_assets(project: str) -> ProjectAssets:
         with one_line_failures():
             dates, missing = _dates(context, step.lake, "registration")
             rows = [step.read("registration", d).data["row"] for d in dates]
-            table = pd.DataFrame(rows) if rows else pd.DataFrame({c: pd.Series([], dtype=object) for c in ("scan_date", "points_in", "points_matched", "rmse_m")})
+            table = (
+                pd.DataFrame(rows)
+                if rows
+                else pd.DataFrame(
+                    {c: pd.Series([], dtype=object) for c in ("scan_date", "points_in", "points_matched", "rmse_m")}
+                )
+            )
         w = step.write("registration_table", codec.frame_table(table), {"dates": dates, "dates_missing": missing})
-        shown = [c for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m") if c in table.columns]
-        return dg.MaterializeResult(metadata={**step.file_metadata(w), "dates": len(dates), "dates_missing": ", ".join(missing) or "none", "table_5_3": table_metadata(table, shown)})
+        shown = [
+            c
+            for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m")
+            if c in table.columns
+        ]
+        return dg.MaterializeResult(
+            metadata={
+                **step.file_metadata(w),
+                "dates": len(dates),
+                "dates_missing": ", ".join(missing) or "none",
+                "table_5_3": table_metadata(table, shown),
+            }
+        )
 
     @dg.asset(
         key=key("progress_report"),
@@ -462,17 +597,30 @@ def project_assets(project: str) -> ProjectAssets:
         with one_line_failures():
             settings = step.settings()
             elements = step.design_elements()
-            view = codec.project_view(step.landing, settings, elements, codec.schedule_from(step.read("schedule")), codec.precedence_from(step.read("precedence")))
+            view = codec.project_view(
+                step.landing,
+                settings,
+                elements,
+                codec.schedule_from(step.read("schedule")),
+                codec.precedence_from(step.read("precedence")),
+            )
             result = pipeline.ProjectResult(
-                poc=step.read("poc_table").to_pandas(), registration=step.read("registration_table").to_pandas(), epochs=[]
+                poc=step.read("poc_table").to_pandas(),
+                registration=step.read("registration_table").to_pandas(),
+                epochs=[],
             )
             if result.poc.empty:
                 return dg.MaterializeResult(metadata={"dates": 0})
             files = write_reports(result, view, step.lake.report_dir(project))  # no per-date clouds here (run --export)
         listing = pd.DataFrame(
-            [{"name": name, "file": step.lake.relpath(Path(path)), "sha256": step.lake.hash_source(Path(path))[1]} for name, path in sorted(files.items())]
+            [
+                {"name": name, "file": step.lake.relpath(Path(path)), "sha256": step.lake.hash_source(Path(path))[1]}
+                for name, path in sorted(files.items())
+            ]
         )
-        w = step.write("progress_report", codec.frame_table(listing), {"index": step.lake.relpath(Path(files["index"]))})
+        w = step.write(
+            "progress_report", codec.frame_table(listing), {"index": step.lake.relpath(Path(files["index"]))}
+        )
         return dg.MaterializeResult(
             metadata={
                 **step.file_metadata(w),
@@ -486,5 +634,16 @@ def project_assets(project: str) -> ProjectAssets:
         project=project,
         prefix=prefix,
         partitions_def=parts,
-        assets=(project_inputs, virtual_cloud, as_built_cloud, registration, registered_cloud, segments, raw_poc, poc_table, registration_table, progress_report),
+        assets=(
+            project_inputs,
+            virtual_cloud,
+            as_built_cloud,
+            registration,
+            registered_cloud,
+            segments,
+            raw_poc,
+            poc_table,
+            registration_table,
+            progress_report,
+        ),
     )

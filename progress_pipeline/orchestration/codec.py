@@ -20,7 +20,7 @@ from ..io.lake import StoredAsset
 from ..method.coarse import CoarseRegistration
 from ..method.registration import Registration
 from ..model import ControlPoints, ElementMesh, Project, Segments, VirtualCloud
-from ..pipeline import AsBuiltCloud
+from ..stages import AsBuiltCloud
 
 # ------------------------------------------------------------------------------------------- config
 
@@ -51,13 +51,17 @@ def config_from_dict(data: dict) -> ProjectConfig:
 # --------------------------------------------------------------------------------------------- clouds
 
 
-def cloud_table(points: np.ndarray, labels: np.ndarray | None = None, names=None, normals: np.ndarray | None = None) -> pa.Table:
+def cloud_table(
+    points: np.ndarray, labels: np.ndarray | None = None, names=None, normals: np.ndarray | None = None
+) -> pa.Table:
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
     if labels is not None:
         labels = np.asarray(labels, dtype=np.int32)
         columns["label"] = labels
-        columns["element"] = pa.DictionaryArray.from_arrays(pa.array(labels, pa.int32()), pa.array(list(names), pa.string()))
+        columns["element"] = pa.DictionaryArray.from_arrays(
+            pa.array(labels, pa.int32()), pa.array(list(names), pa.string())
+        )
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float64)
         columns.update({"nx": normals[:, 0], "ny": normals[:, 1], "nz": normals[:, 2]})
@@ -154,7 +158,21 @@ def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
     (flattened vertices and faces, metres relative to the design origin), counts, surface area, z range."""
     import trimesh
 
-    rows = {k: [] for k in ("element", "file", "sha256", "vertices", "faces", "n_vertices", "n_triangles", "surface_area_m2", "z_min_m", "z_max_m")}
+    rows = {
+        k: []
+        for k in (
+            "element",
+            "file",
+            "sha256",
+            "vertices",
+            "faces",
+            "n_vertices",
+            "n_triangles",
+            "surface_area_m2",
+            "z_min_m",
+            "z_max_m",
+        )
+    }
     for e in project.elements:
         rel, sha = file_of(e.source)
         rows["element"].append(e.name)
@@ -182,7 +200,14 @@ def design_elements_from(stored: StoredAsset, lake_root: Path) -> tuple[ElementM
     t = stored.table.to_pydict()
     out = []
     for name, rel, v, f in zip(t["element"], t["file"], t["vertices"], t["faces"]):
-        out.append(ElementMesh(name, np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3), lake_root / rel))
+        out.append(
+            ElementMesh(
+                name,
+                np.asarray(v, dtype=np.float64).reshape(-1, 3),
+                np.asarray(f, dtype=np.int64).reshape(-1, 3),
+                lake_root / rel,
+            )
+        )
     return tuple(out)
 
 
@@ -208,7 +233,12 @@ def schedule_from(stored: StoredAsset) -> pd.DataFrame:
 
 
 def precedence_table(precedence) -> pa.Table:
-    return pa.table({"predecessor": pa.array([a for a, _ in precedence], pa.string()), "successor": pa.array([b for _, b in precedence], pa.string())})
+    return pa.table(
+        {
+            "predecessor": pa.array([a for a, _ in precedence], pa.string()),
+            "successor": pa.array([b for _, b in precedence], pa.string()),
+        }
+    )
 
 
 def precedence_from(stored: StoredAsset) -> tuple[tuple[str, str], ...]:
@@ -252,13 +282,23 @@ class Settings:
 
 def settings_from(stored: StoredAsset) -> Settings:
     d, t = stored.data, stored.table
-    coarse = CoarseRegistration(np.asarray(d["coarse_transform"], dtype=np.float64).reshape(4, 4), np.asarray(d["coarse_residuals"], dtype=np.float64), d.get("coarse_figures") or {})
+    coarse = CoarseRegistration(
+        np.asarray(d["coarse_transform"], dtype=np.float64).reshape(4, 4),
+        np.asarray(d["coarse_residuals"], dtype=np.float64),
+        d.get("coarse_figures") or {},
+    )
     control = None
     if t.num_rows:
         design = np.column_stack([t.column(f"design_{a}").to_numpy() for a in "xyz"]).astype(np.float64)
         scan = np.column_stack([t.column(f"scan_{a}").to_numpy() for a in "xyz"]).astype(np.float64)
         control = ControlPoints(design, scan)
-    return Settings(config_from_dict(d["config"]), coarse, np.asarray(d["design_origin"], dtype=np.float64), np.asarray(d["scan_origin"], dtype=np.float64), control)
+    return Settings(
+        config_from_dict(d["config"]),
+        coarse,
+        np.asarray(d["design_origin"], dtype=np.float64),
+        np.asarray(d["scan_origin"], dtype=np.float64),
+        control,
+    )
 
 
 def project_view(
@@ -271,7 +311,13 @@ def project_view(
 ) -> Project:
     """A model.Project assembled from stored assets (the parts a stage needs; the rest left empty)."""
     if schedule is None:
-        schedule = pd.DataFrame({"element": pd.Series([], dtype=object), "date": pd.Series([], dtype=object), "planned_poc": pd.Series([], dtype=np.float64)})
+        schedule = pd.DataFrame(
+            {
+                "element": pd.Series([], dtype=object),
+                "date": pd.Series([], dtype=object),
+                "planned_poc": pd.Series([], dtype=np.float64),
+            }
+        )
     return Project(
         root=landing,
         config=settings.config,

@@ -3,7 +3,6 @@ per-run pipeline settings (the ``--method`` override). No module-level state: ev
 
 from __future__ import annotations
 
-
 import dagster as dg
 from pydantic import Field
 

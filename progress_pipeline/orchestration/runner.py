@@ -12,15 +12,14 @@ import dataclasses
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-import numpy as np
-
 import dagster as dg
+import numpy as np
 
 from ..errors import InputError, PipelineError
 from ..io.lake import Lake
 from ..io.project import load_project
 from ..io.scans import list_epochs
-from ..pipeline import ProjectResult, method_module
+from ..stages import ProjectResult, method_module
 from . import codec
 from .assets import project_assets
 from .resources import LakeResource, PipelineSettings
@@ -102,8 +101,14 @@ def materialize_project(
 
     def run(selection, partition=None):
         return dg.materialize(
-            pa.assets, selection=selection, partition_key=partition, instance=instance, resources=resources,
-            raise_on_error=False, run_config=QUIET, tags=tags,
+            pa.assets,
+            selection=selection,
+            partition_key=partition,
+            instance=instance,
+            resources=resources,
+            raise_on_error=False,
+            run_config=QUIET,
+            tags=tags,
         )
 
     inputs = run(pa.design_keys)
@@ -127,7 +132,9 @@ class LakeScans(Mapping):
         self._lake, self._project, self._dates = lake, project, list(dates)
 
     def __getitem__(self, date: str) -> np.ndarray:
-        return codec.as_built_from(self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))).points
+        return codec.as_built_from(
+            self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))
+        ).points
 
     def __contains__(self, date) -> bool:  # without reading the cloud (Mapping's default reads it)
         return date in self._dates

@@ -26,8 +26,7 @@ Cursor (JSON): ``files`` name -> [size, mtime_ns, stable ticks, sha256 or null] 
 (size/mtime) of the project files.
 """
 
-
-
+import contextlib
 import hashlib
 import json
 from pathlib import Path
@@ -81,7 +80,15 @@ def _design_fingerprint(landing: Path) -> str:
 
 
 def _new_cursor() -> dict:
-    return {"v": CURSOR_VERSION, "files": {}, "done": {}, "design": None, "design_done": None, "design_stable": 0, "design_requested": 0}
+    return {
+        "v": CURSOR_VERSION,
+        "files": {},
+        "done": {},
+        "design": None,
+        "design_done": None,
+        "design_stable": 0,
+        "design_requested": 0,
+    }
 
 
 def scan_upload_sensor(
@@ -114,7 +121,9 @@ def scan_upload_sensor(
         known = set(context.instance.get_dynamic_partitions(parts.name))
         tags = {TAG_PROJECT: project, TAG_TRIGGER: "upload-sensor"}
         if odd:
-            context.log.warning(f"landing/{project}/scans: not scan files (name YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv), ignored: {', '.join(odd[:10])}")
+            context.log.warning(
+                f"landing/{project}/scans: not scan files (name YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv), ignored: {', '.join(odd[:10])}"
+            )
 
         # ------------------------------------------------------------ first tick: register history, run nothing
         if state is None:
@@ -143,10 +152,8 @@ def scan_upload_sensor(
         done: dict[str, list] = dict(state["done"])
         vanished_dates = set()  # a pass removed: its date re-runs with the passes left
         for name in [n for n in done if n not in observed]:
-            try:
+            with contextlib.suppress(InputError):
                 vanished_dates.add(scan_date(Path(name)).isoformat())
-            except InputError:
-                pass
             del done[name]
 
         by_date: dict[str, list[str]] = {}
@@ -167,7 +174,14 @@ def scan_upload_sensor(
                 continue
             need = [n for n in touched if files[n][3] is None]
             cost = sum(files[n][0] for n in need)
-            if need and hashed_files and (hashed_files + len(need) > max_files_hashed_per_tick or hashed_bytes + cost > max_bytes_hashed_per_tick):
+            if (
+                need
+                and hashed_files
+                and (
+                    hashed_files + len(need) > max_files_hashed_per_tick
+                    or hashed_bytes + cost > max_bytes_hashed_per_tick
+                )
+            ):
                 over_budget += 1
                 continue
             for n in need:
@@ -193,7 +207,13 @@ def scan_upload_sensor(
         if state["design_stable"] >= 1 and design_fp != state["design_done"]:
             state["design_done"] = design_fp
             if design_present:
-                runs.append(dg.RunRequest(run_key=f"design:{design_fp}", asset_selection=design_keys, tags={**tags, TAG_TRIGGER: "project-files-changed"}))
+                runs.append(
+                    dg.RunRequest(
+                        run_key=f"design:{design_fp}",
+                        asset_selection=design_keys,
+                        tags={**tags, TAG_TRIGGER: "project-files-changed"},
+                    )
+                )
             else:
                 state["design_requested"] = 0  # a fixed project folder: let the next date's run try again
 
@@ -217,7 +237,9 @@ def scan_upload_sensor(
                 deferred += 1  # waits until the unpartitioned assets exist
                 continue
             digest = hashlib.sha256(json.dumps(sorted(hashes.items())).encode()).hexdigest()[:16]
-            runs.append(dg.RunRequest(run_key=f"{date}:{digest}", partition_key=date, asset_selection=selection, tags=tags))
+            runs.append(
+                dg.RunRequest(run_key=f"{date}:{digest}", partition_key=date, asset_selection=selection, tags=tags)
+            )
             requested_dates.append(date)
             for n, h in hashes.items():
                 done[n] = files[n][:2] + [h]
@@ -233,12 +255,18 @@ def scan_upload_sensor(
             reasons.append(f"{waiting} date(s) with an upload still in progress")
         if deferred or over_budget:
             reasons.append(f"{deferred + over_budget} date(s) deferred to the next tick")
-        return dg.SensorResult(dynamic_partitions_requests=requests, cursor=cursor, skip_reason="; ".join(reasons) or "no new or changed scan upload")
+        return dg.SensorResult(
+            dynamic_partitions_requests=requests,
+            cursor=cursor,
+            skip_reason="; ".join(reasons) or "no new or changed scan upload",
+        )
 
     return upload_sensor
 
 
-def rollup_automation_sensor(projects: list[ProjectAssets], minimum_interval_seconds: int = 30) -> dg.AutomationConditionSensorDefinition:
+def rollup_automation_sensor(
+    projects: list[ProjectAssets], minimum_interval_seconds: int = 30
+) -> dg.AutomationConditionSensorDefinition:
     """Evaluates the roll-ups' automation condition (running by default, so ``dagster dev`` refreshes them)."""
     keys = [k for pa in projects for k in pa.rollup_keys]
     return dg.AutomationConditionSensorDefinition(

@@ -18,7 +18,7 @@
 Everything is deterministic and offline; matplotlib draws with the Agg canvas, without pyplot. Pieces for
 other callers: ``element_table``, ``write_project_pictures``, ``write_date_report`` (one date, e.g. a
 Dagster partition) and ``write_index_page``,
-``dagster_meta`` (the only module importing dagster), ``progress`` (CLI progress bars).
+Pure: no Dagster and no terminal output here (``orchestration.metadata`` and ``tools.progress`` hold those).
 """
 
 from __future__ import annotations
@@ -30,22 +30,21 @@ import numpy as np
 import pandas as pd
 
 from ..io.tables import write_csv_atomic
-from ..model import Project, VirtualCloud
 from ..method.transforms import parse_matrix
+from ..model import Project, VirtualCloud
 from . import clouds, html, plots, views
 from .labels import label_asbuilt, label_counts
-from .progress import progress
 from .status import element_status
 
 __all__ = [
-    "write_reports",
-    "write_project_pictures",
-    "write_date_report",
-    "write_index_page",
     "element_table",
-    "reread_scans",
     "label_asbuilt",
     "label_counts",
+    "reread_scans",
+    "write_date_report",
+    "write_index_page",
+    "write_project_pictures",
+    "write_reports",
 ]
 
 REPORT_DIR = "report"
@@ -62,7 +61,9 @@ def element_table(poc: pd.DataFrame, schedule: pd.DataFrame | None) -> pd.DataFr
         variance = plots.schedule_variance(out, schedule)[["element", "scan_date", "variance_days", "note"]]
     else:
         variance = out[["element", "scan_date"]].assign(variance_days=np.nan, note="no schedule")
-    out = out.drop(columns=[c for c in ("variance_days", "note") if c in out.columns]).merge(variance, on=["element", "scan_date"], how="left")
+    out = out.drop(columns=[c for c in ("variance_days", "note") if c in out.columns]).merge(
+        variance, on=["element", "scan_date"], how="left"
+    )
     return out
 
 
@@ -82,7 +83,7 @@ class reread_scans(Mapping):  # noqa: N801 - used like a function returning a ma
     access, one date at a time (nothing is kept: a project's scans may not fit in memory together)."""
 
     def __init__(self, project: Project, virtual: VirtualCloud | None = None):
-        from .. import pipeline
+        from .. import stages as pipeline
 
         self._project = project
         self._virtual = virtual if virtual is not None else pipeline.build_virtual_cloud(project)
@@ -90,7 +91,7 @@ class reread_scans(Mapping):  # noqa: N801 - used like a function returning a ma
         self._epochs = {e.key: e for e in project.epochs}
 
     def __getitem__(self, date: str) -> np.ndarray:
-        from .. import pipeline
+        from .. import stages as pipeline
 
         return pipeline.ingest(self._project, self._epochs[date], self._virtual, self._coarse).points
 
@@ -104,21 +105,30 @@ class reread_scans(Mapping):  # noqa: N801 - used like a function returning a ma
         return len(self._epochs)
 
 
-def write_project_pictures(table: pd.DataFrame, project: Project, out: Path, weights_by: str = "area") -> dict[str, Path]:
+def write_project_pictures(
+    table: pd.DataFrame, project: Project, out: Path, weights_by: str = "area"
+) -> dict[str, Path]:
     """The project-wide pictures and tables (``table`` from ``element_table``) into ``out``."""
     out = Path(out)
     weights = plots.element_weights(project.elements, by=weights_by)
     files = {
         "heat_map": plots.heat_map_png(table, out / "heat_map.png"),
         "difference_map": plots.difference_map_png(table, out / "difference_map.png"),
-        "s_curve": plots.s_curve_png(table, weights, out / "s_curve.png", schedule=project.schedule,
-                                     weights_label="design surface area" if weights_by == "area" else "design volume"),
+        "s_curve": plots.s_curve_png(
+            table,
+            weights,
+            out / "s_curve.png",
+            schedule=project.schedule,
+            weights_label="design surface area" if weights_by == "area" else "design volume",
+        ),
         "schedule_variance_png": plots.schedule_variance_png(table, out / "schedule_variance.png"),
     }
     s_curve = plots.s_curve_table(table, weights)
     write_csv_atomic(s_curve, out / "s_curve.csv")
     files["s_curve_csv"] = out / "s_curve.csv"
-    write_csv_atomic(table[["element", "scan_date", "variance_days", "poc", "planned_poc", "note"]], out / "schedule_variance.csv")
+    write_csv_atomic(
+        table[["element", "scan_date", "variance_days", "poc", "planned_poc", "note"]], out / "schedule_variance.csv"
+    )
     files["schedule_variance_csv"] = out / "schedule_variance.csv"
     detected = table.assign(detected=table["detected"].map({True: "true", False: "false"}))
     write_csv_atomic(detected, out / "elements.csv")
@@ -162,33 +172,58 @@ def write_date_report(
         points = np.asarray(scan_points, dtype=np.float64)
         labels, distance = label_asbuilt(points, virtual, transform, project.config.thresholds.match)
         files["cloud"] = clouds.write_labelled_las(
-            folder / CLOUD_NAME, points, project.scan_origin, labels, list(virtual.names), distance, scale=project.config.unit_scale, date=date
+            folder / CLOUD_NAME,
+            points,
+            project.scan_origin,
+            labels,
+            list(virtual.names),
+            distance,
+            scale=project.config.unit_scale,
+            date=date,
         )
-        downloads["labelled as-built cloud (LAZ; classification 64 + element, extra dims element_id, distance_to_design)"] = f"{date}/{CLOUD_NAME}"
+        downloads[
+            "labelled as-built cloud (LAZ; classification 64 + element, extra dims element_id, distance_to_design)"
+        ] = f"{date}/{CLOUD_NAME}"
         downloads["class \u2192 element table (JSON)"] = f"{date}/{Path(CLOUD_NAME).stem}.classes.json"
         names = list(virtual.names)
     elif segments is not None and len(segments.points):
         points, labels = segments.points, segments.labels
     if points is not None:
         kind = "as-built points" if distance is not None else "detected top-face fragments"
-        images[f"Plan view (north up) of the {kind}, coloured by element"] = views.plan_view_png(points, labels, names, folder / "plan_by_element.png")
-        images[f"Oblique view of the {kind}, coloured by element"] = views.oblique_view_png(points, labels, names, folder / "oblique_by_element.png")
+        images[f"Plan view (north up) of the {kind}, coloured by element"] = views.plan_view_png(
+            points, labels, names, folder / "plan_by_element.png"
+        )
+        images[f"Oblique view of the {kind}, coloured by element"] = views.oblique_view_png(
+            points, labels, names, folder / "oblique_by_element.png"
+        )
         if distance is not None:
             images["Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)"] = views.plan_view_png(
-                points, labels, names, folder / "plan_by_distance.png", distance=distance, color_by="distance")
+                points, labels, names, folder / "plan_by_distance.png", distance=distance, color_by="distance"
+            )
             images["Oblique view coloured by distance to the design"] = views.oblique_view_png(
-                points, labels, names, folder / "oblique_by_distance.png", distance=distance, color_by="distance")
-    images["Plan vs as-built POC on this date (bar colour = status, black tick = plan)"] = plots.plan_vs_actual_png(table, date, folder / "plan_vs_actual.png")
+                points, labels, names, folder / "oblique_by_distance.png", distance=distance, color_by="distance"
+            )
+    images["Plan vs as-built POC on this date (bar colour = status, black tick = plan)"] = plots.plan_vs_actual_png(
+        table, date, folder / "plan_vs_actual.png"
+    )
     images["As-built POC up to this date"] = plots.heat_map_png(so_far, folder / "heat_map_so_far.png")
     if so_far["planned_poc"].notna().any():
-        images["As-built \u2212 planned up to this date"] = plots.difference_map_png(so_far, folder / "difference_map_so_far.png")
-    for caption, path in images.items():
+        images["As-built \u2212 planned up to this date"] = plots.difference_map_png(
+            so_far, folder / "difference_map_so_far.png"
+        )
+    for _caption, path in images.items():
         files[f"image:{path.stem}"] = path
 
     status = dict(zip(day["element"], day["status"]))
     files["meshes"] = clouds.write_status_meshes(
-        folder / MESH_NAME, project.elements, status, project.scan_origin if transform is not None else project.design_origin,
-        transform=transform, scale=project.config.unit_scale, date=date)
+        folder / MESH_NAME,
+        project.elements,
+        status,
+        project.scan_origin if transform is not None else project.design_origin,
+        transform=transform,
+        scale=project.config.unit_scale,
+        date=date,
+    )
     downloads["design meshes coloured by status (PLY, scan frame)"] = f"{date}/{MESH_NAME}"
     downloads["status of each mesh (JSON)"] = f"{date}/{Path(MESH_NAME).stem}.elements.json"
 
@@ -201,7 +236,15 @@ def write_date_report(
             "Distance to design = distance to the nearest sampled design point."
         )
     files["report"] = html.write_scan_report(
-        out / f"{date}.html", date, dict(registration_row), day, images, project.config.name, nav=nav, downloads=downloads, notes=notes
+        out / f"{date}.html",
+        date,
+        dict(registration_row),
+        day,
+        images,
+        project.config.name,
+        nav=nav,
+        downloads=downloads,
+        notes=notes,
     )
     return files
 
@@ -233,7 +276,9 @@ def write_index_page(
     images = {
         "As-built POC per element and scan date (cf. report Table 5.5)": pictures["heat_map"],
         "As-built \u2212 planned POC, bands \u00b15 / \u00b110 points (cf. Table 5.6)": pictures["difference_map"],
-        f"Overall progress, elements weighted by design {'surface area' if weights_by == 'area' else 'volume'}": pictures["s_curve"],
+        f"Overall progress, elements weighted by design {'surface area' if weights_by == 'area' else 'volume'}": pictures[
+            "s_curve"
+        ],
         "Schedule variance: days ahead (+) or behind (\u2212) the plan": pictures["schedule_variance_png"],
     }
     downloads = {
@@ -242,8 +287,15 @@ def write_index_page(
         "schedule variance (CSV)": "schedule_variance.csv",
     }
     return html.write_index(
-        out / "index.html", project.config.name, reports, plots.element_by_date(table, "poc"), images=images,
-        registration=registration, downloads=downloads, tiles=tiles)
+        out / "index.html",
+        project.config.name,
+        reports,
+        plots.element_by_date(table, "poc"),
+        images=images,
+        registration=registration,
+        downloads=downloads,
+        tiles=tiles,
+    )
 
 
 def write_reports(
@@ -253,13 +305,15 @@ def write_reports(
     virtual: VirtualCloud | None = None,
     scans: Mapping[str, np.ndarray] | None = None,
     weights_by: str = "area",
+    on_date=None,
 ) -> dict[str, Path]:
     """Every picture, table, report and cloud of a ``ProjectResult`` into ``directory/report/``.
 
     ``scans``: date -> that date's as-built points in the scan frame (``AsBuiltCloud.points``), e.g.
     ``reread_scans(project, virtual)``; with ``virtual`` (``pipeline.build_virtual_cloud``) the per-date
     labelled LAS clouds and the distance pictures are written too. Returns name -> path of every file
-    (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...)."""
+    (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...).
+    ``on_date(date)`` is called as each date's page starts (a progress bar)."""
     out = Path(directory) / REPORT_DIR
     out.mkdir(parents=True, exist_ok=True)
     table = element_table(result.poc, project.schedule)
@@ -269,7 +323,9 @@ def write_reports(
     epochs = {e.date: e for e in getattr(result, "epochs", [])}
     dates = sorted(table["scan_date"].unique())
     reports = {}
-    for i, date in enumerate(progress(dates, "report")):
+    for i, date in enumerate(dates):
+        if on_date:
+            on_date(date)
         nav = [("project index", "index.html")]
         if i > 0:
             nav.append((f"\u2190 previous scan ({dates[i - 1]})", f"{dates[i - 1]}.html"))
@@ -278,9 +334,17 @@ def write_reports(
         scan_points = scans[date] if (scans is not None and virtual is not None and date in scans) else None
         epoch = epochs.get(date)
         date_files = write_date_report(
-            out, project, table, rows.get(date, {"scan_date": date}), date, virtual=virtual, scan_points=scan_points,
-            segments=epoch.segments if epoch is not None else None, nav=tuple(nav),
-            transform=epoch.registration.transform if epoch is not None else None)
+            out,
+            project,
+            table,
+            rows.get(date, {"scan_date": date}),
+            date,
+            virtual=virtual,
+            scan_points=scan_points,
+            segments=epoch.segments if epoch is not None else None,
+            nav=tuple(nav),
+            transform=epoch.registration.transform if epoch is not None else None,
+        )
         for key, path in date_files.items():
             files[f"{key}:{date}"] = path
         reports[date] = f"{date}.html"

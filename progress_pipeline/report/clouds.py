@@ -123,7 +123,8 @@ def write_labelled_las(
             "origin_m": [float(v) for v in np.asarray(origin, dtype=np.float64).reshape(3)],
             "classification": {str(c): d for c, d in sorted(table.items())},
             "element_id": {str(i): n for i, n in enumerate(names)} | {"-1": "not on an element"},
-            "points_per_element": {n: int(counts[i + 1]) for i, n in enumerate(names)} | {"not on an element": int(counts[0])},
+            "points_per_element": {n: int(counts[i + 1]) for i, n in enumerate(names)}
+            | {"not on an element": int(counts[0])},
             "distance_to_design": "metres to the nearest design point (sampled surfaces); -1 if none",
         },
     )
@@ -133,7 +134,14 @@ def write_labelled_las(
 # ----------------------------------------------------------------------------------------------- meshes
 
 
-def _ply_bytes(vertices: np.ndarray, faces: np.ndarray, vertex_rgba: np.ndarray, face_rgba: np.ndarray, face_element: np.ndarray, comments) -> bytes:
+def _ply_bytes(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    vertex_rgba: np.ndarray,
+    face_rgba: np.ndarray,
+    face_element: np.ndarray,
+    comments,
+) -> bytes:
     header = ["ply", "format binary_little_endian 1.0"]
     header += [f"comment {c}" for c in comments]
     header += [
@@ -178,17 +186,32 @@ def write_status_meshes(
         s = status.get(element.name, NOT_STARTED)
         rgba = np.array(status_rgba(s), dtype=np.uint8)
         parts.append((element, apply(T, np.asarray(element.vertices, dtype=np.float64)), rgba))
-        listing.append({"index": index, "element": element.name, "status": s, "colour": STATUS_COLOURS.get(s, "#424242")})
+        listing.append(
+            {"index": index, "element": element.name, "status": s, "colour": STATUS_COLOURS.get(s, "#424242")}
+        )
     suffix = path.suffix.lower()
     if suffix == ".ply":
         offsets = np.cumsum([0] + [len(v) for _, v, _ in parts])
         vertices = np.vstack([v for _, v, _ in parts]) if parts else np.empty((0, 3))
-        faces = np.vstack([np.asarray(e.faces, np.int64) + offsets[i] for i, (e, _, _) in enumerate(parts)]) if parts else np.empty((0, 3), np.int64)
+        faces = (
+            np.vstack([np.asarray(e.faces, np.int64) + offsets[i] for i, (e, _, _) in enumerate(parts)])
+            if parts
+            else np.empty((0, 3), np.int64)
+        )
         vertex_rgba = np.vstack([np.tile(c, (len(v), 1)) for _, v, c in parts]) if parts else np.empty((0, 4), np.uint8)
-        face_rgba = np.vstack([np.tile(c, (len(e.faces), 1)) for e, _, c in parts]) if parts else np.empty((0, 4), np.uint8)
-        face_element = np.concatenate([np.full(len(e.faces), i, np.int32) for i, (e, _, _) in enumerate(parts)]) if parts else np.empty(0, np.int32)
-        comments = ["progress_pipeline design meshes coloured by status", f"scan_date {date or '-'}",
-                    "face property element = index in " + _sidecar(path, "elements").name]
+        face_rgba = (
+            np.vstack([np.tile(c, (len(e.faces), 1)) for e, _, c in parts]) if parts else np.empty((0, 4), np.uint8)
+        )
+        face_element = (
+            np.concatenate([np.full(len(e.faces), i, np.int32) for i, (e, _, _) in enumerate(parts)])
+            if parts
+            else np.empty(0, np.int32)
+        )
+        comments = [
+            "progress_pipeline design meshes coloured by status",
+            f"scan_date {date or '-'}",
+            "face property element = index in " + _sidecar(path, "elements").name,
+        ]
         data = _ply_bytes((vertices + origin) / scale, faces, vertex_rgba, face_rgba, face_element, comments)
         with atomic_output(path) as f:
             f.write(data)
@@ -210,8 +233,14 @@ def write_status_meshes(
         raise ValueError(f"unsupported mesh format {path.suffix!r}; use .ply or .glb")
     _write_json(
         _sidecar(path, "elements"),
-        {"file": path.name, "scan_date": date, "metres_per_unit": scale,
-         "origin_m": [float(x) for x in origin], "coordinates": "absolute (origin added)" if suffix == ".ply" else "relative to origin",
-         "elements": listing, "colours": STATUS_COLOURS},
+        {
+            "file": path.name,
+            "scan_date": date,
+            "metres_per_unit": scale,
+            "origin_m": [float(x) for x in origin],
+            "coordinates": "absolute (origin added)" if suffix == ".ply" else "relative to origin",
+            "elements": listing,
+            "colours": STATUS_COLOURS,
+        },
     )
     return path

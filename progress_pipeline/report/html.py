@@ -73,7 +73,7 @@ def _page(title: str, header: str, subtitle: str, nav: Sequence[tuple[str, str]]
         '<html lang="en">\n<head>\n<meta charset="utf-8">\n'
         '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>{_e(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
-        f"<header><h1>{_e(header)}</h1><div class=\"sub\">{_e(subtitle)}</div></header>\n"
+        f'<header><h1>{_e(header)}</h1><div class="sub">{_e(subtitle)}</div></header>\n'
         + (f"<nav>{links}</nav>\n" if nav else "")
         + f"<main>\n{body}\n</main>\n</body>\n</html>\n"
     )
@@ -101,7 +101,9 @@ def _badge(status: str) -> str:
 def _figures(images: Mapping[str, Path | bytes]) -> str:
     out = []
     for caption, image in images.items():
-        out.append(f'<figure><img src="{data_uri(image)}" alt="{_e(caption)}"><figcaption>{_e(caption)}</figcaption></figure>')
+        out.append(
+            f'<figure><img src="{data_uri(image)}" alt="{_e(caption)}"><figcaption>{_e(caption)}</figcaption></figure>'
+        )
     return '<div class="figs">' + "".join(out) + "</div>"
 
 
@@ -156,7 +158,10 @@ def registration_html(row: Mapping) -> str:
         ("points near the design (after cropping)", _num(row.get("points_near_design"), "{:,.0f}")),
         ("matched pairs (design \u2194 scan, within threshold)", _num(row.get("points_matched"), "{:,.0f}")),
         ("fine-registration RMSE", _num(row.get("rmse_m"), "{:.3f} m")),
-        ("ICP iterations / converged", f"{_num(row.get('icp_iterations'))} / {'yes' if row.get('icp_converged') else 'no'}"),
+        (
+            "ICP iterations / converged",
+            f"{_num(row.get('icp_iterations'))} / {'yes' if row.get('icp_converged') else 'no'}",
+        ),
         ("fine correction: translation", _num(row.get("fine_translation_m"), "{:.3f} m")),
         ("fine correction: rotation", _num(row.get("fine_rotation_deg"), "{:.3f}\u00b0")),
         ("control-point RMSE (coarse)", _num(row.get("control_rmse_m"), "{:.3f} m")),
@@ -165,7 +170,10 @@ def registration_html(row: Mapping) -> str:
     matrix = _transform_html(row.get("transform", ""))
     out = f'<table class="registration">{rows}</table>'
     if matrix:
-        out += '<p class="note">Composite design \u2192 scan transform (coarse, then fine; metres, local frames):</p>' + matrix
+        out += (
+            '<p class="note">Composite design \u2192 scan transform (coarse, then fine; metres, local frames):</p>'
+            + matrix
+        )
     return out
 
 
@@ -216,14 +224,22 @@ def write_scan_report(
         body.append(_figures(images))
     if downloads:
         body.append("<h2>Files for CloudCompare, Potree, GIS</h2><ul>")
-        body += [f'<li><a href="{_e(href)}">{_e(text)}</a> <span class="note">({_e(href)})</span></li>' for text, href in downloads.items()]
+        body += [
+            f'<li><a href="{_e(href)}">{_e(text)}</a> <span class="note">({_e(href)})</span></li>'
+            for text, href in downloads.items()
+        ]
         body.append("</ul>")
     for note in notes:
         body.append(f'<p class="note">{_e(note)}</p>')
     return _write(
         path,
-        _page(f"{project_name} \u2013 scan {day.isoformat()}", f"{project_name}: scan of {day:%B} {day.day}, {day.year}",
-              "Progress report from the lidar scan against the 4D design model", nav, "\n".join(body)),
+        _page(
+            f"{project_name} \u2013 scan {day.isoformat()}",
+            f"{project_name}: scan of {day:%B} {day.day}, {day.year}",
+            "Progress report from the lidar scan against the 4D design model",
+            nav,
+            "\n".join(body),
+        ),
     )
 
 
@@ -232,8 +248,10 @@ def summary_table_html(table: pd.DataFrame, links: Mapping[str, str] | None = No
     links = links or {}
     labels = date_labels(table.columns)
     head = '<th class="l">element</th>' + "".join(
-        f'<th><a href="{_e(links[c])}">{_e(lab)}</a></th>' if c in links else f"<th>{_e(lab)}</th>" for c, lab in zip(table.columns, labels)
+        f'<th><a href="{_e(links[c])}">{_e(lab)}</a></th>' if c in links else f"<th>{_e(lab)}</th>"
+        for c, lab in zip(table.columns, labels)
     )
+
     def cell(v) -> str:
         if v is None or pd.isna(v):
             return f"<td>{_num(v)}</td>"
@@ -264,7 +282,7 @@ def write_index(
     body = []
     if tiles:
         body.append('<div class="tiles">' + "".join(_tile(v, k) for k, v in tiles.items()) + "</div>")
-    body.append("<h2>Scan reports</h2><ul class=\"dates\">")
+    body.append('<h2>Scan reports</h2><ul class="dates">')
     for d in dates:
         day = dt.date.fromisoformat(str(d)[:10])
         body.append(f'<li><a href="{_e(reports[d])}">{day:%A, %B} {day.day}, {day.year}</a></li>')
@@ -276,14 +294,16 @@ def write_index(
         body.append(_figures(images))
     if registration is not None and len(registration):
         body.append("<h2>Registration per scan date</h2>")
-        head = "".join(f"<th>{h}</th>" for h in ("scan date", "points read", "matched pairs", "RMSE (m)", "ICP iterations"))
+        head = "".join(
+            f"<th>{h}</th>" for h in ("scan date", "points read", "matched pairs", "RMSE (m)", "ICP iterations")
+        )
         rows = []
         for _, r in registration.iterrows():
             d = str(r["scan_date"])[:10]
             link = f'<a href="{_e(reports[d])}">{_e(d)}</a>' if d in reports else _e(d)
             rows.append(
                 f'<tr><td class="l">{link}</td><td>{_num(r.get("points_in"), "{:,.0f}")}</td><td>{_num(r.get("points_matched"), "{:,.0f}")}</td>'
-                f'<td>{_num(r.get("rmse_m"), "{:.3f}")}</td><td>{_num(r.get("icp_iterations"))}</td></tr>'
+                f"<td>{_num(r.get('rmse_m'), '{:.3f}')}</td><td>{_num(r.get('icp_iterations'))}</td></tr>"
             )
         body.append(f'<table class="registration"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>')
     if downloads:
@@ -291,4 +311,7 @@ def write_index(
         body += [f'<li><a href="{_e(href)}">{_e(text)}</a></li>' for text, href in downloads.items()]
         body.append("</ul>")
     span = f"{len(dates)} scan dates" + (f", {dates[0]} to {dates[-1]}" if dates else "")
-    return _write(path, _page(f"{project_name} \u2013 progress", f"{project_name}: construction progress", span, (), "\n".join(body)))
+    return _write(
+        path,
+        _page(f"{project_name} \u2013 progress", f"{project_name}: construction progress", span, (), "\n".join(body)),
+    )

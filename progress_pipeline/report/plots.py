@@ -117,7 +117,12 @@ def _grid_figure(table: pd.DataFrame, title: str, subtitle: str):
     fig = figure(w, h)
     W, H = w / DPI, h / DPI
     ax = fig.add_axes(
-        [_LEFT / W, _BOTTOM / H, (max(n_d, 3) * _CELL_W) / W * (n_d / max(n_d, 3)), (max(n_el, 3) * _CELL_H) / H * (n_el / max(n_el, 3))]
+        [
+            _LEFT / W,
+            _BOTTOM / H,
+            (max(n_d, 3) * _CELL_W) / W * (n_d / max(n_d, 3)),
+            (max(n_el, 3) * _CELL_H) / H * (n_el / max(n_el, 3)),
+        ]
     )
     fig.text(0.2 / W, 1 - 0.32 / H, title, ha="left", va="center", fontsize=13, weight="bold")
     fig.text(0.2 / W, 1 - 0.62 / H, subtitle, ha="left", va="center", fontsize=9, color="#555555")
@@ -142,7 +147,15 @@ def _cell_texts(ax, values: np.ndarray, colours: np.ndarray, fmt) -> None:
     for i in range(values.shape[0]):
         for j in range(values.shape[1]):
             v = values[i, j]
-            ax.text(j, i, fmt(v), ha="center", va="center", fontsize=10, color=_text_colour(colours[i, j]) if np.isfinite(v) else "#757575")
+            ax.text(
+                j,
+                i,
+                fmt(v),
+                ha="center",
+                va="center",
+                fontsize=10,
+                color=_text_colour(colours[i, j]) if np.isfinite(v) else "#757575",
+            )
 
 
 # ----------------------------------------------------------------------------------------- heat map
@@ -152,8 +165,14 @@ def heat_map_png(poc_df: pd.DataFrame, path: Path, value: str = "poc", title: st
     """Elements x scan dates coloured by POC (0-100 %), the number in each cell, like Table 5.5."""
     table = element_by_date(poc_df, value)
     values = table.to_numpy(dtype=float)
-    default_title = {"poc": "As-built POC (%)", "planned_poc": "As-planned POC (%)", "poc_raw": "Measured POC of the day (%)"}
-    fig, ax = _grid_figure(table, title or default_title.get(value, value), "per element and scan date; greener = more complete")
+    default_title = {
+        "poc": "As-built POC (%)",
+        "planned_poc": "As-planned POC (%)",
+        "poc_raw": "Measured POC of the day (%)",
+    }
+    fig, ax = _grid_figure(
+        table, title or default_title.get(value, value), "per element and scan date; greener = more complete"
+    )
     masked = np.ma.masked_invalid(values)
     cmap = POC_CMAP.with_extremes(bad=BAND_COLOURS["none"])
     image = ax.imshow(masked, cmap=cmap, vmin=0, vmax=100, aspect="auto", interpolation="nearest")
@@ -180,20 +199,29 @@ def difference_map_png(poc_df: pd.DataFrame, path: Path, title: str | None = Non
     table = element_by_date(poc_df, "difference")
     values = table.to_numpy(dtype=float)
     fig, ax = _grid_figure(
-        table, title or "As-built \u2212 as-planned POC (percentage points)", "positive = more built than planned; negative = behind the plan"
+        table,
+        title or "As-built \u2212 as-planned POC (percentage points)",
+        "positive = more built than planned; negative = behind the plan",
     )
     order = ["close", "check", "unacceptable", "none"]
     codes = np.vectorize(lambda v: order.index(difference_band(v)))(values) if values.size else values
     cmap = ListedColormap([BAND_COLOURS[k] for k in order])
     ax.imshow(codes, cmap=cmap, norm=BoundaryNorm(np.arange(5) - 0.5, 4), aspect="auto", interpolation="nearest")
     colours = cmap(codes.astype(int)) if values.size else np.zeros(values.shape + (4,))
-    _cell_texts(ax, values, colours, lambda v: "\u2013" if not np.isfinite(v) else (f"{v:+.0f}" if round(v) != 0 else "0"))
+    _cell_texts(
+        ax, values, colours, lambda v: "\u2013" if not np.isfinite(v) else (f"{v:+.0f}" if round(v) != 0 else "0")
+    )
     handles = [Patch(facecolor=BAND_COLOURS[k], edgecolor="#9e9e9e", label=BAND_LABELS[k]) for k in order]
     W, H = fig.get_size_inches()
     n_d = table.shape[1]
     fig.legend(
-        handles=handles, loc="upper left", bbox_to_anchor=((_LEFT + n_d * _CELL_W + 0.2) / W, 1 - _TOP / H), fontsize=9, frameon=False,
-        title="percentage points", title_fontsize=9,
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=((_LEFT + n_d * _CELL_W + 0.2) / W, 1 - _TOP / H),
+        fontsize=9,
+        frameon=False,
+        title="percentage points",
+        title_fontsize=9,
     )
     return write_png(fig, path)
 
@@ -242,8 +270,12 @@ def s_curve_table(poc_df: pd.DataFrame, weights: Mapping[str, float]) -> pd.Data
     for date in _dates(poc_df):
         day = poc_df[poc_df["scan_date"].map(lambda d: str(d)[:10]) == date].set_index("element").reindex(elements)
         actual = np.nan_to_num(day["poc"].to_numpy(dtype=float))
-        planned = np.nan_to_num(day["planned_poc"].to_numpy(dtype=float)) if "planned_poc" in day else np.zeros(len(elements))
-        rows.append({"scan_date": date, "planned_pct": float(w @ planned / w.sum()), "actual_pct": float(w @ actual / w.sum())})
+        planned = (
+            np.nan_to_num(day["planned_poc"].to_numpy(dtype=float)) if "planned_poc" in day else np.zeros(len(elements))
+        )
+        rows.append(
+            {"scan_date": date, "planned_pct": float(w @ planned / w.sum()), "actual_pct": float(w @ actual / w.sum())}
+        )
     return pd.DataFrame(rows, columns=["scan_date", "planned_pct", "actual_pct"])
 
 
@@ -287,12 +319,41 @@ def s_curve_png(
     else:
         plan_days, plan_values = scan_days, table["planned_pct"].to_numpy()
     to_dates = lambda ords: [dt.date.fromordinal(int(o)) for o in ords]  # noqa: E731
-    ax.plot(to_dates(plan_days), plan_values, color="#546e7a", linestyle="--", linewidth=2.2, label="planned (schedule)", zorder=4)
-    ax.plot(to_dates(scan_days), table["planned_pct"], linestyle="none", marker="o", markersize=6, markerfacecolor="white",
-            markeredgecolor="#546e7a", markeredgewidth=1.5, label="planned on scan dates", zorder=5)
-    ax.plot(to_dates(scan_days), table["actual_pct"], color="#2e7d32", linewidth=2.8, marker="o", markersize=8, label="as-built (lidar)", zorder=3)
+    ax.plot(
+        to_dates(plan_days),
+        plan_values,
+        color="#546e7a",
+        linestyle="--",
+        linewidth=2.2,
+        label="planned (schedule)",
+        zorder=4,
+    )
+    ax.plot(
+        to_dates(scan_days),
+        table["planned_pct"],
+        linestyle="none",
+        marker="o",
+        markersize=6,
+        markerfacecolor="white",
+        markeredgecolor="#546e7a",
+        markeredgewidth=1.5,
+        label="planned on scan dates",
+        zorder=5,
+    )
+    ax.plot(
+        to_dates(scan_days),
+        table["actual_pct"],
+        color="#2e7d32",
+        linewidth=2.8,
+        marker="o",
+        markersize=8,
+        label="as-built (lidar)",
+        zorder=3,
+    )
     for d, a in zip(to_dates(scan_days), table["actual_pct"]):
-        ax.annotate(f"{a:.0f}%", (d, a), textcoords="offset points", xytext=(0, 9), ha="center", fontsize=9, color="#1b5e20")
+        ax.annotate(
+            f"{a:.0f}%", (d, a), textcoords="offset points", xytext=(0, 9), ha="center", fontsize=9, color="#1b5e20"
+        )
     ax.set_ylim(0, 105)
     ax.set_ylabel("complete (%)", fontsize=11)
     ax.grid(True, color="#e0e0e0")
@@ -302,12 +363,22 @@ def s_curve_png(
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=10, frameon=False)
     last = table.iloc[-1]
     gap = last["actual_pct"] - last["planned_pct"]
-    summary = [f"latest scan {date_labels([last['scan_date']])[0]}:", f"as-built {last['actual_pct']:.0f}%", f"planned {last['planned_pct']:.0f}%",
-               f"{'ahead' if gap > 0 else 'behind' if gap < 0 else 'on plan'} by {abs(gap):.0f} points" if round(gap) else "on plan"]
+    summary = [
+        f"latest scan {date_labels([last['scan_date']])[0]}:",
+        f"as-built {last['actual_pct']:.0f}%",
+        f"planned {last['planned_pct']:.0f}%",
+        f"{'ahead' if gap > 0 else 'behind' if gap < 0 else 'on plan'} by {abs(gap):.0f} points"
+        if round(gap)
+        else "on plan",
+    ]
     if schedule is not None and len(schedule):
         days, _ = _days_to_reach(plan_days, plan_values, float(scan_days[-1]), float(last["actual_pct"]), CLOSE_ENOUGH)
         if np.isfinite(days):
-            summary.append(f"\u2248 {abs(days):.0f} days {'ahead' if days > 0 else 'behind'}" if round(days) else "\u2248 on schedule")
+            summary.append(
+                f"\u2248 {abs(days):.0f} days {'ahead' if days > 0 else 'behind'}"
+                if round(days)
+                else "\u2248 on schedule"
+            )
     fig.text(0.765, 0.45, "\n".join(summary), fontsize=10, va="top", linespacing=1.6)
     return write_png(fig, path)
 
@@ -315,7 +386,9 @@ def s_curve_png(
 # ----------------------------------------------------------------------------------------- schedule variance
 
 
-def _days_to_reach(days: np.ndarray, values: np.ndarray, day: float, actual: float, tolerance: float = 0.0) -> tuple[float, str]:
+def _days_to_reach(
+    days: np.ndarray, values: np.ndarray, day: float, actual: float, tolerance: float = 0.0
+) -> tuple[float, str]:
     """(variance in days, note) of ``actual`` against the piecewise-linear plan (days ascending) on ``day``;
     within ``tolerance`` points of the plan counts as on schedule."""
     days, values = np.asarray(days, dtype=float), np.asarray(values, dtype=float)
@@ -367,8 +440,14 @@ def schedule_variance(poc_df: pd.DataFrame, schedule_df: pd.DataFrame, tolerance
         else:
             variance, note = _days_to_reach(*knots[r["element"]], float(day_ordinal(date)), poc, tolerance)
         rows.append(
-            {"element": r["element"], "scan_date": date, "variance_days": round(variance, 1) if np.isfinite(variance) else np.nan,
-             "poc": poc, "planned_poc": planned, "note": note}
+            {
+                "element": r["element"],
+                "scan_date": date,
+                "variance_days": round(variance, 1) if np.isfinite(variance) else np.nan,
+                "poc": poc,
+                "planned_poc": planned,
+                "note": note,
+            }
         )
     return pd.DataFrame(rows, columns=["element", "scan_date", "variance_days", "poc", "planned_poc", "note"])
 
@@ -377,12 +456,24 @@ def schedule_variance_png(variance_df: pd.DataFrame, path: Path, title: str | No
     """Elements x scan dates: days ahead (blue) or behind (red) the plan; colours saturate at +-30 days."""
     table = element_by_date(variance_df, "variance_days")
     values = table.to_numpy(dtype=float)
-    fig, ax = _grid_figure(table, title or "Schedule variance (days)", "+ = ahead of the plan, \u2212 = behind; blank = not defined (see table)")
+    fig, ax = _grid_figure(
+        table,
+        title or "Schedule variance (days)",
+        "+ = ahead of the plan, \u2212 = behind; blank = not defined (see table)",
+    )
     cmap = VARIANCE_CMAP.with_extremes(bad=BAND_COLOURS["none"])
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-VARIANCE_CLIP, vmax=VARIANCE_CLIP)
-    image = ax.imshow(np.ma.masked_invalid(np.clip(values, -VARIANCE_CLIP, VARIANCE_CLIP)), cmap=cmap, norm=norm, aspect="auto", interpolation="nearest")
+    image = ax.imshow(
+        np.ma.masked_invalid(np.clip(values, -VARIANCE_CLIP, VARIANCE_CLIP)),
+        cmap=cmap,
+        norm=norm,
+        aspect="auto",
+        interpolation="nearest",
+    )
     colours = cmap(norm(np.clip(np.nan_to_num(values), -VARIANCE_CLIP, VARIANCE_CLIP)))
-    _cell_texts(ax, values, colours, lambda v: "\u2013" if not np.isfinite(v) else (f"{v:+.0f}" if round(v) != 0 else "0"))
+    _cell_texts(
+        ax, values, colours, lambda v: "\u2013" if not np.isfinite(v) else (f"{v:+.0f}" if round(v) != 0 else "0")
+    )
     W, H = fig.get_size_inches()
     n_el, n_d = table.shape
     cax = fig.add_axes([(_LEFT + n_d * _CELL_W + 0.35) / W, _BOTTOM / H, 0.22 / W, n_el * _CELL_H / H])
@@ -405,7 +496,15 @@ def plan_vs_actual_png(poc_df: pd.DataFrame, date: str, path: Path) -> Path:
     fig = figure(w, h)
     H = h / DPI
     ax = fig.add_axes([2.3 * DPI / w, 0.75 / H, 0.55, (max(n, 3) * 0.42) / H * (n / max(n, 3))])
-    fig.text(0.5, 1 - 0.3 / H, f"Plan vs as-built on {date_labels([date])[0]}/{str(date)[:4]}", ha="center", va="center", fontsize=13, weight="bold")
+    fig.text(
+        0.5,
+        1 - 0.3 / H,
+        f"Plan vs as-built on {date_labels([date])[0]}/{str(date)[:4]}",
+        ha="center",
+        va="center",
+        fontsize=13,
+        weight="bold",
+    )
     y = np.arange(n)
     built = np.nan_to_num(day["poc"].to_numpy(dtype=float))
     planned = day["planned_poc"].to_numpy(dtype=float) if "planned_poc" in day else np.full(n, np.nan)
@@ -425,6 +524,12 @@ def plan_vs_actual_png(poc_df: pd.DataFrame, date: str, path: Path) -> Path:
     for spine in ("top", "right"):
         ax.spines[spine].set_visible(False)
     handles = [Patch(facecolor=STATUS_COLOURS[s], label=STATUS_LABELS[s]) for s in STATUS_COLOURS]
-    handles.append(Line2D([], [], marker="|", color="black", linestyle="none", markersize=14, markeredgewidth=3, label="planned POC"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.0))
+    handles.append(
+        Line2D(
+            [], [], marker="|", color="black", linestyle="none", markersize=14, markeredgewidth=3, label="planned POC"
+        )
+    )
+    fig.legend(
+        handles=handles, loc="lower center", ncol=len(handles), fontsize=9, frameon=False, bbox_to_anchor=(0.5, 0.0)
+    )
     return write_png(fig, path)

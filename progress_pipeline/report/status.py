@@ -20,9 +20,21 @@ import pandas as pd
 
 from ..model import COMPLETE, COMPLETE_AT, IN_FORMS, IN_PROGRESS, NOT_STARTED, OCCLUDED
 
-STATUS_LABELS = {NOT_STARTED: "not started", IN_PROGRESS: "in progress", COMPLETE: "complete", OCCLUDED: "occluded", IN_FORMS: "in forms"}
+STATUS_LABELS = {
+    NOT_STARTED: "not started",
+    IN_PROGRESS: "in progress",
+    COMPLETE: "complete",
+    OCCLUDED: "occluded",
+    IN_FORMS: "in forms",
+}
 # grey, amber, green, blue, purple (colour-blind safe enough with the labels next to them)
-STATUS_COLOURS = {NOT_STARTED: "#9e9e9e", IN_PROGRESS: "#ffb300", COMPLETE: "#43a047", OCCLUDED: "#1e88e5", IN_FORMS: "#8e24aa"}
+STATUS_COLOURS = {
+    NOT_STARTED: "#9e9e9e",
+    IN_PROGRESS: "#ffb300",
+    COMPLETE: "#43a047",
+    OCCLUDED: "#1e88e5",
+    IN_FORMS: "#8e24aa",
+}
 
 
 def derive_status(poc: float, detected: bool) -> str:
@@ -40,7 +52,9 @@ def derive_status(poc: float, detected: bool) -> str:
 def element_status(poc_df: pd.DataFrame) -> pd.Series:
     """Status per row of the POC table (index aligned): the method's ``status`` if non-empty, else derived."""
     given = poc_df["status"] if "status" in poc_df.columns else pd.Series("", index=poc_df.index)
-    derived = [derive_status(float(p) if pd.notna(p) else 0.0, bool(d)) for p, d in zip(poc_df["poc"], poc_df["detected"])]
+    derived = [
+        derive_status(float(p) if pd.notna(p) else 0.0, bool(d)) for p, d in zip(poc_df["poc"], poc_df["detected"])
+    ]
     out = [g if isinstance(g, str) and g.strip() else d for g, d in zip(given, derived)]
     return pd.Series(out, index=poc_df.index, name="status")
 

@@ -65,11 +65,15 @@ def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
     """``a`` moved by (dy, dx) pixels: out[y, x] = a[y - dy, x - dx], ``fill`` where that falls outside."""
     out = np.full_like(a, fill)
     H, W = a.shape[:2]
-    out[max(dy, 0) : H + min(dy, 0), max(dx, 0) : W + min(dx, 0)] = a[max(-dy, 0) : H + min(-dy, 0), max(-dx, 0) : W + min(-dx, 0)]
+    out[max(dy, 0) : H + min(dy, 0), max(dx, 0) : W + min(dx, 0)] = a[
+        max(-dy, 0) : H + min(-dy, 0), max(-dx, 0) : W + min(-dx, 0)
+    ]
     return out
 
 
-def rasterise(u: np.ndarray, v: np.ndarray, depth: np.ndarray, rgb: np.ndarray, size: tuple[int, int], bounds, splat: int = 1):
+def rasterise(
+    u: np.ndarray, v: np.ndarray, depth: np.ndarray, rgb: np.ndarray, size: tuple[int, int], bounds, splat: int = 1
+):
     """Z-buffer points at screen coordinates (u right, v up; metres) into a ``size`` (W, H) image.
 
     Each pixel shows its nearest point (smallest ``depth``; ties to the lower index). Then a pixel takes the
@@ -165,17 +169,31 @@ def _colours(labels, distance, color_by: str, n_elements: int, clip: float, near
     raise ValueError(f"unknown colouring {color_by!r}; expected 'element' or 'distance'")
 
 
-def _legend(fig, labels_all: np.ndarray, names: Sequence[str], color_by: str, clip: float, near: float, distance_all=None) -> None:
+def _legend(
+    fig, labels_all: np.ndarray, names: Sequence[str], color_by: str, clip: float, near: float, distance_all=None
+) -> None:
     x0 = (_AXES_AT[0] + _AXES_PX[0] + 25) / VIEW_SIZE[0]
     if color_by == "element":
         counts = label_counts(labels_all, len(names))
         colours = element_colours(max(len(names), 1))
-        handles = [Patch(facecolor=colours[i], label=f"{_short(names[i])} ({counts[i]:,})") for i in range(len(names)) if counts[i] > 0]
+        handles = [
+            Patch(facecolor=colours[i], label=f"{_short(names[i])} ({counts[i]:,})")
+            for i in range(len(names))
+            if counts[i] > 0
+        ]
         other = int(np.sum(labels_all < 0))
         if other:
             handles.append(Patch(facecolor=OTHER_COLOUR, label=f"not on an element ({other:,})"))
-        fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(x0, 0.92), fontsize=9, frameon=False,
-                   title="element (points)", title_fontsize=10, alignment="left")
+        fig.legend(
+            handles=handles,
+            loc="upper left",
+            bbox_to_anchor=(x0, 0.92),
+            fontsize=9,
+            frameon=False,
+            title="element (points)",
+            title_fontsize=10,
+            alignment="left",
+        )
     else:
         cax = fig.add_axes([x0 + 0.01, 0.25, 0.025, 0.6])
         bar = fig.colorbar(ScalarMappable(Normalize(0, clip * 100), colormaps[DISTANCE_CMAP]), cax=cax, extend="max")
@@ -184,7 +202,13 @@ def _legend(fig, labels_all: np.ndarray, names: Sequence[str], color_by: str, cl
         if distance_all is not None:
             d = distance_all[distance_all <= near]
             if len(d):
-                fig.text(x0, 0.1, f"near the design: {len(d):,} pts\nmedian {np.median(d) * 100:.1f} cm", fontsize=9, va="top")
+                fig.text(
+                    x0,
+                    0.1,
+                    f"near the design: {len(d):,} pts\nmedian {np.median(d) * 100:.1f} cm",
+                    fontsize=9,
+                    va="top",
+                )
 
 
 def _draw(fig, image, extent, title: str, axes: bool, xlabel: str = "", ylabel: str = ""):
@@ -246,16 +270,37 @@ def plan_view_png(
     color_by: str = "element",
 ) -> Path:
     """Top-down view (x east, y north, metres in the scan frame), highest point per pixel, north up."""
-    title = ("Plan view by element" if color_by == "element" else "Plan view: distance to design")
+    title = "Plan view by element" if color_by == "element" else "Plan view: distance to design"
     points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
         return _empty_figure(title, path)
     p = points[keep]
-    image, extent = _shaded_image(p[:, 0], p[:, 1], -p[:, 2], labels[keep], None if distance is None else distance[keep], color_by, len(names), DISTANCE_CLIP, NEAR)
+    image, extent = _shaded_image(
+        p[:, 0],
+        p[:, 1],
+        -p[:, 2],
+        labels[keep],
+        None if distance is None else distance[keep],
+        color_by,
+        len(names),
+        DISTANCE_CLIP,
+        NEAR,
+    )
     fig = figure(*VIEW_SIZE)
-    ax = _draw(fig, image, extent, title, axes=True, xlabel="x, east (m, scan frame)", ylabel="y, north (m, scan frame)")
-    ax.annotate("N", xy=(0.96, 0.95), xytext=(0.96, 0.83), xycoords="axes fraction", ha="center", va="center", fontsize=11, weight="bold",
-                arrowprops=dict(arrowstyle="-|>", color="black", lw=1.5))
+    ax = _draw(
+        fig, image, extent, title, axes=True, xlabel="x, east (m, scan frame)", ylabel="y, north (m, scan frame)"
+    )
+    ax.annotate(
+        "N",
+        xy=(0.96, 0.95),
+        xytext=(0.96, 0.83),
+        xycoords="axes fraction",
+        ha="center",
+        va="center",
+        fontsize=11,
+        weight="bold",
+        arrowprops=dict(arrowstyle="-|>", color="black", lw=1.5),
+    )
     _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
     return write_png(fig, path)
 
@@ -281,7 +326,7 @@ def oblique_view_png(
 ) -> Path:
     """Orthographic oblique view from OBLIQUE_ELEVATION degrees up, OBLIQUE_AZIMUTH degrees off the broadside of the
     cloud's long axis (of the points on elements when there are some), nearest point per pixel."""
-    title = ("Oblique view by element" if color_by == "element" else "Oblique view: distance to design")
+    title = "Oblique view by element" if color_by == "element" else "Oblique view: distance to design"
     points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
         return _empty_figure(title, path)
@@ -294,11 +339,26 @@ def oblique_view_png(
     up = np.cross(to_viewer, right)
     p = points[keep] - on.mean(axis=0)
     u, v, depth = p @ right, p @ up, -(p @ to_viewer)
-    image, extent = _shaded_image(u, v, depth, labels[keep], None if distance is None else distance[keep], color_by, len(names), DISTANCE_CLIP, NEAR)
+    image, extent = _shaded_image(
+        u,
+        v,
+        depth,
+        labels[keep],
+        None if distance is None else distance[keep],
+        color_by,
+        len(names),
+        DISTANCE_CLIP,
+        NEAR,
+    )
     fig = figure(*VIEW_SIZE)
     _draw(fig, image, extent, title, axes=False)
     w, h = VIEW_SIZE
-    fig.text(_AXES_AT[0] / w, (_AXES_AT[1] - 22) / h, f"orthographic view from {OBLIQUE_ELEVATION:.0f}\u00b0 above the horizon",
-             fontsize=8, color="#757575")
+    fig.text(
+        _AXES_AT[0] / w,
+        (_AXES_AT[1] - 22) / h,
+        f"orthographic view from {OBLIQUE_ELEVATION:.0f}\u00b0 above the horizon",
+        fontsize=8,
+        color="#757575",
+    )
     _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
     return write_png(fig, path)

@@ -24,9 +24,27 @@ from ..io.meshes import write_stl
 from ..io.scans import write_las
 from .bridge import ELEMENT_NAMES, BridgeLayout, control_points_design, design_elements, get_layout
 from .georef import Drift, Georef, apply, apply_relative, random_drift
-from .lidar import CATEGORY_CODES, RayScene, ScannerConfig, Trajectory, lane_trajectory, plan_azimuth_steps, simulate_pass
+from .lidar import (
+    CATEGORY_CODES,
+    RayScene,
+    ScannerConfig,
+    Trajectory,
+    lane_trajectory,
+    plan_azimuth_steps,
+    simulate_pass,
+)
 from .scene import build_scene, built_volume_fraction
-from .timeline import DATES, PASSES, SITE_NOTES, as_date, date_index, precedence_pairs, schedule_table, site_state, truth_table
+from .timeline import (
+    DATES,
+    PASSES,
+    SITE_NOTES,
+    as_date,
+    date_index,
+    precedence_pairs,
+    schedule_table,
+    site_state,
+    truth_table,
+)
 
 PRESETS: dict[str, int] = {"test": 500_000, "report": 4_000_000}  # points per epoch, summed over passes
 RUN_IN = 25.0  # the drive starts/ends this far beyond the end panels
@@ -261,13 +279,17 @@ def generate_demo_project(
 
     cp_design = control_points_design(L)
     cp_scan = apply(G, cp_design) + _stream(seed, None, 4).normal(0.0, CONTROL_NOISE, cp_design.shape)
-    cp = pd.DataFrame(np.hstack([cp_design, cp_scan]), columns=["design_x", "design_y", "design_z", "scan_x", "scan_y", "scan_z"])
+    cp = pd.DataFrame(
+        np.hstack([cp_design, cp_scan]), columns=["design_x", "design_y", "design_z", "scan_x", "scan_y", "scan_z"]
+    )
     _atomic_text(dest / "control_points.csv", cp.to_csv(index=False, lineterminator="\n", float_format="%.4f"))
 
     drift_rows, traj_rows, pass_meta = [], [], []
     for d in chosen:
         n_passes = int(passes) if passes is not None else PASSES[date_index(d)]
-        epoch = simulate_epoch(L, d, seed=seed, points_per_epoch=n_epoch, passes=n_passes, scanner=cfg, drift_scale=drift_scale)
+        epoch = simulate_epoch(
+            L, d, seed=seed, points_per_epoch=n_epoch, passes=n_passes, scanner=cfg, drift_scale=drift_scale
+        )
         D = epoch.drift.matrix()
         S = G @ D
         for k, p in enumerate(epoch.passes, start=1):
@@ -323,7 +345,9 @@ def generate_demo_project(
     traj = pd.DataFrame(
         traj_rows, columns=["date", "pass", "revolution", "time_s", "x", "y", "z", "scan_x", "scan_y", "scan_z"]
     )
-    _atomic_text(dest / "truth" / "trajectories.csv", traj.to_csv(index=False, lineterminator="\n", float_format="%.4f"))
+    _atomic_text(
+        dest / "truth" / "trajectories.csv", traj.to_csv(index=False, lineterminator="\n", float_format="%.4f")
+    )
     _atomic_text(dest / "truth" / "README.txt", _TRUTH_README)
 
     scenario = {

@@ -56,7 +56,9 @@ def hull_mesh(points: np.ndarray) -> Mesh:
     return vertices, faces
 
 
-def face_groups(vertices: np.ndarray, faces: np.ndarray, decimals: int = 6) -> list[tuple[np.ndarray, float, np.ndarray]]:
+def face_groups(
+    vertices: np.ndarray, faces: np.ndarray, decimals: int = 6
+) -> list[tuple[np.ndarray, float, np.ndarray]]:
     """Planar faces of a mesh: (unit normal, plane offset n.p, vertex coordinates) per coplanar group."""
     t = vertices[faces]
     n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
@@ -75,7 +77,7 @@ def face_groups(vertices: np.ndarray, faces: np.ndarray, decimals: int = 6) -> l
     return groups
 
 
-def box(lo, hi) -> "ConvexSolid":
+def box(lo, hi) -> ConvexSolid:
     """Axis-aligned box as a convex solid."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
@@ -120,10 +122,10 @@ class ConvexSolid:
             return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
         return hull_mesh(pts)
 
-    def with_halfspace(self, normal, offset) -> "ConvexSolid":
+    def with_halfspace(self, normal, offset) -> ConvexSolid:
         return ConvexSolid(np.vstack([self.A, np.asarray(normal, dtype=np.float64)]), np.append(self.b, offset))
 
-    def clip(self, direction, lo: float, hi: float) -> "ConvexSolid | None":
+    def clip(self, direction, lo: float, hi: float) -> ConvexSolid | None:
         """The part whose coordinate along ``direction`` lies in [lo, hi] of the solid's extent (fractions)."""
         d = np.asarray(direction, dtype=np.float64)
         d = d / np.linalg.norm(d)
@@ -222,7 +224,7 @@ class PrismSolid:
             faces = faces[:, [0, 2, 1]]
         return vertices, faces
 
-    def clip(self, direction, lo: float, hi: float) -> "PrismSolid | None":
+    def clip(self, direction, lo: float, hi: float) -> PrismSolid | None:
         """Clip along the extrusion only (``direction`` must be normal to the profile plane)."""
         _, n, _, _ = self._frame()
         d = np.asarray(direction, dtype=np.float64)
@@ -264,7 +266,11 @@ def formwork_skins(
     for normal, offset, pts in face_groups(vertices, faces):
         if abs(normal[2]) > max_normal_z:
             continue
-        if exclude_normal is not None and np.allclose(normal, exclude_normal, atol=1e-6) and abs(offset - exclude_offset) < 1e-6:
+        if (
+            exclude_normal is not None
+            and np.allclose(normal, exclude_normal, atol=1e-6)
+            and abs(offset - exclude_offset) < 1e-6
+        ):
             continue
         side = np.cross(normal, up)
         side /= np.linalg.norm(side)

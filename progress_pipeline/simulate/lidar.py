@@ -25,7 +25,9 @@ from .scene import CLUTTER_CATEGORIES, Scene
 
 # Per-point hit category codes (written to truth/, never to the scans).
 CATEGORY_CODES: dict[str, int] = {name: i + 1 for i, name in enumerate(ELEMENT_NAMES)}
-CATEGORY_CODES.update({"formwork": 20, "terrain": 21, "fill": 22, "road": 23, "vehicle": 24, "railing": 25, "outlier": 30})
+CATEGORY_CODES.update(
+    {"formwork": 20, "terrain": 21, "fill": 22, "road": 23, "vehicle": 24, "railing": 25, "outlier": 30}
+)
 CATEGORY_NAMES: dict[int, str] = {v: k for k, v in CATEGORY_CODES.items()}
 assert set(CLUTTER_CATEGORIES) <= set(CATEGORY_CODES)
 
@@ -189,7 +191,6 @@ def simulate_pass(
         sel = np.sort(rng.choice(len(points), size=max_points, replace=False))
         points, cats = points[sel], cats[sel]
     return points, cats
-
 
 
 def plan_azimuth_steps(

@@ -200,7 +200,11 @@ def terrain_heights(layout: BridgeLayout, state: SiteState, xy: np.ndarray, seed
                 h = np.minimum(h, -(tp + 0.25) + 1.0 * _polygon_distance(xy, poly))
             elif work == "sb_panel_gravel":
                 f = state.built[f"BridgeEndPanel_{end}"]
-                xr = (L.length_m + L.abutment_back + 0.9, L.length_m + lp - 0.2) if north else (-lp + 0.2, -L.abutment_back - 0.9)
+                xr = (
+                    (L.length_m + L.abutment_back + 0.9, L.length_m + lp - 0.2)
+                    if north
+                    else (-lp + 0.2, -L.abutment_back - 0.9)
+                )
                 poly = _quad(L, xr, (f * W + 0.2, W - 0.2))
                 h = np.maximum(h, -0.05 - 1.0 * _polygon_distance(xy, poly))
     for work in state.earthwork:
@@ -209,7 +213,11 @@ def terrain_heights(layout: BridgeLayout, state: SiteState, xy: np.ndarray, seed
             if work == "sb_excavation":
                 y_joint = -oh + ab[end] * (W + 2 * oh)
                 # shored (steep) cuts: 2 m down per metre out
-                xr = (L.length_m - L.abutment_seat - 0.5, L.length_m + L.abutment_back + 0.6) if north else (-L.abutment_back - 0.6, L.abutment_seat + 0.5)
+                xr = (
+                    (L.length_m - L.abutment_seat - 0.5, L.length_m + L.abutment_back + 0.6)
+                    if north
+                    else (-L.abutment_back - 0.6, L.abutment_seat + 0.5)
+                )
                 pit = _quad(L, xr, (y_joint + 0.3, W + oh + 0.8))
                 h = np.minimum(h, L.creek_toe_z + 2.0 * _polygon_distance(xy, pit))
                 wall = wingwall_footprint(L, f"Wingwall_{end}L")
@@ -229,8 +237,16 @@ def terrain_meshes(layout: BridgeLayout, state: SiteState, crop: Crop, seed: int
     L = layout
     lp, W = L.end_panel_length, L.width_m
     xi_breaks = []
-    for v in (-lp, -L.abutment_back, 0.0, L.abutment_seat, L.length_m - L.abutment_seat, L.length_m,
-              L.length_m + L.abutment_back, L.length_m + lp):
+    for v in (
+        -lp,
+        -L.abutment_back,
+        0.0,
+        L.abutment_seat,
+        L.length_m - L.abutment_seat,
+        L.length_m,
+        L.length_m + L.abutment_back,
+        L.length_m + lp,
+    ):
         xi_breaks += [v - 0.01, v + 0.01]
     y_breaks = []
     for v in (0.0, W, -L.abutment_overhang, W + L.abutment_overhang):

@@ -130,7 +130,9 @@ EARTHWORK: dict[dt.date, tuple[str, ...]] = {
 }
 
 # Where the contractor's pickup is parked (None: no vehicle).
-VEHICLE: dict[dt.date, str | None] = {d: ("sb_work_zone" if d <= dt.date(2018, 7, 24) else "sb_approach") for d in DATES}
+VEHICLE: dict[dt.date, str | None] = {
+    d: ("sb_work_zone" if d <= dt.date(2018, 7, 24) else "sb_approach") for d in DATES
+}
 VEHICLE[dt.date(2018, 10, 22)] = None
 
 FINISHED = dt.date(2018, 10, 22)  # ACWS paved, both lanes open, construction finished
@@ -187,7 +189,9 @@ def date_index(date: dt.date | str) -> int:
     try:
         return DATES.index(d)
     except ValueError:
-        raise ValueError(f"{d} is not a scan date of the demo; expected one of {', '.join(x.isoformat() for x in DATES)}") from None
+        raise ValueError(
+            f"{d} is not a scan date of the demo; expected one of {', '.join(x.isoformat() for x in DATES)}"
+        ) from None
 
 
 def site_state(date: dt.date | str) -> SiteState:

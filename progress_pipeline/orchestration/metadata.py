@@ -1,6 +1,6 @@
 """What the Dagster assets attach as metadata, so ops staff see tables and pictures in the UI.
 
-The only module of ``report`` that imports dagster. Dagster's UI renders ``MetadataValue.md`` as markdown,
+Dagster-side: the report layer itself never imports dagster. Dagster's UI renders ``MetadataValue.md`` as markdown,
 and markdown images with ``data:`` URIs show inline; that is how the heat map and the S-curve appear on the
 roll-up asset without any file server.
 """
@@ -15,7 +15,7 @@ import pandas as pd
 from dagster import MetadataValue, TableColumn, TableRecord, TableSchema
 
 from ..method.transforms import parse_matrix
-from .plots import CLOSE_ENOUGH, UNACCEPTABLE, element_by_date
+from ..report.plots import CLOSE_ENOUGH, UNACCEPTABLE, element_by_date
 
 POC_COLUMNS = ("element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected", "status")
 
@@ -47,7 +47,10 @@ def table_metadata(df: pd.DataFrame, columns: tuple[str, ...] | None = None) -> 
     cols = [c for c in (columns or tuple(df.columns)) if c in df.columns]
     kinds = {c: _column_type(df[c]) for c in cols}
     schema = TableSchema(columns=[TableColumn(c, kinds[c]) for c in cols])
-    records = [TableRecord({c: _cell(v, kinds[c]) for c, v in zip(cols, row)}) for row in df[cols].itertuples(index=False, name=None)]
+    records = [
+        TableRecord({c: _cell(v, kinds[c]) for c, v in zip(cols, row)})
+        for row in df[cols].itertuples(index=False, name=None)
+    ]
     return MetadataValue.table(records, schema)
 
 
@@ -98,11 +101,15 @@ def registration_metadata(row: Mapping) -> dict:
     ):  # fmt: skip
         value = _cell(row.get(key), kind)
         if value is not None:
-            meta[key] = {"float": MetadataValue.float, "int": MetadataValue.int, "bool": MetadataValue.bool}[kind](value)
+            meta[key] = {"float": MetadataValue.float, "int": MetadataValue.int, "bool": MetadataValue.bool}[kind](
+                value
+            )
     if row.get("transform"):
         try:
             m = parse_matrix(row["transform"])
-            lines = ["| | | | |", "|---:|---:|---:|---:|"] + ["| " + " | ".join(f"{v:.6f}" for v in r) + " |" for r in m]
+            lines = ["| | | | |", "|---:|---:|---:|---:|"] + [
+                "| " + " | ".join(f"{v:.6f}" for v in r) + " |" for r in m
+            ]
             meta["transform"] = MetadataValue.md("Composite design → scan transform\n\n" + "\n".join(lines))
         except ValueError:
             pass

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import PipelineError
-from .io.project import load_project
-from .method.transforms import parse_matrix, pose_gap
-from .model import Project
+from ..errors import PipelineError
+from ..io.project import load_project
+from ..method.transforms import parse_matrix, pose_gap
+from ..model import Project
 
 
 def read_truth(project_dir: Path) -> pd.DataFrame:
@@ -88,7 +88,9 @@ def score_project(project_dir: Path, result, project: Project | None = None) -> 
 
 def print_demo(result, project_dir: Path, out) -> dict:
     """The as-built table beside ground truth and the plan, with the errors against truth."""
-    from .cli import element_by_date, format_table, print_result
+    from ..report.plots import element_by_date
+    from ..report.text import format_table
+    from .cli import print_result
 
     compared, stats = score_project(project_dir, result)
     print_result(result, out=out)
@@ -100,7 +102,11 @@ def print_demo(result, project_dir: Path, out) -> dict:
     print(
         f"against truth: mean |error| {stats['mean_abs_error']:.1f} points, max {stats['max_abs_error']:.0f}, "
         f"{stats['cells_over_5']} of {stats['cells']} cells beyond 5 points, {stats['cells_over_10']} beyond 10"
-        + (f", {stats['cells_unknown']} unknown (occluded before first seen, or in forms; as 0 % the mean would be {stats['mean_abs_error_unknown_as_0']:.1f})" if stats["cells_unknown"] else "")
+        + (
+            f", {stats['cells_unknown']} unknown (occluded before first seen, or in forms; as 0 % the mean would be {stats['mean_abs_error_unknown_as_0']:.1f})"
+            if stats["cells_unknown"]
+            else ""
+        )
         + "; "
         f"registration within {stats.get('registration_error_max_m', float('nan')) * 100:.1f} cm of the true georeference",
         file=out,
@@ -119,17 +125,19 @@ def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path
     return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
 
 
-def run_demo(lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None) -> int:
+def run_demo(
+    lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None
+) -> int:
     """``progress-pipeline demo``: generate (or reuse) the demo project under the lake, run it like
     ``progress-pipeline run`` does, print it against truth and the plan."""
     import sys
 
-    from .orchestration.runner import run_in_lake
-    from .simulate import PRESETS, generate_demo_project
+    from ..orchestration.runner import run_in_lake
+    from ..simulate import PRESETS, generate_demo_project
 
     out = out or sys.stdout
     if preset not in PRESETS:
-        from .errors import InputError
+        from ..errors import InputError
 
         raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
     folder = demo_folder(lake, preset, dates)
@@ -160,13 +168,20 @@ SCENARIOS = {
 SWEEP_DATES = ["2018-06-22", "2018-07-13", "2018-07-24", "2018-08-22", "2018-09-04"]
 
 
-def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[str] | None, preset: str = "test", log=None,
-             coarse: list[str] | None = None) -> pd.DataFrame:
+def evaluate(
+    work: Path,
+    methods: list[str],
+    scenarios: list[str],
+    dates: list[str] | None,
+    preset: str = "test",
+    log=None,
+    coarse: list[str] | None = None,
+) -> pd.DataFrame:
     """Run each method on each scenario (in-process, the same stage code as the assets); one row each, per
     coarse registration mode in ``coarse`` (default: the project's, control points). An ``auto`` row also
     says how far its per-date transforms land from the control-point run's (max over design vertices)."""
-    from .pipeline import run_project
-    from .simulate import generate_demo_project
+    from ..simulate import generate_demo_project
+    from ..stages import run_project
 
     rows = []
     for name in scenarios:
@@ -183,13 +198,24 @@ def evaluate(work: Path, methods: list[str], scenarios: list[str], dates: list[s
                     seconds = time.perf_counter() - started
                     by_mode[mode] = (project, result)
                     _, stats = score_project(folder, result, project)
-                    row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, **stats, "seconds": round(seconds, 1)}
+                    row = {
+                        "scenario": name,
+                        "method": method,
+                        "coarse": project.config.registration.coarse,
+                        **stats,
+                        "seconds": round(seconds, 1),
+                    }
                     if mode == "auto" and "control-points" in by_mode:
                         gap = transform_gaps(*by_mode["control-points"], project, result)
                         row["auto_vs_control_max_m"] = round(float(gap["gap_m"].max()), 4)
                         row["auto_vs_control_max_deg"] = round(float(gap["gap_deg"].max()), 4)
                 except PipelineError as err:  # auto registration refusing a scenario is a result too
-                    row = {"scenario": name, "method": method, "coarse": project.config.registration.coarse, "failed": str(err)}
+                    row = {
+                        "scenario": name,
+                        "method": method,
+                        "coarse": project.config.registration.coarse,
+                        "failed": str(err),
+                    }
                 rows.append(row)
                 if log:
                     log(json.dumps(row))
@@ -205,7 +231,9 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
     for date, value in other_result.registration.set_index("scan_date")["transform"].items():
         if date not in ref.index:
             continue
-        moved, degrees = pose_gap(parse_matrix(ref[date]), parse_matrix(value), vertices, other.scan_origin - reference.scan_origin)
+        moved, degrees = pose_gap(
+            parse_matrix(ref[date]), parse_matrix(value), vertices, other.scan_origin - reference.scan_origin
+        )
         rows.append({"scan_date": date, "gap_m": moved, "gap_deg": degrees})
     return pd.DataFrame(rows)
 
@@ -216,4 +244,3 @@ def markdown_table(df: pd.DataFrame) -> str:
     for _, r in df.iterrows():
         lines.append("| " + " | ".join("" if pd.isna(r[c]) else str(r[c]) for c in cols) + " |")
     return "\n".join(lines)
-

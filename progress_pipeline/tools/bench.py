@@ -90,14 +90,14 @@ class StageTimer:
 
 
 def _project(path: str):
-    from .io.project import load_project
+    from ..io.project import load_project
 
     return load_project(Path(path))
 
 
 def child_method(spec: dict) -> dict:
     """One epoch, one method, stage by stage (as pipeline.run_project composes them)."""
-    from . import pipeline as P
+    from .. import stages as P
 
     timer = StageTimer()
     project = timer("load_project", _project, spec["project"])
@@ -130,7 +130,7 @@ def child_decode(spec: dict) -> dict:
     then our reader of the same files (decode + scale to float64 metres at the local origin)."""
     import laspy
 
-    from .io.scans import _LAZ_BACKEND, read_epoch
+    from ..io.scans import _LAZ_BACKEND, read_epoch
 
     project = _project(spec["project"])
     epoch = project.epochs[0]
@@ -146,7 +146,14 @@ def child_decode(spec: dict) -> dict:
     t0 = time.perf_counter()
     xyz = read_epoch(epoch, project.config.unit_scale, project.scan_origin)
     ours = time.perf_counter() - t0
-    return {"decode_s": decode, "files": files, "read_epoch_s": ours, "points": len(xyz), "backend": str(_LAZ_BACKEND), "maxrss": _maxrss()}
+    return {
+        "decode_s": decode,
+        "files": files,
+        "read_epoch_s": ours,
+        "points": len(xyz),
+        "backend": str(_LAZ_BACKEND),
+        "maxrss": _maxrss(),
+    }
 
 
 def child_open3d(spec: dict) -> dict:
@@ -157,8 +164,8 @@ def child_open3d(spec: dict) -> dict:
     import numpy as np
     import open3d as o3d
 
-    from . import pipeline as P
-    from .io.scans import _LAZ_BACKEND
+    from .. import stages as P
+    from ..io.scans import _LAZ_BACKEND
 
     timer = StageTimer()
     project = timer("load_project", _project, spec["project"])
@@ -180,11 +187,18 @@ def child_open3d(spec: dict) -> dict:
         return source, target
 
     source, target = timer("build_clouds", clouds)
-    criteria = o3d.pipelines.registration.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=spec["max_iterations"])
+    criteria = o3d.pipelines.registration.ICPConvergenceCriteria(
+        relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=spec["max_iterations"]
+    )
     result = timer(
         "icp",
         o3d.pipelines.registration.registration_icp,
-        source, target, 0.07, coarse.transform, o3d.pipelines.registration.TransformationEstimationPointToPoint(), criteria,
+        source,
+        target,
+        0.07,
+        coarse.transform,
+        o3d.pipelines.registration.TransformationEstimationPointToPoint(),
+        criteria,
     )
     timer.sampler.stop()
     return {
@@ -205,7 +219,7 @@ def child_rollup(spec: dict) -> dict:
     import numpy as np
     import pandas as pd
 
-    from . import pipeline as P
+    from .. import stages as P
 
     project = _project(spec["project"])
     names = project.element_names
@@ -216,14 +230,29 @@ def child_rollup(spec: dict) -> dict:
         date = (start + dt.timedelta(days=7 * d)).isoformat()
         for e in names:
             detected = bool(rng.random() > 0.1)
-            rows.append({"element": e, "scan_date": date, "poc_raw": float(rng.integers(0, 101)) if detected else np.nan, "detected": detected, "status": ""})
+            rows.append(
+                {
+                    "element": e,
+                    "scan_date": date,
+                    "poc_raw": float(rng.integers(0, 101)) if detected else np.nan,
+                    "detected": detected,
+                    "status": "",
+                }
+            )
     raw = pd.DataFrame(rows)
     times = []
     for _ in range(spec["repeat"]):
         t0 = time.perf_counter()
         out = P.roll_up(raw, project)
         times.append(time.perf_counter() - t0)
-    return {"dates": spec["dates"], "elements": len(names), "rows": len(out), "seconds_median": float(np.median(times)), "seconds_min": float(min(times)), "maxrss": _maxrss()}
+    return {
+        "dates": spec["dates"],
+        "elements": len(names),
+        "rows": len(out),
+        "seconds_median": float(np.median(times)),
+        "seconds_min": float(min(times)),
+        "maxrss": _maxrss(),
+    }
 
 
 def child_dagster(spec: dict) -> dict:
@@ -234,15 +263,17 @@ def child_dagster(spec: dict) -> dict:
 
     import dagster as dg
 
-    from .io.lake import Lake
-    from .orchestration.assets import project_assets
-    from .orchestration.resources import LakeResource, PipelineSettings
-    from .orchestration.runner import QUIET, materialize_project, register_project_folder
-    from .simulate.demo import generate_demo_project
+    from ..io.lake import Lake
+    from ..orchestration.assets import project_assets
+    from ..orchestration.resources import LakeResource, PipelineSettings
+    from ..orchestration.runner import QUIET, materialize_project, register_project_folder
+    from ..simulate.demo import generate_demo_project
 
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        folder = generate_demo_project(Path(tmp) / "demo", preset="test", points_per_epoch=spec["points"], overwrite=True)
+        folder = generate_demo_project(
+            Path(tmp) / "demo", preset="test", points_per_epoch=spec["points"], overwrite=True
+        )
         lake = Lake(Path(tmp) / "lake")
         name = register_project_folder(folder, lake)
         instance = dg.DagsterInstance.ephemeral()
@@ -256,7 +287,15 @@ def child_dagster(spec: dict) -> dict:
 
             def timed(selection, partition=None):
                 t0 = time.perf_counter()
-                result = dg.materialize(pa.assets, selection=selection, partition_key=partition, instance=instance, resources=resources, raise_on_error=True, run_config=QUIET)
+                result = dg.materialize(
+                    pa.assets,
+                    selection=selection,
+                    partition_key=partition,
+                    instance=instance,
+                    resources=resources,
+                    raise_on_error=True,
+                    run_config=QUIET,
+                )
                 assert result.success
                 return time.perf_counter() - t0
 
@@ -271,13 +310,21 @@ def child_dagster(spec: dict) -> dict:
     return out
 
 
-CHILDREN = {"method": child_method, "decode": child_decode, "open3d": child_open3d, "rollup": child_rollup, "dagster": child_dagster}
+CHILDREN = {
+    "method": child_method,
+    "decode": child_decode,
+    "open3d": child_open3d,
+    "rollup": child_rollup,
+    "dagster": child_dagster,
+}
 
 
 def run_child(spec: dict, timeout: float = 1800) -> dict:
     proc = subprocess.run(
-        [sys.executable, "-m", "progress_pipeline.bench", "--child", json.dumps(spec)],
-        capture_output=True, text=True, timeout=timeout,
+        [sys.executable, "-m", "progress_pipeline.tools.bench", "--child", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
     )
     if proc.returncode != 0:
         raise RuntimeError(f"benchmark child {spec['kind']} failed:\n{proc.stderr[-3000:]}")
@@ -342,7 +389,10 @@ def _gb(b: float) -> str:
 
 def format_tables(results: dict) -> str:
     sizes = results["sizes"]
-    head = lambda title: [title, "stage".ljust(34) + "".join(f"{f'{s:g} M':>16}" for s in sizes)]
+
+    def head(title):
+        return [title, "stage".ljust(34) + "".join(f"{f'{s:g} M':>16}" for s in sizes)]
+
     out = []
     for method in results["methods"]:
         rows = results["runs"][method]
@@ -351,14 +401,24 @@ def format_tables(results: dict) -> str:
         def row(label, cell):
             lines.append(label.ljust(34) + "".join(f"{cell(rows[_key(s)], s):>16}" for s in sizes))
 
-        row("points read / after crop (M)", lambda r, s: f"{r['points_read'] / 1e6:.1f}/{r['points_cropped'] / 1e6:.2f}")
+        row(
+            "points read / after crop (M)", lambda r, s: f"{r['points_read'] / 1e6:.1f}/{r['points_cropped'] / 1e6:.2f}"
+        )
         row("decode only (laspy+lazrs)", lambda r, s: f"{results['decode'][_key(s)]['decode_s']:.2f}")
         for stage in STAGES:
-            label = {"virtual_cloud": "virtual cloud (per project)", "load_project": "load project (meshes, csv)"}.get(stage, stage)
+            label = {"virtual_cloud": "virtual cloud (per project)", "load_project": "load project (meshes, csv)"}.get(
+                stage, stage
+            )
             row(label, lambda r, s, st=stage: f"{r['stages'][st]['wall_s']:.2f} ({_gb(r['stages'][st]['peak_rss'])})")
-        total = lambda r: sum(r["stages"][st]["wall_s"] for st in EPOCH_STAGES)
+
+        def total(r):
+            return sum(r["stages"][st]["wall_s"] for st in EPOCH_STAGES)
+
         row("epoch: files -> raw POC", lambda r, s: f"{total(r):.2f}")
-        row("  CPU seconds (2 cores: up to 2x)", lambda r, s: f"{sum(r['stages'][st]['cpu_s'] for st in EPOCH_STAGES):.2f}")
+        row(
+            "  CPU seconds (2 cores: up to 2x)",
+            lambda r, s: f"{sum(r['stages'][st]['cpu_s'] for st in EPOCH_STAGES):.2f}",
+        )
         row("  per M points read", lambda r, s: f"{total(r) / (r['points_read'] / 1e6):.2f}")
         row("process peak RSS (GB)", lambda r, s: _gb(r["maxrss"]))
         row("ICP iterations / RMSE (mm)", lambda r, s: f"{r['icp_iterations']}/{r['rmse_m'] * 1000:.1f}")
@@ -366,23 +426,31 @@ def format_tables(results: dict) -> str:
     if results.get("compare"):
         c = results["compare"]
         size = c["size"]
-        lines = [f"comparison at {size:g} M points (same run; seconds; virtual cloud excluded, built once per project)",
-                 f"{'':34}{'ingest/read':>12}{'register':>10}{'segment':>9}{'measure':>9}{'total':>9}{'peak GB':>9}{'RMSE mm':>9}"]
+        lines = [
+            f"comparison at {size:g} M points (same run; seconds; virtual cloud excluded, built once per project)",
+            f"{'':34}{'ingest/read':>12}{'register':>10}{'segment':>9}{'measure':>9}{'total':>9}{'peak GB':>9}{'RMSE mm':>9}",
+        ]
         for method in results["methods"]:
             r = results["runs"][method][_key(size)]
             st = r["stages"]
-            lines.append(f"{'ours, ' + method:34}{st['ingest']['wall_s']:>12.2f}{st['register']['wall_s']:>10.2f}{st['segment']['wall_s']:>9.2f}"
-                         f"{st['measure']['wall_s']:>9.2f}{sum(st[s]['wall_s'] for s in EPOCH_STAGES):>9.2f}{_gb(r['maxrss']):>9}{r['rmse_m'] * 1000:>9.1f}")
+            lines.append(
+                f"{'ours, ' + method:34}{st['ingest']['wall_s']:>12.2f}{st['register']['wall_s']:>10.2f}{st['segment']['wall_s']:>9.2f}"
+                f"{st['measure']['wall_s']:>9.2f}{sum(st[s]['wall_s'] for s in EPOCH_STAGES):>9.2f}{_gb(r['maxrss']):>9}{r['rmse_m'] * 1000:>9.1f}"
+            )
         o = c.get("open3d")
         if o:
             st = o["stages"]
             reg = st["build_clouds"]["wall_s"] + st["icp"]["wall_s"]
-            lines.append(f"{'open3d p2p ICP, full res (' + str(o['max_iterations']) + ' it)':34}{st['read_scan']['wall_s']:>12.2f}{reg:>10.2f}{'-':>9}{'-':>9}"
-                         f"{st['read_scan']['wall_s'] + reg:>9.2f}{_gb(o['maxrss']):>9}{o['rmse_m'] * 1000:>9.1f}")
+            lines.append(
+                f"{'open3d p2p ICP, full res (' + str(o['max_iterations']) + ' it)':34}{st['read_scan']['wall_s']:>12.2f}{reg:>10.2f}{'-':>9}{'-':>9}"
+                f"{st['read_scan']['wall_s'] + reg:>9.2f}{_gb(o['maxrss']):>9}{o['rmse_m'] * 1000:>9.1f}"
+            )
         out.append("\n".join(lines))
     if results.get("rollup"):
         r = results["rollup"]
-        out.append(f"roll-up (rules + plan) over {r['dates']} dates x {r['elements']} elements: {r['seconds_median'] * 1000:.1f} ms median of {results['rollup_repeat']}")
+        out.append(
+            f"roll-up (rules + plan) over {r['dates']} dates x {r['elements']} elements: {r['seconds_median'] * 1000:.1f} ms median of {results['rollup_repeat']}"
+        )
     if results.get("dagster"):
         d = results["dagster"]
         out.append(
@@ -391,21 +459,43 @@ def format_tables(results: dict) -> str:
             f"all roll-ups ({', '.join(d['rollup_assets'])}) {d['all_rollups_s']:.2f} s"
         )
     m = results["machine"]
-    out.append(f"machine: {m.get('cpu', '?')}, {m['cpus']} CPUs, {m.get('memory_gib', '?')} GiB; load average {results['load_before']} before, {results['load_after']} after\n"
-               + "versions: " + ", ".join(f"{k} {v}" for k, v in m["versions"].items()))
+    out.append(
+        f"machine: {m.get('cpu', '?')}, {m['cpus']} CPUs, {m.get('memory_gib', '?')} GiB; load average {results['load_before']} before, {results['load_after']} after\n"
+        + "versions: "
+        + ", ".join(f"{k} {v}" for k, v in m["versions"].items())
+    )
     return "\n\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="progress-pipeline bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", default=",".join(str(s) for s in DEFAULT_SIZES), help="million points per epoch, comma-separated (default 1,3,6,12)")
+    parser.add_argument(
+        "--sizes",
+        default=",".join(str(s) for s in DEFAULT_SIZES),
+        help="million points per epoch, comma-separated (default 1,3,6,12)",
+    )
     parser.add_argument("--methods", default="coverage,spr811", help="methods to time (default coverage,spr811)")
-    parser.add_argument("--compare-size", type=float, default=COMPARE_SIZE, help="size (M) of the comparison with open3d (default 6; 0 = none)")
-    parser.add_argument("--o3d-iterations", type=int, default=O3D_MAX_ITERATIONS, help="open3d ICP iteration cap (default 30)")
-    parser.add_argument("--workdir", default=os.environ.get("PROGRESS_PIPELINE_BENCH_DIR", "/tmp/progress_pipeline_bench"), help="where workloads are generated and cached")
+    parser.add_argument(
+        "--compare-size",
+        type=float,
+        default=COMPARE_SIZE,
+        help="size (M) of the comparison with open3d (default 6; 0 = none)",
+    )
+    parser.add_argument(
+        "--o3d-iterations", type=int, default=O3D_MAX_ITERATIONS, help="open3d ICP iteration cap (default 30)"
+    )
+    parser.add_argument(
+        "--workdir",
+        default=os.environ.get("PROGRESS_PIPELINE_BENCH_DIR", "/tmp/progress_pipeline_bench"),
+        help="where workloads are generated and cached",
+    )
     parser.add_argument("--regenerate", action="store_true", help="rebuild the workloads")
     parser.add_argument("--rollup-dates", type=int, default=20)
-    parser.add_argument("--dagster", action="store_true", help="also time a date partition and the roll-up assets through Dagster (9-date demo, ~1-2 min)")
+    parser.add_argument(
+        "--dagster",
+        action="store_true",
+        help="also time a date partition and the roll-up assets through Dagster (9-date demo, ~1-2 min)",
+    )
     parser.add_argument("--json", help="write all measurements here")
     parser.add_argument("--markdown", help="write the tables here")
     parser.add_argument("--child", help=argparse.SUPPRESS)
@@ -419,8 +509,15 @@ def main(argv: list[str] | None = None) -> int:
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     workdir = Path(args.workdir)
     workdir.mkdir(parents=True, exist_ok=True)
-    results = {"sizes": sizes, "methods": methods, "runs": {m: {} for m in methods}, "decode": {}, "machine": machine(),
-               "load_before": " ".join(f"{x:.2f}" for x in os.getloadavg()), "started": dt.datetime.now().isoformat(timespec="seconds")}
+    results = {
+        "sizes": sizes,
+        "methods": methods,
+        "runs": {m: {} for m in methods},
+        "decode": {},
+        "machine": machine(),
+        "load_before": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+        "started": dt.datetime.now().isoformat(timespec="seconds"),
+    }
     t_start = time.perf_counter()
     for size in sizes:
         project = workload(workdir, size, args.regenerate)
@@ -429,16 +526,29 @@ def main(argv: list[str] | None = None) -> int:
         for method in methods:
             r = run_child({"kind": "method", "method": method, "project": str(project)})
             results["runs"][method][_key(size)] = r
-            print(f"[bench]   {method}: {sum(r['stages'][s]['wall_s'] for s in EPOCH_STAGES):.1f} s, peak {_gb(r['maxrss'])} GB", file=sys.stderr)
+            print(
+                f"[bench]   {method}: {sum(r['stages'][s]['wall_s'] for s in EPOCH_STAGES):.1f} s, peak {_gb(r['maxrss'])} GB",
+                file=sys.stderr,
+            )
     if args.compare_size:
         size = float(args.compare_size)
         if size not in sizes:
             raise SystemExit(f"--compare-size {size:g} must be one of --sizes")
         project = workload(workdir, size)
         print(f"[bench] open3d baseline at {size:g} M points", file=sys.stderr)
-        results["compare"] = {"size": size, "open3d": run_child({"kind": "open3d", "project": str(project), "max_iterations": args.o3d_iterations})}
+        results["compare"] = {
+            "size": size,
+            "open3d": run_child({"kind": "open3d", "project": str(project), "max_iterations": args.o3d_iterations}),
+        }
     results["rollup_repeat"] = 50
-    results["rollup"] = run_child({"kind": "rollup", "project": str(workload(workdir, sizes[0])), "dates": args.rollup_dates, "repeat": results["rollup_repeat"]})
+    results["rollup"] = run_child(
+        {
+            "kind": "rollup",
+            "project": str(workload(workdir, sizes[0])),
+            "dates": args.rollup_dates,
+            "repeat": results["rollup_repeat"],
+        }
+    )
     if args.dagster:
         print("[bench] Dagster: 9-date demo, one partition, roll-ups", file=sys.stderr)
         results["dagster"] = run_child({"kind": "dagster", "points": 200_000})

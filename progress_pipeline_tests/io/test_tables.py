@@ -63,8 +63,9 @@ spacing = 0.02
         units="us-ft",
         method="spr811",
         registration=RegistrationConfig(coarse="none", icp_tolerance=1e-7, icp_max_iterations=50, crop_margin=0.0),
-        thresholds=Thresholds(match=0.05, cluster=2.0, top_slice=0.1, successor_complete=90.0, min_matches=100,
-                              max_rmse=0.04),
+        thresholds=Thresholds(
+            match=0.05, cluster=2.0, top_slice=0.1, successor_complete=90.0, min_matches=100, max_rmse=0.04
+        ),
         sampling=SamplingConfig(spacing=0.02),
     )
     assert isinstance(cfg.thresholds.cluster, float) and isinstance(cfg.thresholds.min_matches, int)
@@ -91,21 +92,33 @@ def test_toml_method_list_is_read_at_call_time(tmp_path, monkeypatch):
         ('name = "p"\n[thresholds]\nmatch = true\n', "thresholds.match must be a positive number, got True"),
         ('name = "p"\n[thresholds]\nmatch = nan\n', "thresholds.match must be a positive number, got nan"),
         ('name = "p"\n[thresholds]\ncluster = 0\n', "thresholds.cluster must be a positive number, got 0"),
-        ('name = "p"\n[thresholds]\nsuccessor_complete = 101\n', "thresholds.successor_complete must be a number from 0 to 100"),
+        (
+            'name = "p"\n[thresholds]\nsuccessor_complete = 101\n',
+            "thresholds.successor_complete must be a number from 0 to 100",
+        ),
         ('name = "p"\n[thresholds]\nmin_matches = 2.5\n', "thresholds.min_matches must be a positive integer, got 2.5"),
         ('name = "p"\n[thresholds]\nmin_matches = 0\n', "thresholds.min_matches must be a positive integer, got 0"),
         ('name = "p"\n[thresholds]\nmax_rmse = 0\n', "thresholds.max_rmse must be a positive number"),
-        ('name = "p"\n[registration]\ncoarse = "manual"\n', "registration.coarse must be one of control-points, none, auto"),
+        (
+            'name = "p"\n[registration]\ncoarse = "manual"\n',
+            "registration.coarse must be one of control-points, none, auto",
+        ),
         ('name = "p"\n[registration]\nicp_tolerance = 0\n', "registration.icp_tolerance must be a positive number"),
-        ('name = "p"\n[registration]\nicp_max_iterations = -3\n', "registration.icp_max_iterations must be a positive integer"),
-        ('name = "p"\n[registration]\ncrop_margin = -0.5\n', "registration.crop_margin must be a number >= 0, got -0.5"),
+        (
+            'name = "p"\n[registration]\nicp_max_iterations = -3\n',
+            "registration.icp_max_iterations must be a positive integer",
+        ),
+        (
+            'name = "p"\n[registration]\ncrop_margin = -0.5\n',
+            "registration.crop_margin must be a number >= 0, got -0.5",
+        ),
         ('name = "p"\n[sampling]\nspacing = 2\n', "sampling.spacing must be a number > 0 and <= 1"),
         ('name = "p"\n[sampling]\nspacing = 0\n', "sampling.spacing must be a number > 0 and <= 1"),
         ('name = "p"\nthresholds = 3\n', "thresholds must be a table"),
         ('name = "p"\nunits = "yards"\n', "units must be one of m, ft, us-ft, got 'yards'"),
         ('name = "p"\nmethod = "magic"\n', "method must be one of"),
         ('name = "Truax Creek"\n', "name must match [a-z0-9-]+"),
-        ('name = 5\n', "name must match"),
+        ("name = 5\n", "name must match"),
         ('units = "m"\n', "missing required key 'name'"),
     ],
 )
@@ -171,8 +184,10 @@ def test_schedule_header_only_is_empty(tmp_path):
         ("deck,2018-06-22,half\n", "line 2: planned_poc must be a number from 0 to 100, got 'half'"),
         ("deck,2018-06-22,nan\n", "line 2: planned_poc must be a number from 0 to 100, got 'nan'"),
         ("deck,2018-06-22,\n", "line 2: planned_poc must be a number from 0 to 100, got ''"),
-        ("deck,2018-06-22,0\ndeck,2018-07-06,10\ndeck,2018-06-22,5\n",
-         "line 4: duplicate row for 'deck' on 2018-06-22 (first on line 2)"),
+        (
+            "deck,2018-06-22,0\ndeck,2018-07-06,10\ndeck,2018-06-22,5\n",
+            "line 4: duplicate row for 'deck' on 2018-06-22 (first on line 2)",
+        ),
         ("deck,2018-06-22\n", "line 2: expected 3 fields, got 2"),
     ],
 )
@@ -221,8 +236,10 @@ def test_precedence(tmp_path):
         ("deck,Foo\n", "line 2: unknown element 'Foo' (not in design/)"),
         ("deck,deck\n", "line 2: element 'deck' cannot precede itself"),
         ("abutment-a,deck\ndeck,abutment-a\n", "precedence cycle: abutment-a -> deck -> abutment-a"),
-        ("parapet,abutment-a\nabutment-a,deck\nabutment-b,deck\ndeck,parapet\n",
-         "precedence cycle: parapet -> abutment-a -> deck -> parapet"),
+        (
+            "parapet,abutment-a\nabutment-a,deck\nabutment-b,deck\ndeck,parapet\n",
+            "precedence cycle: parapet -> abutment-a -> deck -> parapet",
+        ),
     ],
 )
 def test_precedence_errors(tmp_path, body, message):

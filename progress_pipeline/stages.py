@@ -66,7 +66,9 @@ def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -
     if mode == "auto":
         scans_dir = project.root / SCANS_DIR
         if not project.epochs:
-            raise InputError(scans_dir, "registration.coarse = \"auto\" needs at least one scan date to find the design in")
+            raise InputError(
+                scans_dir, 'registration.coarse = "auto" needs at least one scan date to find the design in'
+            )
         virtual = virtual if virtual is not None else build_virtual_cloud(project)
         found = auto_registration.auto_register(virtual.points, virtual.normals, pooled_scans(project), where=scans_dir)
         figures = {**found.figures(), "dates": len(project.epochs)}
@@ -100,14 +102,19 @@ class AsBuiltCloud:
     points_read: int  # before cropping (the report's "points in original as-built point cloud")
 
 
-def ingest(project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: coarse_step.CoarseRegistration) -> AsBuiltCloud:
+def ingest(
+    project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: coarse_step.CoarseRegistration
+) -> AsBuiltCloud:
     """Read the date's passes, keeping only points within the crop margin of the coarse-aligned design's box
     (cropped while decoding: the full-size float64 scan never exists)."""
     low, high = crop_box(apply(coarse.transform, virtual.points), project.config.registration.crop_margin)
     cropped, points_read = read_epoch_within(epoch, project.config.unit_scale, project.scan_origin, low, high)
     if len(cropped) == 0:
         names = ", ".join(f.name for f in epoch.files)
-        raise InputError(names, f"none of its {points_read} points lies within {project.config.registration.crop_margin} m of the design")
+        raise InputError(
+            names,
+            f"none of its {points_read} points lies within {project.config.registration.crop_margin} m of the design",
+        )
     return AsBuiltCloud(epoch.key, cropped, points_read)
 
 
@@ -115,26 +122,42 @@ def design_meshes(project: Project) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(e.vertices, e.faces) for e in project.elements]
 
 
-def register_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str) -> Registration:
+def register_epoch(
+    method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str
+) -> Registration:
     """Steps 3-4: match and fine-register one date's scan (fails the date loudly when untrustworthy)."""
     return method.register(virtual, scan, coarse, config, where=f"scan date {date}")
 
 
-def segment_epoch(method: ModuleType, virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray) -> Segments:
+def segment_epoch(
+    method: ModuleType, virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray
+) -> Segments:
     """Step 5: per-element fragments of the date."""
     return method.segment(virtual, registration, config, scan=scan)
 
 
 def measure_epoch(
-    method: ModuleType, virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig,
-    scan: np.ndarray, meshes: list[tuple[np.ndarray, np.ndarray]],
+    method: ModuleType,
+    virtual: VirtualCloud,
+    registration: Registration,
+    segments: Segments,
+    config: ProjectConfig,
+    scan: np.ndarray,
+    meshes: list[tuple[np.ndarray, np.ndarray]],
 ) -> list[ElementResult]:
     """Step 6: the day's own POC per element."""
     return method.measure(virtual, registration, segments, config, scan=scan, meshes=meshes)
 
 
-def process_epoch(method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str,
-                  meshes: list[tuple[np.ndarray, np.ndarray]]) -> EpochResult:
+def process_epoch(
+    method: ModuleType,
+    virtual: VirtualCloud,
+    scan: np.ndarray,
+    coarse,
+    config: ProjectConfig,
+    date: str,
+    meshes: list[tuple[np.ndarray, np.ndarray]],
+) -> EpochResult:
     """Steps 3-6 for one scan date."""
     registration = register_epoch(method, virtual, scan, coarse, config, date)
     segments = segment_epoch(method, virtual, registration, config, scan)
@@ -177,7 +200,9 @@ def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: coa
 
 def roll_up(raw: pd.DataFrame, project: Project) -> pd.DataFrame:
     """Steps 7-8: the rules across dates, then planned POC and differences."""
-    final = rules.apply_rules(raw, project.element_names, project.precedence, project.config.thresholds.successor_complete)
+    final = rules.apply_rules(
+        raw, project.element_names, project.precedence, project.config.thresholds.successor_complete
+    )
     compared = planning.compare_with_plan(final, project.schedule)
     first = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
     return compared[first + [c for c in compared.columns if c not in first]]

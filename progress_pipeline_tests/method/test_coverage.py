@@ -17,8 +17,7 @@ from progress_pipeline.model import ElementMesh
 from progress_pipeline.simulate.bridge import get_layout
 from progress_pipeline.simulate.lidar import ScannerConfig, lane_trajectory, simulate_pass
 from progress_pipeline.simulate.scene import Crop, Scene, SceneMesh
-
-from .helpers import box_mesh
+from progress_pipeline_tests.builders import box_mesh
 
 SLAB = ((0.0, 0.0, 0.0), (10.0, 6.0, 0.4))  # on the ground
 WALL = ((14.0, 2.0, 0.0), (24.0, 2.4, 3.0))  # a wall poured in lifts
@@ -125,15 +124,22 @@ def test_element_under_a_shelter_is_occluded_not_unbuilt(built):
     assert results["Slab"].poc_raw >= 95  # the rest of the scene is read as usual
 
 
-def _cells(up: int, side: int, seen_up: int, seen_side: int, built_up: int = 0, built_side: int = 0, formed_side: int = 0):
+def _cells(
+    up: int, side: int, seen_up: int, seen_side: int, built_up: int = 0, built_side: int = 0, formed_side: int = 0
+):
     """One element's cells (0.25 m): ``up`` on its top, ``side`` on its sides; of each, the first ``seen_*``
     observed, the first ``built_*`` of those covered, and on the sides the last ``formed_side`` of the seen
     ones a surface just off the face."""
     n = up + side
     cells = coverage.SurfaceCells(
-        of_point=np.zeros(0, np.intp), centre=np.zeros((n, 3)), normal=np.zeros((n, 3)), area=np.full(n, 0.0625),
-        element=np.zeros(n, np.int32), face=np.r_[np.full(up, coverage.UP), np.full(side, coverage.SIDE)],
-        patch=np.arange(n), bearing=np.full(n, -1),
+        of_point=np.zeros(0, np.intp),
+        centre=np.zeros((n, 3)),
+        normal=np.zeros((n, 3)),
+        area=np.full(n, 0.0625),
+        element=np.zeros(n, np.int32),
+        face=np.r_[np.full(up, coverage.UP), np.full(side, coverage.SIDE)],
+        patch=np.arange(n),
+        bearing=np.full(n, -1),
     )
     i_up, i_side = np.arange(up), np.arange(side)
     observed = np.r_[i_up < seen_up, i_side < seen_side]
@@ -162,9 +168,13 @@ def test_noisy_slab_edges_do_not_overrule_its_top():
     """A slab whose top is well seen and 37 % built; its thin edges, noisy, show a few "off-face" patches that
     look like forms (what 6 cm range noise did to the demo's end panels): the top decides, not the edges.
     A parapet with forms along the rest of it, whose sides are most of what is seen, still takes the lesser."""
-    slab = coverage.element_poc(*_cells(1264, 192, seen_up=1258, seen_side=72, built_up=472, built_side=6, formed_side=26), 0, "Slab")
+    slab = coverage.element_poc(
+        *_cells(1264, 192, seen_up=1258, seen_side=72, built_up=472, built_side=6, formed_side=26), 0, "Slab"
+    )
     assert abs(slab.poc_raw - 37) <= 1, slab
-    parapet = coverage.element_poc(*_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet")
+    parapet = coverage.element_poc(
+        *_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet"
+    )
     assert parapet.poc_raw == 60, parapet
 
 
@@ -177,7 +187,9 @@ def test_wall_shift_reads_the_shift_whatever_stands_proud_of_both_faces():
     shift = np.array([0.03, 0.02, 0.0])
     angles = np.radians([0, 30, 90, 120])
     proud = np.array([0.0, 0.04, 0.0, 0.04])
-    normal = np.vstack([np.c_[np.cos(angles), np.sin(angles), np.zeros(4)], -np.c_[np.cos(angles), np.sin(angles), np.zeros(4)]])
+    normal = np.vstack(
+        [np.c_[np.cos(angles), np.sin(angles), np.zeros(4)], -np.c_[np.cos(angles), np.sin(angles), np.zeros(4)]]
+    )
     mean = np.r_[proud, proud] + normal @ shift
     opposite = np.r_[np.arange(4, 8), np.arange(4)]
     count = np.full(8, 50)
@@ -216,8 +228,16 @@ def test_forms_on_both_faces_of_a_wall_do_not_pull_the_fine_step():
     scene = Scene(get_layout("truax"), None, tuple(meshes), Crop(xi=(-1e4, 1e4), y=(-1e4, 1e4)), water_z=-1e9)
     cfg = ScannerConfig(speed_mps=4.0, azimuth_steps=500)
     rng = np.random.default_rng(7)
-    points = np.vstack([simulate_pass(scene, lane_trajectory(-10, 50, y, 2.0, 4.0), cfg, rng, max_points=300_000)[0] for y in (-6.0, 10.0)])
-    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {"Slab": SLAB, "Built": built, "Formed": formed}.items()]
+    points = np.vstack(
+        [
+            simulate_pass(scene, lane_trajectory(-10, 50, y, 2.0, 4.0), cfg, rng, max_points=300_000)[0]
+            for y in (-6.0, 10.0)
+        ]
+    )
+    design = [
+        ElementMesh(n, *map(np.asarray, box_mesh(*b)))
+        for n, b in {"Slab": SLAB, "Built": built, "Formed": formed}.items()
+    ]
     virtual = virtual_cloud(design, CONFIG.sampling.spacing)
     start = np.eye(4)
     start[1, 3] = 0.04

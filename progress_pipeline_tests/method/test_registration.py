@@ -21,7 +21,12 @@ def random_rigid(rng, max_angle_deg=180.0, max_shift=1000.0):
 
 def small_structure():
     """Deck on two abutments with a wall: faces in all three orientations, like a small bridge."""
-    boxes = [((0, 0, 4), (20, 8, 4.5)), ((-1, 0, 0), (0.5, 8, 4)), ((19.5, 0, 0), (21, 8, 4)), ((0, 8, 4.5), (20, 8.3, 5.4))]
+    boxes = [
+        ((0, 0, 4), (20, 8, 4.5)),
+        ((-1, 0, 0), (0.5, 8, 4)),
+        ((19.5, 0, 0), (21, 8, 4)),
+        ((0, 8, 4.5), (20, 8.3, 5.4)),
+    ]
     meshes = [trimesh.creation.box(bounds=np.array(b, float)) for b in boxes]
     return trimesh.util.concatenate(meshes)
 
@@ -65,7 +70,9 @@ def test_icp_recovers_known_offset_between_independently_sampled_clouds():
     design, _ = sample_triangles(mesh.vertices, mesh.faces, 0.08)
     # The "scan": an independent random sampling of the same surfaces, moved by a few cm and a fraction of a degree.
     scan_points, _ = trimesh.sample.sample_surface(mesh, 60_000, seed=7)
-    truth = from_rotation_translation(Rotation.from_euler("zyx", [0.3, 0.1, -0.1], degrees=True).as_matrix(), [0.04, -0.03, 0.02])
+    truth = from_rotation_translation(
+        Rotation.from_euler("zyx", [0.3, 0.1, -0.1], degrees=True).as_matrix(), [0.04, -0.03, 0.02]
+    )
     scan = apply(truth, np.asarray(scan_points))
     result = point_to_point_icp(design, scan, 1e-6, 300)
     assert result.converged

@@ -17,12 +17,11 @@ import dagster as dg
 import numpy as np
 import pytest
 
-from progress_pipeline.cli import main
 from progress_pipeline.io.scans import write_las
+from progress_pipeline.tools.cli import main
+from progress_pipeline_tests.builders import GEOREF, make_project
 
-from .test_end_to_end import GEOREF, make_project
-
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 GOOD, BAD = "2018-07-01", "2018-07-20"
 
 
@@ -33,7 +32,11 @@ def backfilled(tmp_path_factory):
     root = make_project(base / "tiny")
     for f in (root / "scans").glob("2018-07-15_*"):
         f.unlink()  # one good date is enough here (keeps the test fast)
-    write_las(root / "scans" / f"{BAD}.las", np.random.default_rng(0).uniform(0, 10, (5000, 3)), GEOREF[:3, 3] + [9000.0, 0, 0])
+    write_las(
+        root / "scans" / f"{BAD}.las",
+        np.random.default_rng(0).uniform(0, 10, (5000, 3)),
+        GEOREF[:3, 3] + [9000.0, 0, 0],
+    )
     home, lake = base / "dagster_home", base / "lake"
     home.mkdir()
     (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
@@ -55,7 +58,9 @@ def test_cli_backfill_reports_each_date_and_fails_with_one_line(backfilled, monk
     assert f"{GOOD}  ok" in out and f"{BAD}  FAILED" in out and "roll-ups  ok" in out
     monkeypatch.setenv("DAGSTER_HOME", str(home))
     with dg.DagsterInstance.get() as instance:
-        by_partition = {r.tags.get("dagster/partition"): r.status for r in instance.get_runs() if r.tags.get("dagster/partition")}
+        by_partition = {
+            r.tags.get("dagster/partition"): r.status for r in instance.get_runs() if r.tags.get("dagster/partition")
+        }
     assert by_partition == {GOOD: dg.DagsterRunStatus.SUCCESS, BAD: dg.DagsterRunStatus.FAILURE}
 
 
@@ -72,7 +77,11 @@ def _free_port() -> int:
 
 
 def _graphql(port: int, query: str) -> dict:
-    req = urllib.request.Request(f"http://127.0.0.1:{port}/graphql", data=json.dumps({"query": query}).encode(), headers={"Content-Type": "application/json"})
+    req = urllib.request.Request(
+        f"http://127.0.0.1:{port}/graphql",
+        data=json.dumps({"query": query}).encode(),
+        headers={"Content-Type": "application/json"},
+    )
     with urllib.request.urlopen(req, timeout=30) as resp:
         body = json.loads(resp.read())
     assert "errors" not in body, body
@@ -96,8 +105,15 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
     port = _free_port()
     env = {**os.environ, "DAGSTER_HOME": str(home), "PROGRESS_PIPELINE_LAKE": str(lake)}
     webserver = Path(sys.executable).with_name("dagster-webserver")
-    log = open(tmp_path / "webserver.log", "w")
-    proc = subprocess.Popen([str(webserver), "-h", "127.0.0.1", "-p", str(port), "-w", "workspace.yaml"], cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    log = open(tmp_path / "webserver.log", "w")  # noqa: SIM115 - closed in the finally below
+    proc = subprocess.Popen(
+        [str(webserver), "-h", "127.0.0.1", "-p", str(port), "-w", "workspace.yaml"],
+        cwd=REPO,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
     try:
         deadline = time.monotonic() + 90
         while True:
@@ -110,7 +126,10 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
                 pass
             assert time.monotonic() < deadline, "webserver did not come up in 90 s"
             time.sleep(0.5)
-        nodes = _graphql(port, "{ assetNodes { assetKey { path } groupName isPartitioned partitionKeys partitionDefinition { name } } }")["assetNodes"]
+        nodes = _graphql(
+            port,
+            "{ assetNodes { assetKey { path } groupName isPartitioned partitionKeys partitionDefinition { name } } }",
+        )["assetNodes"]
         by_key = {"/".join(n["assetKey"]["path"]): n for n in nodes}
         assert len(by_key) == 13 and {n["groupName"] for n in nodes} == {"tiny_bridge"}
         raw = by_key["tiny_bridge/raw_poc"]
@@ -126,7 +145,10 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
             port,
             '{ sensorsOrError(repositorySelector: {repositoryName: "__repository__", repositoryLocationName: "progress_pipeline"}) { ... on Sensors { results { name sensorState { status } } } } }',
         )["sensorsOrError"]["results"]
-        assert {s["name"]: s["sensorState"]["status"] for s in sensors} == {"tiny_bridge_scan_upload_sensor": "RUNNING", "progress_pipeline_rollups": "RUNNING"}
+        assert {s["name"]: s["sensorState"]["status"] for s in sensors} == {
+            "tiny_bridge_scan_upload_sensor": "RUNNING",
+            "progress_pipeline_rollups": "RUNNING",
+        }
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         try:

@@ -39,7 +39,9 @@ class Landing:
         return path
 
     def tick(self) -> dg.SensorResult:
-        context = dg.build_sensor_context(instance=self.instance, cursor=self.cursor, resources={"lake": LakeResource(root=str(self.lake))})
+        context = dg.build_sensor_context(
+            instance=self.instance, cursor=self.cursor, resources={"lake": LakeResource(root=str(self.lake))}
+        )
         result = self.sensor(context)
         for request in result.dynamic_partitions_requests or []:  # what the daemon does with them
             self.instance.add_dynamic_partitions(request.partitions_def_name, list(request.partition_keys))

@@ -11,7 +11,7 @@ import dagster as dg
 
 from progress_pipeline.orchestration.definitions import build_definitions
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def landing_project(lake: Path, name: str) -> None:
@@ -39,7 +39,11 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
     assert isinstance(raw.partitions_def, dg.DynamicPartitionsDefinition)
     assert graph.get(dg.AssetKey(["truax_creek", "poc_table"])).automation_condition is not None
     sensors = {s.name: s for s in defs.sensors}
-    assert set(sensors) == {"truax_creek_scan_upload_sensor", "bridge_2_scan_upload_sensor", "progress_pipeline_rollups"}
+    assert set(sensors) == {
+        "truax_creek_scan_upload_sensor",
+        "bridge_2_scan_upload_sensor",
+        "progress_pipeline_rollups",
+    }
     assert all(s.default_status == dg.DefaultSensorStatus.RUNNING for s in sensors.values())
     assert {j.name for j in defs.jobs} >= {"truax_creek_scan_dates_job", "truax_creek_project_inputs_job"}
     assert defs.resolve_job_def("truax_creek_scan_dates_job").partitions_def.name == "truax_creek_scan_dates"
@@ -59,6 +63,13 @@ def test_workspace_yaml_loads_with_dagster_definitions_validate(tmp_path):
     (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
     env = {**os.environ, "PROGRESS_PIPELINE_LAKE": str(lake), "DAGSTER_HOME": str(home)}
     dagster = Path(sys.executable).with_name("dagster")
-    done = subprocess.run([str(dagster), "definitions", "validate", "-w", "workspace.yaml"], cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [str(dagster), "definitions", "validate", "-w", "workspace.yaml"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "All code locations passed validation" in done.stderr + done.stdout

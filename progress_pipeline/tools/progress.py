@@ -37,7 +37,18 @@ def progress(iterable: Iterable[T], desc: str, total: int | None = None, unit: s
             total = len(iterable)  # type: ignore[arg-type]
         except TypeError:
             total = None
-    return iter(tqdm(iterable, desc=desc, total=total, unit=unit, file=sys.stderr, disable=not interactive(), leave=False, dynamic_ncols=True))
+    return iter(
+        tqdm(
+            iterable,
+            desc=desc,
+            total=total,
+            unit=unit,
+            file=sys.stderr,
+            disable=not interactive(),
+            leave=False,
+            dynamic_ncols=True,
+        )
+    )
 
 
 class DateProgress:
@@ -49,7 +60,15 @@ class DateProgress:
     def __init__(self, total: int, desc: str = "scan dates"):
         self._started = 0
         self._date = ""
-        self._bar = tqdm(total=total, desc=desc, unit="date", file=sys.stderr, disable=not interactive(), leave=False, dynamic_ncols=True)
+        self._bar = tqdm(
+            total=total,
+            desc=desc,
+            unit="date",
+            file=sys.stderr,
+            disable=not interactive(),
+            leave=False,
+            dynamic_ncols=True,
+        )
 
     def __call__(self, date: str) -> None:
         if self._started:
@@ -69,7 +88,7 @@ class DateProgress:
             self._started = 0
         self._bar.close()
 
-    def __enter__(self) -> "DateProgress":
+    def __enter__(self) -> DateProgress:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -99,7 +99,9 @@ def test_estimate_normals_match_eigh():
 
 def test_rotation_angle_is_accurate_for_tiny_angles():
     for deg in (1e-7, 5e-7, 2e-6, 0.5, 90.0, 179.0):
-        t = from_rotation_translation(Rotation.from_rotvec(np.radians(deg) * np.array([0.6, 0.0, 0.8])).as_matrix(), np.zeros(3))
+        t = from_rotation_translation(
+            Rotation.from_rotvec(np.radians(deg) * np.array([0.6, 0.0, 0.8])).as_matrix(), np.zeros(3)
+        )
         assert rotation_angle_deg(t) == pytest.approx(deg, rel=1e-9)
 
 

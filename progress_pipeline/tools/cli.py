@@ -10,9 +10,8 @@ import os
 import sys
 from pathlib import Path
 
-import pandas as pd
-
-from .errors import PipelineError
+from ..errors import PipelineError
+from ..report.text import result_text
 
 EXPORT_POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
 EXPORT_REGISTRATION_COLUMNS = ["scan_date", "points_in", "points_matched", "rmse_m"]
@@ -20,7 +19,7 @@ EXPORT_REGISTRATION_COLUMNS = ["scan_date", "points_in", "points_matched", "rmse
 
 def _lake_root(args) -> Path:
     """``--lake``, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
-    from .io.lake import default_lake_root
+    from ..io.lake import default_lake_root
 
     return default_lake_root(args.lake)
 
@@ -30,60 +29,33 @@ def _dates(args) -> list[str] | None:
     return [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
 
 
-def element_by_date(poc: pd.DataFrame, column: str) -> pd.DataFrame:
-    """Element x scan date, like the report's Tables 5.4-5.6."""
-    table = poc.pivot(index="element", columns="scan_date", values=column)
-    order = list(dict.fromkeys(poc["element"]))
-    return table.loc[order]
-
-
-def format_table(table: pd.DataFrame, title: str, signed: bool = False) -> str:
-    def cell(v) -> str:
-        if pd.isna(v):
-            return "-"
-        return f"{v:+.0f}" if signed else f"{v:.0f}"
-
-    dates = [str(c)[5:].replace("-", "/") for c in table.columns]  # MM/DD as in the report
-    width = max(len(str(i)) for i in table.index)
-    lines = [title, " " * width + "".join(f"{d:>7}" for d in dates)]
-    for name, row in table.iterrows():
-        lines.append(f"{name:<{width}}" + "".join(f"{cell(v):>7}" for v in row))
-    return "\n".join(lines)
-
-
 def export(result, directory: Path) -> None:
-    from .io.tables import write_csv_atomic
+    from ..io.tables import write_csv_atomic
 
     directory.mkdir(parents=True, exist_ok=True)
     poc = result.poc.copy()
     poc["detected"] = poc["detected"].map({True: "true", False: "false"})
     write_csv_atomic(poc, directory / "poc.csv")
     registration = result.registration
-    write_csv_atomic(registration[EXPORT_REGISTRATION_COLUMNS + [c for c in registration.columns if c not in EXPORT_REGISTRATION_COLUMNS]], directory / "registration.csv")
+    write_csv_atomic(
+        registration[
+            EXPORT_REGISTRATION_COLUMNS + [c for c in registration.columns if c not in EXPORT_REGISTRATION_COLUMNS]
+        ],
+        directory / "registration.csv",
+    )
 
 
 def print_result(result, out=sys.stdout) -> None:
-    print(format_table(element_by_date(result.poc, "poc"), "As-built POC (%)  [report Table 5.5]"), file=out)
-    print(file=out)
-    if result.poc["planned_poc"].notna().any():
-        print(format_table(element_by_date(result.poc, "planned_poc"), "As-planned POC (%)  [Table 5.4]"), file=out)
-        print(file=out)
-        print(format_table(element_by_date(result.poc, "difference"), "As-built - as-planned (%)  [Table 5.6]", signed=True), file=out)
-        print(file=out)
-    reg = result.registration
-    print("Registration  [Table 5.3]", file=out)
-    print(f"{'scan date':<12}{'points in':>12}{'matched':>12}{'RMSE [m]':>10}", file=out)
-    for _, r in reg.iterrows():
-        print(f"{r.scan_date:<12}{r.points_in:>12,}{r.points_matched:>12,}{r.rmse_m:>10.3f}", file=out)
+    print(result_text(result.poc, result.registration), file=out)
 
 
 def cmd_run(args) -> int:
     """Register the folder in the lake's landing area, materialize its Dagster assets in-process for every
     scan date, print (and export) the tables read back from the lake: the same lake contents as the UI's."""
-    from .io.project import load_project
-    from .io.lake import Lake
-    from .orchestration.runner import run_in_lake
-    from .report.progress import DateProgress
+    from ..io.lake import Lake
+    from ..io.project import load_project
+    from ..orchestration.runner import run_in_lake
+    from .progress import DateProgress
 
     lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
@@ -101,24 +73,29 @@ def cmd_run(args) -> int:
 def export_report(result, project, directory: Path, lake) -> None:
     """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/, from the clouds
     the run stored in the lake."""
-    from .orchestration.runner import LakeScans, read_virtual_cloud
-    from .report import write_reports
+    from ..orchestration.runner import LakeScans, read_virtual_cloud
+    from ..report import write_reports
+    from .progress import DateProgress
 
     name = project.config.name
     scans = LakeScans(lake, name, [e.key for e in project.epochs])
-    write_reports(result, project, directory, virtual=read_virtual_cloud(lake, name), scans=scans)
+    with DateProgress(len(project.epochs), desc="report") as bar:
+        write_reports(result, project, directory, virtual=read_virtual_cloud(lake, name), scans=scans, on_date=bar)
 
 
 def cmd_backfill(args) -> int:
     """Replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (the UI's), one run per date."""
     import uuid
 
-    from .errors import InputError
-    from .io.lake import Lake
-    from .orchestration.runner import materialize_project, register_project_folder
+    from ..errors import InputError
+    from ..io.lake import Lake
+    from ..orchestration.runner import materialize_project, register_project_folder
 
     if not os.environ.get("DAGSTER_HOME"):
-        raise InputError("DAGSTER_HOME", "not set: point it at the Dagster instance the UI uses (see README, Operating it in Dagster)")
+        raise InputError(
+            "DAGSTER_HOME",
+            "not set: point it at the Dagster instance the UI uses (see README, Operating it in Dagster)",
+        )
     import dagster as dg
 
     lake = Lake(_lake_root(args))
@@ -128,14 +105,22 @@ def cmd_backfill(args) -> int:
     else:
         name = args.project
         if name not in lake.landing_projects():
-            raise InputError(lake.landing_dir(name), "no such project in the lake's landing area (give a project folder to register it)")
+            raise InputError(
+                lake.landing_dir(name),
+                "no such project in the lake's landing area (give a project folder to register it)",
+            )
     dates = _dates(args)
     backfill_id = uuid.uuid4().hex[:8]
-    from .report.progress import DateProgress
+    from .progress import DateProgress
 
     with dg.DagsterInstance.get() as instance, DateProgress(len(dates) if dates else 0) as bar:
         out = materialize_project(
-            lake, name, instance, method=args.method, dates=dates, on_date=bar,
+            lake,
+            name,
+            instance,
+            method=args.method,
+            dates=dates,
+            on_date=bar,
             tags={"progress_pipeline/backfill": backfill_id, "progress_pipeline/project": name},
         )
     print(f"backfill {backfill_id} of {name}: {len(out.outcomes)} scan dates")
@@ -145,7 +130,10 @@ def cmd_backfill(args) -> int:
     if out.failed or out.rollup_error:
         first = out.failed[0] if out.failed else None
         reason = f"{first.date}: {first.error}" if first else out.rollup_error
-        print(f"progress-pipeline: {len(out.failed)} of {len(out.outcomes)} scan dates failed; first {reason}", file=sys.stderr)
+        print(
+            f"progress-pipeline: {len(out.failed)} of {len(out.outcomes)} scan dates failed; first {reason}",
+            file=sys.stderr,
+        )
         return 2
     return 0
 
@@ -165,7 +153,15 @@ def cmd_evaluate(args) -> int:
     scenarios = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
     dates = None if args.all_dates else SWEEP_DATES
     coarse = args.coarse.split(",") if args.coarse else None
-    table = evaluate(Path(args.work), methods, scenarios, dates, preset=args.preset, log=lambda line: print(line, file=sys.stderr), coarse=coarse)
+    table = evaluate(
+        Path(args.work),
+        methods,
+        scenarios,
+        dates,
+        preset=args.preset,
+        log=lambda line: print(line, file=sys.stderr),
+        coarse=coarse,
+    )
     print(markdown_table(table))
     return 0
 
@@ -185,10 +181,16 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     run.add_argument("--export", help="write poc.csv and registration.csv here")
     run.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
-    run.add_argument("--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds")
+    run.add_argument(
+        "--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds"
+    )
     run.set_defaults(func=cmd_run)
-    backfill = sub.add_parser("backfill", help="replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (one run per date)")
-    backfill.add_argument("project", help="a project name in the lake's landing area, or a project folder (registered first)")
+    backfill = sub.add_parser(
+        "backfill", help="replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (one run per date)"
+    )
+    backfill.add_argument(
+        "project", help="a project name in the lake's landing area, or a project folder (registered first)"
+    )
     backfill.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     backfill.add_argument("--dates", help="comma-separated scan dates (default: every date in landing)")
     backfill.add_argument("--method", help="method for this backfill (default: project.toml's)")
@@ -200,14 +202,28 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--dates", help="comma-separated subset of the nine scan dates (a quicker look)")
     demo.set_defaults(func=cmd_demo)
     ev = sub.add_parser("evaluate", help="score both methods against the simulator's ground truth (docs/accuracy.md)")
-    ev.add_argument("--work", default="data_lake/evaluate", help="folder for the generated scenarios (reused if present)")
+    ev.add_argument(
+        "--work", default="data_lake/evaluate", help="folder for the generated scenarios (reused if present)"
+    )
     ev.add_argument("--methods", default="coverage,spr811")
-    ev.add_argument("--scenarios", default="demo", help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250")
+    ev.add_argument(
+        "--scenarios",
+        default="demo",
+        help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250",
+    )
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
-    ev.add_argument("--coarse", help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run)")
+    ev.add_argument(
+        "--coarse",
+        help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run)",
+    )
     ev.set_defaults(func=cmd_evaluate)
-    bench = sub.add_parser("bench", add_help=False, prefix_chars="\x00", help="speed benchmark: stage x size table (bench --help; docs/performance.md)")
+    bench = sub.add_parser(
+        "bench",
+        add_help=False,
+        prefix_chars="\x00",
+        help="speed benchmark: stage x size table (bench --help; docs/performance.md)",
+    )
     bench.add_argument("bench_args", nargs=argparse.REMAINDER)
     bench.set_defaults(func=cmd_bench)
     return parser

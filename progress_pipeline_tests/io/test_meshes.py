@@ -8,7 +8,7 @@ import trimesh
 
 from progress_pipeline.errors import InputError
 from progress_pipeline.io.meshes import list_design, read_element_mesh, write_stl
-from progress_pipeline_tests.helpers import box_mesh, write_box_stl
+from progress_pipeline_tests.builders import box_mesh, write_box_stl
 
 LO, HI = (1.0, 2.0, 3.0), (4.0, 6.0, 3.5)
 

@@ -5,15 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from progress_pipeline.cli import main
-from progress_pipeline.evaluation import compare, registration_errors, summary, true_transforms
 from progress_pipeline.io.project import load_project
 from progress_pipeline.simulate import generate_demo_project
+from progress_pipeline.tools.cli import main
+from progress_pipeline.tools.evaluation import compare, registration_errors, summary, true_transforms
 
 
 def test_summary_counts_errors_and_detection():
     poc = pd.DataFrame({"element": ["A", "B", "C", "D"], "scan_date": ["d"] * 4, "poc": [50.0, 0.0, 100.0, 12.0]})
-    truth = pd.DataFrame({"element": ["A", "B", "C", "D"], "scan_date": ["d"] * 4, "true_poc": [44.0, 30.0, 100.0, 0.0]})
+    truth = pd.DataFrame(
+        {"element": ["A", "B", "C", "D"], "scan_date": ["d"] * 4, "true_poc": [44.0, 30.0, 100.0, 0.0]}
+    )
     s = summary(compare(poc, truth))
     assert s["mean_abs_error"] == round((6 + 30 + 0 + 12) / 4, 2) and s["max_abs_error"] == 30
     assert s["cells_over_5"] == 3 and s["cells_over_10"] == 2
@@ -35,7 +37,12 @@ def test_true_transform_scores_zero_and_a_shift_scores_its_size(tmp_path):
     true = true_transforms(project)["2018-07-24"]
     shifted = true.copy()
     shifted[:3, 3] += [0.03, 0.0, 0.04]
-    reg = pd.DataFrame({"scan_date": ["2018-07-24"] * 2, "transform": [" ".join(f"{v:.12g}" for v in m.ravel()) for m in (true, shifted)]})
+    reg = pd.DataFrame(
+        {
+            "scan_date": ["2018-07-24"] * 2,
+            "transform": [" ".join(f"{v:.12g}" for v in m.ravel()) for m in (true, shifted)],
+        }
+    )
     errors = registration_errors(project, reg)["registration_error_m"].to_numpy()
     assert errors[0] < 1e-6 and abs(errors[1] - 0.05) < 1e-5
 

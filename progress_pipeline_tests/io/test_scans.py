@@ -262,8 +262,16 @@ def test_scan_date(tmp_path, name, date):
 
 @pytest.mark.parametrize(
     "name",
-    ["scan.las", "2018-6-22.las", "20180622.las", "2018-13-40.las", "2018-02-30_a.las", "2018-06-22pass.las",
-     "2018-06-22.e57", "x2018-06-22.las"],
+    [
+        "scan.las",
+        "2018-6-22.las",
+        "20180622.las",
+        "2018-13-40.las",
+        "2018-02-30_a.las",
+        "2018-06-22pass.las",
+        "2018-06-22.e57",
+        "x2018-06-22.las",
+    ],
 )
 def test_scan_date_bad_names(tmp_path, name):
     with pytest.raises(InputError, match="cannot tell the scan date from the file name") as err:
@@ -272,8 +280,14 @@ def test_scan_date_bad_names(tmp_path, name):
 
 
 def test_list_epochs_groups_passes(tmp_path):
-    for name in ("2018-07-06.txt", "2018-06-22_pass2.laz", "2018-06-22_pass1.las", ".2018-08-01.las",
-                 "2018-08-01.las.part", "2018-08-02.laz.tmp"):
+    for name in (
+        "2018-07-06.txt",
+        "2018-06-22_pass2.laz",
+        "2018-06-22_pass1.las",
+        ".2018-08-01.las",
+        "2018-08-01.las.part",
+        "2018-08-02.laz.tmp",
+    ):
         (tmp_path / name).write_bytes(b"")
     epochs = list_epochs(tmp_path)
     assert epochs == (

@@ -16,10 +16,9 @@ import pytest
 from progress_pipeline.model import ElementMesh, VirtualCloud
 from progress_pipeline.report import html, plots, views
 from progress_pipeline.report.labels import label_asbuilt, label_counts
-from progress_pipeline.report.progress import DateProgress, progress
 from progress_pipeline.report.status import derive_status, element_status
-
-from .helpers import box_mesh
+from progress_pipeline.tools.progress import DateProgress, progress
+from progress_pipeline_tests.builders import box_mesh
 
 ELEMENTS = ["Abutment_N", "Deck", "Parapet_W"]
 DATES = ["2018-07-01", "2018-07-08", "2018-07-15"]
@@ -31,8 +30,18 @@ def poc_table() -> pd.DataFrame:
     rows = []
     for e in ELEMENTS:
         for i, d in enumerate(DATES):
-            rows.append({"element": e, "scan_date": d, "poc": float(poc[e][i]), "poc_raw": float(poc[e][i]) if poc[e][i] else np.nan,
-                         "planned_poc": planned[e][i], "difference": poc[e][i] - planned[e][i], "detected": poc[e][i] > 0, "status": ""})
+            rows.append(
+                {
+                    "element": e,
+                    "scan_date": d,
+                    "poc": float(poc[e][i]),
+                    "poc_raw": float(poc[e][i]) if poc[e][i] else np.nan,
+                    "planned_poc": planned[e][i],
+                    "difference": poc[e][i] - planned[e][i],
+                    "detected": poc[e][i] > 0,
+                    "status": "",
+                }
+            )
     return pd.DataFrame(rows)
 
 
@@ -66,14 +75,18 @@ def test_pictures_are_deterministic(tmp_path):
 
 
 def test_s_curve_weights_by_area_and_table():
-    elements = [ElementMesh(n, *box_mesh((0, 0, 0), size)) for n, size in zip(ELEMENTS, [(1, 1, 1), (2, 1, 1), (1, 1, 2)])]
+    elements = [
+        ElementMesh(n, *box_mesh((0, 0, 0), size)) for n, size in zip(ELEMENTS, [(1, 1, 1), (2, 1, 1), (1, 1, 2)])
+    ]
     weights = plots.element_weights(elements)
     assert weights == pytest.approx({"Abutment_N": 6.0, "Deck": 10.0, "Parapet_W": 10.0})
     volumes = plots.element_weights(elements, by="volume")
     assert volumes == pytest.approx({"Abutment_N": 1.0, "Deck": 2.0, "Parapet_W": 2.0})
     table = plots.s_curve_table(poc_table(), weights)
     assert list(table.columns) == ["scan_date", "planned_pct", "actual_pct"]
-    assert table["actual_pct"].tolist() == pytest.approx([(6 * 50) / 26, (6 * 100 + 10 * 40) / 26, (6 * 100 + 10 * 90) / 26])
+    assert table["actual_pct"].tolist() == pytest.approx(
+        [(6 * 50) / 26, (6 * 100 + 10 * 40) / 26, (6 * 100 + 10 * 90) / 26]
+    )
     assert table["planned_pct"].iloc[2] == pytest.approx((6 * 100 + 10 * 100) / 26)  # missing plan counts as 0
     assert np.all(np.diff(table["actual_pct"]) >= 0)
     with pytest.raises(ValueError, match="Parapet_W"):
@@ -81,20 +94,35 @@ def test_s_curve_weights_by_area_and_table():
 
 
 def test_s_curve_png_size(tmp_path):
-    schedule = pd.DataFrame({"element": ELEMENTS * 2, "date": [dt.date(2018, 7, 1)] * 3 + [dt.date(2018, 7, 15)] * 3,
-                             "planned_poc": [40.0, 0.0, 0.0, 100.0, 100.0, 0.0]})
-    weights = {e: 1.0 for e in ELEMENTS}
+    schedule = pd.DataFrame(
+        {
+            "element": ELEMENTS * 2,
+            "date": [dt.date(2018, 7, 1)] * 3 + [dt.date(2018, 7, 15)] * 3,
+            "planned_poc": [40.0, 0.0, 0.0, 100.0, 100.0, 0.0],
+        }
+    )
+    weights = dict.fromkeys(ELEMENTS, 1.0)
     image = decoded(plots.s_curve_png(poc_table(), weights, tmp_path / "s.png", schedule=schedule))
     assert image.shape[1::-1] == plots.S_CURVE_SIZE
-    planned = plots.planned_overall(schedule, weights, np.array([dt.date(2018, 7, d).toordinal() for d in (1, 8, 15)], float))
+    planned = plots.planned_overall(
+        schedule, weights, np.array([dt.date(2018, 7, d).toordinal() for d in (1, 8, 15)], float)
+    )
     assert planned == pytest.approx([40 / 3, 120 / 3, 200 / 3])
 
 
 def test_schedule_variance_hand_worked_example():
     # plan 0 % on 07-01 -> 100 % on 07-11 (10 % a day); as-built 50 % on 07-01 is where the plan is on 07-06
-    schedule = pd.DataFrame({"element": ["E", "E"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]})
-    poc = pd.DataFrame({"element": "E", "scan_date": ["2018-07-01", "2018-07-06", "2018-07-06", "2018-07-06", "2018-06-20", "2018-07-20"],
-                        "poc": [50.0, 20.0, 100.0, 53.0, 0.0, 100.0], "planned_poc": [0.0, 50.0, 50.0, 50.0, np.nan, 100.0]})
+    schedule = pd.DataFrame(
+        {"element": ["E", "E"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]}
+    )
+    poc = pd.DataFrame(
+        {
+            "element": "E",
+            "scan_date": ["2018-07-01", "2018-07-06", "2018-07-06", "2018-07-06", "2018-06-20", "2018-07-20"],
+            "poc": [50.0, 20.0, 100.0, 53.0, 0.0, 100.0],
+            "planned_poc": [0.0, 50.0, 50.0, 50.0, np.nan, 100.0],
+        }
+    )
     v = plots.schedule_variance(poc, schedule)
     assert list(v.columns)[:3] == ["element", "scan_date", "variance_days"]
     assert v["variance_days"].tolist() == [5.0, -3.0, 5.0, 0.0, 0.0, 0.0]
@@ -103,13 +131,30 @@ def test_schedule_variance_hand_worked_example():
 
 
 def test_schedule_variance_edge_cases():
-    schedule = pd.DataFrame({"element": ["A", "A", "B", "B"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)] * 2,
-                             "planned_poc": [30.0, 90.0, 30.0, 30.0]})
-    poc = pd.DataFrame({"element": ["A", "A", "B", "C"], "scan_date": ["2018-07-20", "2018-07-01", "2018-07-05", "2018-07-05"],
-                        "poc": [100.0, 0.0, 36.0, 10.0], "planned_poc": [90.0, 30.0, 30.0, np.nan]})
+    schedule = pd.DataFrame(
+        {
+            "element": ["A", "A", "B", "B"],
+            "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)] * 2,
+            "planned_poc": [30.0, 90.0, 30.0, 30.0],
+        }
+    )
+    poc = pd.DataFrame(
+        {
+            "element": ["A", "A", "B", "C"],
+            "scan_date": ["2018-07-20", "2018-07-01", "2018-07-05", "2018-07-05"],
+            "poc": [100.0, 0.0, 36.0, 10.0],
+            "planned_poc": [90.0, 30.0, 30.0, np.nan],
+        }
+    )
     v = plots.schedule_variance(poc, schedule).set_index(["element", "scan_date"])
-    assert np.isnan(v.loc[("A", "2018-07-20"), "variance_days"]) and v.loc[("A", "2018-07-20"), "note"] == "beyond the plan"
-    assert np.isnan(v.loc[("A", "2018-07-01"), "variance_days"]) and v.loc[("A", "2018-07-01"), "note"] == "behind since the plan starts"
+    assert (
+        np.isnan(v.loc[("A", "2018-07-20"), "variance_days"])
+        and v.loc[("A", "2018-07-20"), "note"] == "beyond the plan"
+    )
+    assert (
+        np.isnan(v.loc[("A", "2018-07-01"), "variance_days"])
+        and v.loc[("A", "2018-07-01"), "note"] == "behind since the plan starts"
+    )
     assert np.isnan(v.loc[("B", "2018-07-05"), "variance_days"])  # a flat plan never reaches 36 %
     assert v.loc[("C", "2018-07-05"), "note"] == "no schedule"
 
@@ -125,7 +170,9 @@ def test_status_is_the_methods_or_derived():
 
 
 def test_label_asbuilt_nearest_element_within_threshold():
-    virtual = VirtualCloud(points=np.array([[0.0, 0, 0], [10.0, 0, 0]]), labels=np.array([0, 1], np.int32), names=("A", "B"))
+    virtual = VirtualCloud(
+        points=np.array([[0.0, 0, 0], [10.0, 0, 0]]), labels=np.array([0, 1], np.int32), names=("A", "B")
+    )
     shift = np.eye(4)
     shift[:3, 3] = [1.0, 0, 0]  # design -> scan: one metre east
     scan = np.array([[1.02, 0, 0], [11.0, 0.05, 0], [5.0, 0, 0], [11.0, 0, 0.2]])
@@ -137,12 +184,23 @@ def test_label_asbuilt_nearest_element_within_threshold():
 
 def test_views_have_fixed_size_and_colour(tmp_path):
     rng = np.random.default_rng(1)
-    points = np.vstack([rng.uniform([0, 0, 0], [20, 10, 0.1], (20000, 3)), rng.uniform([0, 0, -3], [30, 15, -2.9], (20000, 3))])
+    points = np.vstack(
+        [rng.uniform([0, 0, 0], [20, 10, 0.1], (20000, 3)), rng.uniform([0, 0, -3], [30, 15, -2.9], (20000, 3))]
+    )
     labels = np.r_[np.zeros(10000, np.int32), np.ones(10000, np.int32), np.full(20000, -1, np.int32)]
     distance = np.r_[rng.uniform(0, 0.1, 20000), np.full(20000, 3.0)]
     for fn in (views.plan_view_png, views.oblique_view_png):
         for colour in ("element", "distance"):
-            image = decoded(fn(points, labels, ["Deck", "Parapet"], tmp_path / f"{fn.__name__}_{colour}.png", distance=distance, color_by=colour))
+            image = decoded(
+                fn(
+                    points,
+                    labels,
+                    ["Deck", "Parapet"],
+                    tmp_path / f"{fn.__name__}_{colour}.png",
+                    distance=distance,
+                    color_by=colour,
+                )
+            )
             assert image.shape[1::-1] == views.VIEW_SIZE
             rgb = image[..., :3].reshape(-1, 3)
             assert len(np.unique(np.round(rgb, 2), axis=0)) > 20  # coloured points, not an empty frame
@@ -154,8 +212,16 @@ def test_views_have_fixed_size_and_colour(tmp_path):
 def test_html_is_self_contained(tmp_path):
     poc = poc_table().assign(status=lambda d: element_status(d))
     png = plots.heat_map_png(poc, tmp_path / "heat.png")
-    registration = {"scan_date": DATES[0], "points_in": 123456, "points_matched": 4567, "rmse_m": 0.0234, "transform": " ".join(["1", "0", "0", "0"] * 4)}
-    page = html.write_scan_report(tmp_path / "r.html", DATES[0], registration, poc[poc.scan_date == DATES[0]], {"heat map": png}, "tiny <bridge>")
+    registration = {
+        "scan_date": DATES[0],
+        "points_in": 123456,
+        "points_matched": 4567,
+        "rmse_m": 0.0234,
+        "transform": " ".join(["1", "0", "0", "0"] * 4),
+    }
+    page = html.write_scan_report(
+        tmp_path / "r.html", DATES[0], registration, poc[poc.scan_date == DATES[0]], {"heat map": png}, "tiny <bridge>"
+    )
     text = page.read_text()
     assert "data:image/png;base64," in text and "0.023 m" in text and "tiny &lt;bridge&gt;" in text
     for name in ELEMENTS:
@@ -174,7 +240,7 @@ def test_progress_is_quiet_off_terminal(capsys):
 
 
 def test_dagster_metadata_tables_and_images(tmp_path):
-    from progress_pipeline.report.dagster_meta import dagster_metadata, registration_metadata
+    from progress_pipeline.orchestration.metadata import dagster_metadata, registration_metadata
 
     poc = poc_table()
     heat = plots.heat_map_png(poc, tmp_path / "h.png")
@@ -182,13 +248,29 @@ def test_dagster_metadata_tables_and_images(tmp_path):
     table = meta["poc_table"]
     assert type(table).__name__ == "TableMetadataValue"
     assert len(table.records) == len(poc)
-    assert [c.name for c in table.schema.columns][:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    assert [c.name for c in table.schema.columns][:7] == [
+        "element",
+        "scan_date",
+        "poc",
+        "poc_raw",
+        "planned_poc",
+        "difference",
+        "detected",
+    ]
     assert table.records[0].data["poc_raw"] == 50.0 and table.records[1].data["poc_raw"] == 100.0
     assert meta["heat_map"].value.startswith("![POC heat map](data:image/png;base64,")
     import dagster as dg
 
     dg.MaterializeResult(metadata={**meta, **registration_metadata({"rmse_m": 0.02})})  # dagster accepts the values
-    reg = registration_metadata({"rmse_m": 0.021, "points_in": 10, "points_matched": 5, "icp_converged": True, "transform": " ".join(["0"] * 16)})
+    reg = registration_metadata(
+        {
+            "rmse_m": 0.021,
+            "points_in": 10,
+            "points_matched": 5,
+            "icp_converged": True,
+            "transform": " ".join(["0"] * 16),
+        }
+    )
     assert reg["rmse_m"].value == 0.021 and reg["points_matched"].value == 5 and "transform" in reg
 
 

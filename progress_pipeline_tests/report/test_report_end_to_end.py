@@ -19,15 +19,14 @@ import pytest
 import trimesh
 
 from progress_pipeline.io.project import load_project
-from progress_pipeline.pipeline import build_virtual_cloud, run_project
 from progress_pipeline.report import element_table, reread_scans, write_reports
 from progress_pipeline.report.clouds import CLASS_BASE
 from progress_pipeline.report.labels import label_asbuilt, label_counts
 from progress_pipeline.report.plots import S_CURVE_SIZE, grid_size
 from progress_pipeline.report.status import STATUS_COLOURS, status_rgba
 from progress_pipeline.report.views import VIEW_SIZE
-
-from .test_end_to_end import ELEMENTS, make_project
+from progress_pipeline.stages import build_virtual_cloud, run_project
+from progress_pipeline_tests.builders import ELEMENTS, make_project
 
 DATES = ["2018-07-01", "2018-07-15"]
 IMAGE_DATA = re.compile(r"data:image/png;base64,[A-Za-z0-9+/=]+")
@@ -89,7 +88,9 @@ def test_scan_reports_are_self_contained_and_show_the_numbers(reported):
         assert text.count('src="data:image/png;base64,') >= 6  # four views, plan vs actual, heat map so far
         bare = IMAGE_DATA.sub("", text)
         assert not re.search(r"https?://|//cdn|<script|@import|url\(", bare, re.IGNORECASE)
-        assert all(src.startswith("data:image/png;base64,") for src in re.findall(r'src="([^"]*)"', text))  # all embedded
+        assert all(
+            src.startswith("data:image/png;base64,") for src in re.findall(r'src="([^"]*)"', text)
+        )  # all embedded
         for name in ELEMENTS:
             assert f">{name}<" in bare
         rmse = float(result.registration.set_index("scan_date").loc[date, "rmse_m"])
@@ -142,8 +143,10 @@ def test_glb_export_loads_with_colours(reported, tmp_path):
     from progress_pipeline.report.clouds import write_status_meshes
 
     project, result, _, _, _, _ = reported
-    status = {e: "complete" for e in ELEMENTS}
-    path = write_status_meshes(tmp_path / "m.glb", project.elements, status, project.scan_origin, result.epochs[0].registration.transform)
+    status = dict.fromkeys(ELEMENTS, "complete")
+    path = write_status_meshes(
+        tmp_path / "m.glb", project.elements, status, project.scan_origin, result.epochs[0].registration.transform
+    )
     scene = trimesh.load(path)
     assert sorted(scene.geometry) == sorted(ELEMENTS)
     for geom in scene.geometry.values():
@@ -165,7 +168,9 @@ def test_index_renders_in_headless_chromium(reported, tmp_path):
         pytest.skip("Chromium not installed (/usr/bin/chromium): run ./setup.sh or apt-get install -y chromium")
     _, _, _, _, report, _ = reported
     url = (report / "index.html").resolve().as_uri()
-    dom = subprocess.run(_chromium_cmd(binary, tmp_path / "profile") + ["--dump-dom", url], capture_output=True, text=True, timeout=120)
+    dom = subprocess.run(
+        _chromium_cmd(binary, tmp_path / "profile") + ["--dump-dom", url], capture_output=True, text=True, timeout=120
+    )
     assert dom.returncode == 0, dom.stderr[-2000:]
     table = re.search(r'<table class="summary">.*?</table>', dom.stdout, re.DOTALL)
     assert table, "the rendered index shows no POC table"
@@ -184,7 +189,7 @@ def test_index_renders_in_headless_chromium(reported, tmp_path):
 
 def test_reports_from_tables_alone(reported, tmp_path):
     """The lake path (``run --export`` reads the tables back, no epochs, no clouds) still gives every page."""
-    from progress_pipeline.pipeline import ProjectResult
+    from progress_pipeline.stages import ProjectResult
 
     project, result, _, _, _, _ = reported
     files = write_reports(ProjectResult(poc=result.poc, registration=result.registration, epochs=[]), project, tmp_path)
@@ -199,7 +204,7 @@ def test_reports_from_tables_alone(reported, tmp_path):
 def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     """An element occluded before it was first seen has no POC (rule d): every page and table says so
     instead of printing nan or 0."""
-    from progress_pipeline.pipeline import ProjectResult
+    from progress_pipeline.stages import ProjectResult
 
     project, result, _, _, _, _ = reported
     poc = result.poc.copy()
@@ -211,7 +216,7 @@ def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     report = tmp_path / "report"
     page = (report / f"{DATES[0]}.html").read_text()
     start = page.index(">Deck<")
-    row = page[start:page.index("</tr>", start)]
+    row = page[start : page.index("</tr>", start)]
     assert "occluded" in row and "nan" not in row.lower(), row
     assert "<b>\u2013</b>" in row and "<b>0</b>" not in row, row  # the POC cell: unknown, not 0
     table = pd.read_csv(report / "elements.csv")

@@ -8,20 +8,19 @@ import numpy as np
 import pytest
 
 from progress_pipeline.errors import RegistrationError
-from progress_pipeline.evaluation import transform_gaps
 from progress_pipeline.io.project import load_project
 from progress_pipeline.method.auto_registration import REFINE_VOXEL, AutoRegistration, ScanDate, auto_register, check
 from progress_pipeline.method.sampling import virtual_cloud, voxel_downsample
 from progress_pipeline.method.transforms import apply, from_rotation_translation, pose_gap, rotation_z
 from progress_pipeline.method.visibility import estimate_trajectory
 from progress_pipeline.model import ElementMesh
-from progress_pipeline.pipeline import run_project
 from progress_pipeline.simulate import generate_demo_project
 from progress_pipeline.simulate.bridge import get_layout
 from progress_pipeline.simulate.lidar import ScannerConfig, lane_trajectory, simulate_pass
 from progress_pipeline.simulate.scene import Crop, Scene, SceneMesh
-
-from .helpers import box_mesh
+from progress_pipeline.stages import run_project
+from progress_pipeline.tools.evaluation import transform_gaps
+from progress_pipeline_tests.builders import box_mesh
 
 # Element boxes standing on the ground (z = 0), seen from a lane at y = -6 (scene categories must be
 # simulator categories: the boxes borrow demo element names).
@@ -41,7 +40,9 @@ def scan_of(boxes, seed=3) -> list[ScanDate]:
     meshes.append(SceneMesh("terrain", ground, np.array([[0, 1, 2], [0, 2, 3]])))
     scene = Scene(get_layout("truax"), None, tuple(meshes), Crop(xi=(-1e4, 1e4), y=(-1e4, 1e4)), water_z=-1e9)
     cfg = ScannerConfig(speed_mps=4.0, azimuth_steps=500)
-    points = simulate_pass(scene, lane_trajectory(-10, 45, -6.0, 2.0, 4.0), cfg, np.random.default_rng(seed), max_points=400_000)[0]
+    points = simulate_pass(
+        scene, lane_trajectory(-10, 45, -6.0, 2.0, 4.0), cfg, np.random.default_rng(seed), max_points=400_000
+    )[0]
     moved = apply(TRUE, points)
     return [ScanDate(moved[voxel_downsample(moved, REFINE_VOXEL)], estimate_trajectory(moved, 2.0))]
 

@@ -14,17 +14,22 @@ import pyarrow.parquet as pq
 import pytest
 
 from progress_pipeline.config import DEFAULT_METHOD
-from progress_pipeline.cli import main
 from progress_pipeline.io.lake import LINEAGE_SCHEMA, Lake
 from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import write_las
 from progress_pipeline.orchestration import codec
-from progress_pipeline.orchestration.assets import DATE_ASSETS, DESIGN_ASSETS, ROLLUP_ASSETS, code_version, project_assets
+from progress_pipeline.orchestration.assets import (
+    DATE_ASSETS,
+    DESIGN_ASSETS,
+    ROLLUP_ASSETS,
+    code_version,
+    project_assets,
+)
 from progress_pipeline.orchestration.resources import LakeResource, PipelineSettings
 from progress_pipeline.orchestration.runner import QUIET, materialize_project, read_result
-from progress_pipeline.pipeline import build_virtual_cloud, run_project
-
-from .test_end_to_end import GEOREF, make_project, read_csv
+from progress_pipeline.stages import build_virtual_cloud, run_project
+from progress_pipeline.tools.cli import main
+from progress_pipeline_tests.builders import GEOREF, make_project, read_csv
 
 NAME = "tiny-bridge"
 DATES = ["2018-07-01", "2018-07-15"]
@@ -78,17 +83,27 @@ def test_landing_copy_is_byte_identical_and_every_asset_is_in_the_lake(ran):
 
 def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
     root, lake, _ = ran
-    for rel in (lake.asset_rel(NAME, "virtual_cloud"), lake.asset_rel(NAME, "segments", DATES[0]), lake.asset_rel(NAME, "registered_cloud", DATES[1])):
+    for rel in (
+        lake.asset_rel(NAME, "virtual_cloud"),
+        lake.asset_rel(NAME, "segments", DATES[0]),
+        lake.asset_rel(NAME, "registered_cloud", DATES[1]),
+    ):
         schema = pq.read_schema(lake.abspath(rel))
         assert all(str(schema.field(c).type) == "double" for c in "xyz")
         assert str(schema.field("label").type) == "int32" and "element" in schema.names
         provenance = json.loads(schema.metadata[b"progress_pipeline.provenance"])
         assert provenance["code_version"] == code_version() and provenance["run_id"]
-        assert provenance["parameters"]["method"] == DEFAULT_METHOD and provenance["parameters"]["sampling"]["spacing"] == 0.06
+        assert (
+            provenance["parameters"]["method"] == DEFAULT_METHOD
+            and provenance["parameters"]["sampling"]["spacing"] == 0.06
+        )
         assert any(f.startswith(f"landing/{NAME}/design/") for f in provenance["sources"])
     as_built = pq.read_schema(lake.abspath(lake.asset_rel(NAME, "as_built_cloud", DATES[0])))
     sources = json.loads(as_built.metadata[b"progress_pipeline.provenance"])["sources"]
-    assert {f for f in sources if "/scans/" in f} == {f"landing/{NAME}/scans/2018-07-01_pass1.las", f"landing/{NAME}/scans/2018-07-01_pass2.laz"}
+    assert {f for f in sources if "/scans/" in f} == {
+        f"landing/{NAME}/scans/2018-07-01_pass1.las",
+        f"landing/{NAME}/scans/2018-07-01_pass2.laz",
+    }
     # exact round trip: the stored virtual cloud is the one the pipeline builds
     stored = codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(NAME, "virtual_cloud")))
     fresh = build_virtual_cloud(load_project(root))
@@ -137,7 +152,11 @@ def test_landing_conflict_is_refused_with_one_line_and_landing_is_untouched(ran,
 
 def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
     lake = lake_copy
-    write_las(lake.scans_dir(NAME) / "2018-07-20.las", np.random.default_rng(0).uniform(0, 10, (5000, 3)), GEOREF[:3, 3] + [9000.0, 0, 0])
+    write_las(
+        lake.scans_dir(NAME) / "2018-07-20.las",
+        np.random.default_rng(0).uniform(0, 10, (5000, 3)),
+        GEOREF[:3, 3] + [9000.0, 0, 0],
+    )
     instance = dg.DagsterInstance.ephemeral()
     out = materialize_project(lake, NAME, instance, dates=["2018-07-20"])
     (failed,) = out.failed
@@ -154,18 +173,38 @@ def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
 def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date(lake_copy):
     lake = lake_copy
     pa = project_assets(NAME)
-    defs = dg.Definitions(assets=list(pa.assets), resources={"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()})
+    defs = dg.Definitions(
+        assets=list(pa.assets),
+        resources={"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()},
+    )
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions(pa.partitions_def.name, DATES + ["2018-07-20"])
     resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()}
-    assert dg.materialize(pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET).success
+    assert dg.materialize(
+        pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET
+    ).success
     first = dg.evaluate_automation_conditions(defs=defs, instance=instance)
     assert first.total_requested == 0  # the condition only reacts to updates after it starts being evaluated
-    failed = dg.materialize(pa.assets, selection=[pa.key("as_built_cloud")], partition_key="2018-07-20", instance=instance, resources=resources, raise_on_error=False, run_config=QUIET)
+    failed = dg.materialize(
+        pa.assets,
+        selection=[pa.key("as_built_cloud")],
+        partition_key="2018-07-20",
+        instance=instance,
+        resources=resources,
+        raise_on_error=False,
+        run_config=QUIET,
+    )
     assert not failed.success  # no scan file for that date
     second = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=first.cursor)
     assert second.total_requested == 0
-    ok = dg.materialize(pa.assets, selection=[pa.key("raw_poc")], partition_key=DATES[0], instance=instance, resources=resources, run_config=QUIET)
+    ok = dg.materialize(
+        pa.assets,
+        selection=[pa.key("raw_poc")],
+        partition_key=DATES[0],
+        instance=instance,
+        resources=resources,
+        run_config=QUIET,
+    )
     assert ok.success
     after = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=second.cursor)
     assert after.get_requested_partitions(pa.key("poc_table")) == {None}
@@ -176,11 +215,24 @@ def test_method_override_is_captured_by_registration_settings(lake_copy):
     lake = lake_copy
     pa = project_assets(NAME)
     resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method="coverage")}
-    assert dg.materialize(pa.assets, selection=pa.design_keys, resources=resources, instance=dg.DagsterInstance.ephemeral(), run_config=QUIET).success
+    assert dg.materialize(
+        pa.assets,
+        selection=pa.design_keys,
+        resources=resources,
+        instance=dg.DagsterInstance.ephemeral(),
+        run_config=QUIET,
+    ).success
     settings = lake.read_asset(lake.asset_rel(NAME, "registration_settings"))
     assert settings.data["method"] == "coverage" and settings.data["config"]["method"] == "coverage"
     resources["pipeline_settings"] = PipelineSettings(method="nope")
-    bad = dg.materialize(pa.assets, selection=pa.design_keys, resources=resources, instance=dg.DagsterInstance.ephemeral(), run_config=QUIET, raise_on_error=False)
+    bad = dg.materialize(
+        pa.assets,
+        selection=pa.design_keys,
+        resources=resources,
+        instance=dg.DagsterInstance.ephemeral(),
+        run_config=QUIET,
+        raise_on_error=False,
+    )
     assert not bad.success
     (failure,) = [e for e in bad.all_events if e.is_step_failure]
     assert "unknown method 'nope'" in failure.step_failure_data.user_failure_data.description

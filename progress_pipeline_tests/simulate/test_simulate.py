@@ -44,7 +44,11 @@ TABLE_5_4 = """\
 
 
 def _hashes(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 def _hits(root: Path, date: str) -> np.ndarray:
@@ -54,7 +58,9 @@ def _hits(root: Path, date: str) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
-    return generate_demo_project(tmp_path_factory.mktemp("demo") / "p", preset="test", dates=[D1, D2], points_per_epoch=SMALL)
+    return generate_demo_project(
+        tmp_path_factory.mktemp("demo") / "p", preset="test", dates=[D1, D2], points_per_epoch=SMALL
+    )
 
 
 # ------------------------------------------------------------------------------------------ design
@@ -105,7 +111,7 @@ def test_truth_schedule_and_precedence_are_consistent():
     names = set(ELEMENT_NAMES)
     assert all(a in names and b in names and a != b for a, b in pairs)
     # acyclic: Kahn's algorithm consumes every node
-    indeg = {n: 0 for n in names}
+    indeg = dict.fromkeys(names, 0)
     for _, b in pairs:
         indeg[b] += 1
     ready = [n for n, k in indeg.items() if k == 0]
@@ -271,7 +277,7 @@ def test_drift_is_applied_and_recoverable(tmp_path):
     D = drift[[f"drift_{i}{j}" for i in range(4) for j in range(4)]].to_numpy(float).reshape(4, 4)
     G = np.array(json.loads((root / "truth" / "scenario.json").read_text())["georef"]["design_to_scan"])
     np.testing.assert_allclose(S, G @ D, atol=1e-9)
-    assert 0.01 < np.linalg.norm(D[:3, 3]) and abs(drift["yaw_deg"]) > 0.01
+    assert np.linalg.norm(D[:3, 3]) > 0.01 and abs(drift["yaw_deg"]) > 0.01
 
     recovered = apply(invert(D) @ invert(G), scan[on_elements])
     ignored = apply(invert(G), scan[on_elements])
@@ -317,7 +323,9 @@ def test_presets_and_bad_arguments(tmp_path):
 
 
 def test_other_layout_makes_a_loadable_project(tmp_path):
-    root = generate_demo_project(tmp_path / "skewed", layout="long-skewed", dates=["2018-08-22"], points_per_epoch=40_000, passes=2)
+    root = generate_demo_project(
+        tmp_path / "skewed", layout="long-skewed", dates=["2018-08-22"], points_per_epoch=40_000, passes=2
+    )
     p = load_project(root)
     assert p.config.name == "long-skewed-demo"
     assert sorted(p.element_names) == sorted(ELEMENT_NAMES)

@@ -13,7 +13,10 @@ DATES = ["2018-06-22", "2018-07-06", "2018-07-13"]
 
 def raw(rows):
     return pd.DataFrame(
-        [{"element": e, "scan_date": d, "poc_raw": (np.nan if p is None else p), "detected": p is not None} for e, d, p in rows]
+        [
+            {"element": e, "scan_date": d, "poc_raw": (np.nan if p is None else p), "detected": p is not None}
+            for e, d, p in rows
+        ]
     )
 
 
@@ -24,7 +27,10 @@ def table(result, element):
 def test_occluded_element_stays_complete():
     result = apply_rules(raw([("Wall", DATES[0], 100), ("Wall", DATES[1], None), ("Wall", DATES[2], 60)]), ["Wall"], [])
     assert table(result, "Wall") == [100, 100, 100]
-    assert result[result.scan_date == DATES[1]].detected.item() is False or not result[result.scan_date == DATES[1]].detected.item()
+    assert (
+        result[result.scan_date == DATES[1]].detected.item() is False
+        or not result[result.scan_date == DATES[1]].detected.item()
+    )
 
 
 def test_poc_never_decreases_and_not_detected_is_zero_until_seen():
@@ -33,8 +39,16 @@ def test_poc_never_decreases_and_not_detected_is_zero_until_seen():
 
 
 def test_occluded_before_first_seen_is_unknown_not_zero():
-    rows = raw([("Wall", DATES[0], None), ("Wall", DATES[1], None), ("Wall", DATES[2], 100),
-                ("Deck", DATES[0], None), ("Deck", DATES[1], None), ("Deck", DATES[2], 40)])
+    rows = raw(
+        [
+            ("Wall", DATES[0], None),
+            ("Wall", DATES[1], None),
+            ("Wall", DATES[2], 100),
+            ("Deck", DATES[0], None),
+            ("Deck", DATES[1], None),
+            ("Deck", DATES[2], 40),
+        ]
+    )
     rows["status"] = ["occluded", "occluded", "complete", "not-started", "occluded", "in-progress"]
     result = apply_rules(rows, ["Wall", "Deck"], [])
     wall = table(result, "Wall")
@@ -45,8 +59,16 @@ def test_occluded_before_first_seen_is_unknown_not_zero():
 def test_in_forms_is_unknown_that_date_and_keeps_what_was_known_for_later():
     """Seen empty, then standing in forms (a lift may be cast inside: unknown, not 0 % and not its last 0),
     then stripped and read; an element complete before stays complete in forms (a parapet re-formed)."""
-    rows = raw([("Wall", DATES[0], None), ("Wall", DATES[1], None), ("Wall", DATES[2], 100),
-                ("Slab", DATES[0], 100), ("Slab", DATES[1], None), ("Slab", DATES[2], None)])
+    rows = raw(
+        [
+            ("Wall", DATES[0], None),
+            ("Wall", DATES[1], None),
+            ("Wall", DATES[2], 100),
+            ("Slab", DATES[0], 100),
+            ("Slab", DATES[1], None),
+            ("Slab", DATES[2], None),
+        ]
+    )
     rows["status"] = ["not-started", "in-forms", "complete", "complete", "in-forms", "not-started"]
     result = apply_rules(rows, ["Wall", "Slab"], [])
     wall = table(result, "Wall")
@@ -67,9 +89,15 @@ def test_precedence_completes_an_unknown_predecessor():
 
 def test_precedence_raises_predecessors_when_successor_exceeds_80():
     rows = [
-        ("Abutment", DATES[0], 30), ("Deck", DATES[0], 20), ("Parapet", DATES[0], None),
-        ("Abutment", DATES[1], None), ("Deck", DATES[1], 81), ("Parapet", DATES[1], None),
-        ("Abutment", DATES[2], 40), ("Deck", DATES[2], 70), ("Parapet", DATES[2], 85),
+        ("Abutment", DATES[0], 30),
+        ("Deck", DATES[0], 20),
+        ("Parapet", DATES[0], None),
+        ("Abutment", DATES[1], None),
+        ("Deck", DATES[1], 81),
+        ("Parapet", DATES[1], None),
+        ("Abutment", DATES[2], 40),
+        ("Deck", DATES[2], 70),
+        ("Parapet", DATES[2], 85),
     ]
     precedence = [("Abutment", "Deck"), ("Deck", "Parapet")]
     result = apply_rules(raw(rows), ["Abutment", "Deck", "Parapet"], precedence)
@@ -79,14 +107,23 @@ def test_precedence_raises_predecessors_when_successor_exceeds_80():
 
 
 def test_precedence_at_exactly_80_does_not_trigger_and_applies_transitively():
-    rows = [("A", DATES[0], 10), ("B", DATES[0], 10), ("C", DATES[0], 80), ("A", DATES[1], 10), ("B", DATES[1], 10), ("C", DATES[1], 90)]
+    rows = [
+        ("A", DATES[0], 10),
+        ("B", DATES[0], 10),
+        ("C", DATES[0], 80),
+        ("A", DATES[1], 10),
+        ("B", DATES[1], 10),
+        ("C", DATES[1], 90),
+    ]
     result = apply_rules(raw(rows), ["A", "B", "C"], [("A", "B"), ("B", "C")])
     assert table(result, "B") == [10, 100]
     assert table(result, "A") == [10, 100]  # B completed by C completes A
 
 
 def test_planned_poc_exact_interpolated_and_before_schedule():
-    schedule = pd.DataFrame({"element": ["Deck", "Deck"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]})
+    schedule = pd.DataFrame(
+        {"element": ["Deck", "Deck"], "date": [dt.date(2018, 7, 1), dt.date(2018, 7, 11)], "planned_poc": [0.0, 100.0]}
+    )
     assert planned_poc(schedule, "Deck", "2018-07-01") == 0
     assert planned_poc(schedule, "Deck", "2018-07-06") == 50
     assert planned_poc(schedule, "Deck", "2018-08-01") == 100

@@ -11,7 +11,7 @@ from progress_pipeline.config import UNIT_TO_METRES
 from progress_pipeline.errors import ConfigError, InputError
 from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import read_epoch, write_las
-from progress_pipeline_tests.helpers import box_mesh, write_box_stl
+from progress_pipeline_tests.builders import box_mesh, write_box_stl
 
 US_FT = UNIT_TO_METRES["us-ft"]
 
@@ -33,7 +33,9 @@ CONTROL = [  # design (state plane ft) -> scan (the scanner's local ft frame)
 def make_project(root, coarse="control-points", units="us-ft", precedence=True, control=True, scans=True):
     """A three-element bridge project folder; returns its root."""
     (root / "design").mkdir(parents=True)
-    (root / "project.toml").write_text(f'name = "test-bridge"\nunits = "{units}"\n[registration]\ncoarse = "{coarse}"\n')
+    (root / "project.toml").write_text(
+        f'name = "test-bridge"\nunits = "{units}"\n[registration]\ncoarse = "{coarse}"\n'
+    )
     for name, (lo, hi) in BOXES.items():
         write_box_stl(root / "design" / f"{name}.stl", lo, hi)
     v, f = box_mesh(*DECK)
@@ -73,10 +75,12 @@ def test_load_project_control_points(tmp_path):
     all_v = np.vstack([e.vertices for e in project.elements])
     assert np.all(all_v.min(axis=0) >= 0) and np.all(all_v.min(axis=0) < 1)
     deck = project.elements[2]
-    np.testing.assert_allclose(deck.vertices.min(axis=0) + project.design_origin, np.array(DECK[0]) * US_FT,
-                               rtol=0, atol=1e-9)
-    np.testing.assert_allclose(deck.vertices.max(axis=0) + project.design_origin, np.array(DECK[1]) * US_FT,
-                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        deck.vertices.min(axis=0) + project.design_origin, np.array(DECK[0]) * US_FT, rtol=0, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        deck.vertices.max(axis=0) + project.design_origin, np.array(DECK[1]) * US_FT, rtol=0, atol=1e-9
+    )
     for e in project.elements:
         assert e.vertices.dtype == np.float64 and e.faces.dtype == np.int64 and e.faces.shape == (12, 3)
         assert e.source == root / "design" / e.source.name
@@ -157,10 +161,17 @@ def test_control_points_required(tmp_path):
     "breakage, message",
     [
         (lambda r: (r / "design" / "deck.stl").write_bytes(b""), "deck.stl: duplicate element name 'deck'"),
-        (lambda r: (r / "schedule.csv").open("a").write("wing,2018-06-22,10\n"), "schedule.csv: line 6: unknown element 'wing'"),
+        (
+            lambda r: (r / "schedule.csv").open("a").write("wing,2018-06-22,10\n"),
+            "schedule.csv: line 6: unknown element 'wing'",
+        ),
         (lambda r: (r / "precedence.csv").open("a").write("deck,abutment-a\n"), "precedence.csv: precedence cycle"),
-        (lambda r: (r / "control_points.csv").write_text("design_x,design_y,design_z,scan_x,scan_y,scan_z\n1,2,3,4,5,6\n"),
-         "control_points.csv: needs at least 3"),
+        (
+            lambda r: (r / "control_points.csv").write_text(
+                "design_x,design_y,design_z,scan_x,scan_y,scan_z\n1,2,3,4,5,6\n"
+            ),
+            "control_points.csv: needs at least 3",
+        ),
         (lambda r: (r / "project.toml").open("a").write("[thresholds]\nmatch = 0\n"), "project.toml: thresholds.match"),
         (lambda r: [p.unlink() for p in (r / "scans").iterdir()], "scans: no scan files"),
         (lambda r: (r / "scans" / "latest.las").write_bytes(b""), "latest.las: cannot tell the scan date"),

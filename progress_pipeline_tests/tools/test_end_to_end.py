@@ -1,0 +1,85 @@
+"""End to end: a small project folder (box elements, a noisy misaligned scan, control points) through the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from progress_pipeline.io.scans import write_las
+from progress_pipeline.method.transforms import apply
+from progress_pipeline.tools.cli import main
+from progress_pipeline_tests.builders import GEOREF, make_project, read_csv
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = make_project(tmp_path_factory.mktemp("project") / "tiny")
+    out = tmp_path_factory.mktemp("export")
+    assert main(["run", str(root), "--export", str(out), "--method", "spr811"]) == 0
+    return root, out
+
+
+def test_poc_csv_has_contract_columns_and_known_answers(exported):
+    _, out = exported
+    rows = read_csv(out / "poc.csv")
+    assert list(rows[0])[:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    by = {(r["element"], r["scan_date"]): r for r in rows}
+    assert len(rows) == 8
+    assert abs(float(by["Deck", "2018-07-01"]["poc"]) - 50) <= 5  # half the deck built along its length
+    assert float(by["Deck", "2018-07-15"]["poc"]) >= 95
+    for abutment in ("Abutment_S", "Abutment_N"):
+        assert float(by[abutment, "2018-07-01"]["poc"]) >= 95
+    assert by["Parapet_W", "2018-07-15"]["detected"] == "false" and by["Parapet_W", "2018-07-15"]["poc_raw"] == ""
+    assert float(by["Parapet_W", "2018-07-15"]["poc"]) == 0
+    deck = by["Deck", "2018-07-01"]
+    assert float(deck["difference"]) == pytest.approx(float(deck["poc"]) - float(deck["planned_poc"]))
+
+
+def test_registration_csv_reports_matches_and_rmse(exported):
+    _, out = exported
+    rows = read_csv(out / "registration.csv")
+    assert [r["scan_date"] for r in rows] == ["2018-07-01", "2018-07-15"]
+    assert list(rows[0])[:4] == ["scan_date", "points_in", "points_matched", "rmse_m"]
+    for r in rows:
+        assert int(r["points_matched"]) > 0.5 * int(r["points_near_design"]) > 0
+        assert int(r["points_in"]) > 150_000  # every point of both passes was read (before cropping)
+        assert float(r["rmse_m"]) < 0.05
+
+
+def test_schedule_naming_unknown_element_fails_with_one_line(tmp_path, capsys):
+    root = make_project(tmp_path / "bad", extra_schedule_row="Pier_9,2018-07-01,10\n")
+    assert main(["run", str(root)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "schedule.csv" in err and "Pier_9" in err
+
+
+def test_scan_far_from_design_fails_without_a_table(tmp_path, capsys):
+    root = make_project(tmp_path / "far")
+    for f in (root / "scans").iterdir():
+        f.unlink()
+    write_las(
+        root / "scans" / "2018-07-01.las",
+        np.random.default_rng(0).uniform(0, 10, (5000, 3)),
+        GEOREF[:3, 3] + [9000.0, 0, 0],
+    )
+    out = tmp_path / "out"
+    assert main(["run", str(root), "--export", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "2018-07-01.las" in err and len(err.splitlines()) == 1
+    assert not (out / "poc.csv").exists()
+
+
+@pytest.mark.parametrize("method", ["spr811", "coverage"])
+def test_scan_with_nothing_built_fails_registration_loudly(tmp_path, capsys, method):
+    """Only bare ground near the design (nothing within 7 cm of any design face): the date fails, no table."""
+    root = make_project(tmp_path / "bare")
+    for f in (root / "scans").iterdir():
+        f.unlink()
+    rng = np.random.default_rng(2)
+    ground = np.column_stack([rng.uniform(-5, 25, 40000), rng.uniform(-5, 15, 40000), np.full(40000, -0.6)])
+    write_las(root / "scans" / "2018-07-01.las", apply(GEOREF, ground) - GEOREF[:3, 3], GEOREF[:3, 3])
+    out = tmp_path / "out"
+    assert main(["run", str(root), "--export", str(out), "--method", method, "--lake", str(tmp_path / "lake")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2018-07-01" in err, err
+    assert not (out / "poc.csv").exists()

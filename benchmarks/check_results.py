@@ -24,8 +24,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from progress_pipeline.io.project import load_project  # noqa: E402
+from progress_pipeline.orchestration.runner import run_in_lake  # noqa: E402
 from progress_pipeline.simulate.demo import generate_demo_project  # noqa: E402
-from progress_pipeline.stages import build_virtual_cloud, run_project  # noqa: E402
+from progress_pipeline.stages import virtual_cloud  # noqa: E402
 
 BASELINE = Path(__file__).with_name("baseline_results.json")
 DATES = ["2018-06-22", "2018-07-13", "2018-08-22"]
@@ -36,13 +37,14 @@ TRANSFORM_TOLERANCE = 0.001  # metres, max displacement of a virtual point betwe
 
 def compute(project_dir: Path) -> dict:
     project = load_project(project_dir)
-    virtual = build_virtual_cloud(project)
+    virtual = virtual_cloud(project.elements, project.config)
     lo, hi = virtual.points.min(axis=0), virtual.points.max(axis=0)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     out = {"virtual_points": int(len(virtual.points)), "box_corners": corners.tolist(), "methods": {}}
     for method in METHODS:
         t0 = time.perf_counter()
-        result = run_project(project, method=method)
+        with tempfile.TemporaryDirectory() as lake:
+            result = run_in_lake(project_dir, Path(lake), method=method)
         seconds = time.perf_counter() - t0
         poc = {
             f"{r.scan_date}/{r.element}": {

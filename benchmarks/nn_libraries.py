@@ -26,6 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from progress_pipeline import stages as P
 from progress_pipeline.io.project import load_project
+from progress_pipeline.method import build_method
 from progress_pipeline.method.neighbours import morton_order
 from progress_pipeline.method.transforms import apply
 from progress_pipeline.tools.bench import workload
@@ -90,11 +91,13 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     project = load_project(workload(Path(args.workdir), args.points))
-    virtual = P.build_virtual_cloud(project)
-    coarse = P.coarse_registration(project)
-    scan = P.ingest(project, project.epochs[0], virtual, coarse).points
-    method = P.method_module("coverage", project.config)
-    reg = P.register_epoch(method, virtual, scan, coarse, project.config, "bench")
+    virtual = P.virtual_cloud(project.elements, project.config)
+    coarse = P.coarse_registration(
+        project.config, project.control_points, project.epochs, project.scan_origin, virtual, project.root / "scans"
+    )
+    as_built = P.ingest(project.epochs[0], project.config, project.scan_origin, P.scan_box(virtual, coarse))
+    scan = as_built.points
+    reg = P.register(build_method(project.config), virtual, as_built, coarse)
     in_design = apply(np.linalg.inv(reg.transform), scan)
     # the three workloads
     from scipy.spatial import cKDTree

@@ -71,9 +71,18 @@ class VirtualCloud:
     labels: np.ndarray  # (N,) int32
     names: tuple[str, ...]
     normals: np.ndarray | None = None  # (N, 3) float64, outward face normals where known
+    # What depends on this cloud alone (its KD-tree, its surface cells) is built once and kept with the cloud,
+    # so every date and step that meets the same cloud object reuses it, and it goes when the cloud goes.
+    _derived: dict = field(default_factory=dict, compare=False, repr=False)
 
     def element(self, index: int) -> np.ndarray:
         return self.points[self.labels == index]
+
+    def derived(self, key, build):
+        """``build()`` once per cloud and ``key`` (hashable: names and configuration values)."""
+        if key not in self._derived:
+            self._derived[key] = build()
+        return self._derived[key]
 
 
 @dataclass(frozen=True)
@@ -82,6 +91,7 @@ class Segments:
 
     points: np.ndarray  # (M, 3) float64
     labels: np.ndarray  # (M,) int32
+    names: tuple[str, ...] = ()  # the element names ``labels`` index (the virtual cloud's)
 
     def element(self, index: int) -> np.ndarray:
         return self.points[self.labels == index]

@@ -1,96 +1,82 @@
-"""The method end to end for one project, in the order of the report's Figure 4.1:
+"""The method's stages in the order of the report's Figure 4.1, each a function of exactly what it needs:
 
-    virtual cloud -> coarse registration -> per scan date: ingest, register (match + ICP), segment, measure
-    -> rules across dates -> comparison with the plan.
+    1    virtual_cloud        design meshes -> labelled points on their surfaces
+    2    coarse_registration  design -> scan frame: control points (Horn), identity (shared CRS) or found (auto)
+         ingest               one date's passes, merged, metres, cropped to the design's surroundings
+    3-4  register             match + fine registration of the date (the method's own)
+    5    segment              per-element fragments of the date
+    6    measure              the date's own POC per element (``raw_rows``: its table)
+    7-8  roll_up              the rules across dates, then the plan and the differences
 
-Each stage is a function here so the Dagster assets (one per stage) and the CLI compose the same code.
+The Dagster assets (``orchestration/assets.py``, one asset per stage) are the only composition: ``run``,
+``demo``, ``evaluate`` and ``bench`` all materialize them. Steps 3-6 are the method's (``method.build_method``:
+``coverage`` by default, ``spr811`` the report's); the rest is shared.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from types import ModuleType
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .config import DEFAULT_METHOD, ProjectConfig
+from .config import ProjectConfig
 from .errors import InputError
-from .io.project import SCANS_DIR
 from .io.scans import read_epoch, read_epoch_within
-from .method import auto_registration, coverage, planning, rules, sampling, spr811, visibility
+from .method import Method, auto_registration, planning, rules, sampling, visibility
 from .method import coarse as coarse_step
+from .method.coarse import CoarseRegistration
 from .method.registration import Registration, crop_box
 from .method.transforms import apply, rotation_angle_deg
-from .model import ElementResult, Project, ScanEpoch, Segments, VirtualCloud
-
-METHODS: dict[str, ModuleType] = {coverage.NAME: coverage, spr811.NAME: spr811}
+from .model import ControlPoints, ElementMesh, ElementResult, ScanEpoch, Segments, VirtualCloud
 
 
-def method_module(name: str | None, config: ProjectConfig) -> ModuleType:
-    name = name or config.method or DEFAULT_METHOD
-    if name not in METHODS:
-        raise InputError("--method", f"unknown method '{name}'; choose one of {', '.join(METHODS)}")
-    return METHODS[name]
-
-
-@dataclass(frozen=True)
-class EpochResult:
-    date: str
-    registration: Registration
-    segments: Segments
-    elements: list[ElementResult]
-
-
-@dataclass(frozen=True)
-class ProjectResult:
-    poc: pd.DataFrame  # element, scan_date, poc, poc_raw, planned_poc, difference, detected, ...
-    registration: pd.DataFrame  # scan_date, points_in, points_matched, rmse_m, ...
-    epochs: list[EpochResult]
-
-
-def build_virtual_cloud(project: Project) -> VirtualCloud:
+def virtual_cloud(elements: Sequence[ElementMesh], config: ProjectConfig) -> VirtualCloud:
     """Step 1: every element's design surfaces sampled at the configured spacing."""
-    return sampling.virtual_cloud(project.elements, project.config.sampling.spacing)
+    return sampling.virtual_cloud(elements, config.sampling.spacing)
 
 
-def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -> coarse_step.CoarseRegistration:
+def coarse_registration(
+    config: ProjectConfig,
+    control_points: ControlPoints | None,
+    epochs: Sequence[ScanEpoch],
+    scan_origin: np.ndarray,
+    virtual: VirtualCloud,
+    scans_dir: Path | str,
+) -> CoarseRegistration:
     """Step 2: design -> scan frame from control points, identity when both share a CRS, or found from the
-    project's scans pooled over its dates (auto; ``virtual`` is built when not given)."""
-    mode = project.config.registration.coarse
+    project's scans pooled over its dates (auto)."""
+    mode = config.registration.coarse
     if mode == "none":
         return coarse_step.identity()
     if mode == "control-points":
-        cp = project.control_points
-        return coarse_step.absolute_orientation(cp.design, cp.scan)
-    if mode == "auto":
-        scans_dir = project.root / SCANS_DIR
-        if not project.epochs:
-            raise InputError(
-                scans_dir, 'registration.coarse = "auto" needs at least one scan date to find the design in'
-            )
-        virtual = virtual if virtual is not None else build_virtual_cloud(project)
-        found = auto_registration.auto_register(virtual.points, virtual.normals, pooled_scans(project), where=scans_dir)
-        figures = {**found.figures(), "dates": len(project.epochs)}
-        return coarse_step.CoarseRegistration(found.transform, np.zeros(0), figures)
-    raise InputError(project.root / "project.toml", f"registration.coarse = '{mode}' is not available in this version")
+        return coarse_step.absolute_orientation(control_points.design, control_points.scan)
+    if not epochs:
+        raise InputError(scans_dir, 'registration.coarse = "auto" needs at least one scan date to find the design in')
+    cfg = config.auto_registration
+    found = auto_registration.auto_register(
+        virtual.points, virtual.normals, pooled_scans(epochs, config, scan_origin), where=str(scans_dir), cfg=cfg
+    )
+    return CoarseRegistration(found.transform, np.zeros(0), {**found.figures(), "dates": len(epochs)})
 
 
-def pooled_scans(project: Project) -> list[auto_registration.ScanDate]:
+def pooled_scans(
+    epochs: Sequence[ScanEpoch], config: ProjectConfig, scan_origin: np.ndarray
+) -> list[auto_registration.ScanDate]:
     """Every scan date, uncropped, thinned for the automatic coarse registration, with the sensor's drive
     recovered from the full-density scan (it orients the surface normals). One date is read at a time."""
+    cfg = config.auto_registration
     dates = []
-    for epoch in project.epochs:
-        points = read_epoch(epoch, project.config.unit_scale, project.scan_origin)
-        stride = max(1, len(points) // TRAJECTORY_POINTS)  # every k-th point keeps the density pattern
-        stations = visibility.estimate_trajectory(points[::stride], visibility.ScannerModel().sensor_height)
-        thinned = points[sampling.voxel_downsample(points, auto_registration.REFINE_VOXEL)]
+    for epoch in epochs:
+        points = read_epoch(epoch, config.unit_scale, scan_origin)
+        stride = max(1, len(points) // cfg.trajectory_points)  # every k-th point keeps the density pattern
+        stations = visibility.estimate_trajectory(points[::stride], config.scanner.sensor_height)
+        thinned = points[sampling.voxel_downsample(points, cfg.refine_voxel)]
         del points
         dates.append(auto_registration.ScanDate(thinned, stations))
     return dates
-
-
-TRAJECTORY_POINTS = 1_000_000  # the drive is recovered from at most this many points of a date
 
 
 @dataclass(frozen=True)
@@ -100,69 +86,51 @@ class AsBuiltCloud:
     date: str
     points: np.ndarray  # (N, 3) float64
     points_read: int  # before cropping (the report's "points in original as-built point cloud")
+    sources: dict = field(default_factory=dict)  # the scan files read: lake path -> sha256 (lineage)
+
+
+def scan_box(virtual: VirtualCloud, coarse: CoarseRegistration) -> tuple[np.ndarray, np.ndarray]:
+    """The box of the coarse-aligned virtual cloud (scan frame), which ``ingest`` crops around: computed once
+    per project, so a date's ingest needs neither the cloud nor its transform."""
+    moved = apply(coarse.transform, virtual.points)
+    return moved.min(axis=0), moved.max(axis=0)
 
 
 def ingest(
-    project: Project, epoch: ScanEpoch, virtual: VirtualCloud, coarse: coarse_step.CoarseRegistration
+    epoch: ScanEpoch, config: ProjectConfig, scan_origin: np.ndarray, box: tuple[np.ndarray, np.ndarray]
 ) -> AsBuiltCloud:
     """Read the date's passes, keeping only points within the crop margin of the coarse-aligned design's box
-    (cropped while decoding: the full-size float64 scan never exists)."""
-    low, high = crop_box(apply(coarse.transform, virtual.points), project.config.registration.crop_margin)
-    cropped, points_read = read_epoch_within(epoch, project.config.unit_scale, project.scan_origin, low, high)
+    (``scan_box``; cropped while decoding: the full-size float64 scan never exists)."""
+    margin = config.registration.crop_margin
+    low, high = crop_box(np.asarray(box, dtype=np.float64), margin)
+    cropped, points_read = read_epoch_within(epoch, config.unit_scale, scan_origin, low, high)
     if len(cropped) == 0:
         names = ", ".join(f.name for f in epoch.files)
-        raise InputError(
-            names,
-            f"none of its {points_read} points lies within {project.config.registration.crop_margin} m of the design",
-        )
+        raise InputError(names, f"none of its {points_read} points lies within {margin} m of the design")
     return AsBuiltCloud(epoch.key, cropped, points_read)
 
 
-def design_meshes(project: Project) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [(e.vertices, e.faces) for e in project.elements]
-
-
-def register_epoch(
-    method: ModuleType, virtual: VirtualCloud, scan: np.ndarray, coarse, config: ProjectConfig, date: str
-) -> Registration:
+def register(method: Method, virtual: VirtualCloud, scan: AsBuiltCloud, coarse: CoarseRegistration) -> Registration:
     """Steps 3-4: match and fine-register one date's scan (fails the date loudly when untrustworthy)."""
-    return method.register(virtual, scan, coarse, config, where=f"scan date {date}")
+    return method.register(virtual, scan.points, coarse, where=f"scan date {scan.date}")
 
 
-def segment_epoch(
-    method: ModuleType, virtual: VirtualCloud, registration: Registration, config: ProjectConfig, scan: np.ndarray
-) -> Segments:
+def segment(method: Method, virtual: VirtualCloud, registration: Registration, scan: AsBuiltCloud) -> Segments:
     """Step 5: per-element fragments of the date."""
-    return method.segment(virtual, registration, config, scan=scan)
+    return method.segment(virtual, registration, scan.points)
 
 
-def measure_epoch(
-    method: ModuleType,
+def measure(
+    method: Method,
     virtual: VirtualCloud,
     registration: Registration,
     segments: Segments,
-    config: ProjectConfig,
-    scan: np.ndarray,
-    meshes: list[tuple[np.ndarray, np.ndarray]],
-) -> list[ElementResult]:
-    """Step 6: the day's own POC per element."""
-    return method.measure(virtual, registration, segments, config, scan=scan, meshes=meshes)
-
-
-def process_epoch(
-    method: ModuleType,
-    virtual: VirtualCloud,
-    scan: np.ndarray,
-    coarse,
-    config: ProjectConfig,
-    date: str,
-    meshes: list[tuple[np.ndarray, np.ndarray]],
-) -> EpochResult:
-    """Steps 3-6 for one scan date."""
-    registration = register_epoch(method, virtual, scan, coarse, config, date)
-    segments = segment_epoch(method, virtual, registration, config, scan)
-    elements = measure_epoch(method, virtual, registration, segments, config, scan, meshes)
-    return EpochResult(date, registration, segments, elements)
+    scan: AsBuiltCloud,
+    elements: Sequence[ElementMesh],
+) -> pd.DataFrame:
+    """Step 6: the day's own POC per element, as the date's raw table (``raw_rows``)."""
+    meshes = [(e.vertices, e.faces) for e in elements]
+    return raw_rows(scan.date, method.measure(virtual, registration, segments, scan.points, meshes))
 
 
 def raw_rows(date: str, elements: list[ElementResult]) -> pd.DataFrame:
@@ -181,7 +149,8 @@ def raw_rows(date: str, elements: list[ElementResult]) -> pd.DataFrame:
     )
 
 
-def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: coarse_step.CoarseRegistration) -> dict:
+def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: CoarseRegistration) -> dict:
+    """The date's row of registration.csv (report Table 5.3, and more)."""
     fine = registration.fine
     return {
         "scan_date": scan.date,
@@ -198,30 +167,25 @@ def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: coa
     }
 
 
-def roll_up(raw: pd.DataFrame, project: Project) -> pd.DataFrame:
-    """Steps 7-8: the rules across dates, then planned POC and differences."""
-    final = rules.apply_rules(
-        raw, project.element_names, project.precedence, project.config.thresholds.successor_complete
-    )
-    compared = planning.compare_with_plan(final, project.schedule)
-    first = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
-    return compared[first + [c for c in compared.columns if c not in first]]
+POC_COLUMNS = ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
 
 
-def run_project(project: Project, method: str | None = None, on_date=None) -> ProjectResult:
-    """The whole method for every scan date of the project; ``on_date(date)`` is called as each date starts."""
-    chosen = method_module(method, project.config)
-    virtual = build_virtual_cloud(project)  # step 1
-    coarse = coarse_registration(project, virtual)  # step 2
-    meshes = design_meshes(project)
-    epochs, raw, registrations = [], [], []
-    for epoch in project.epochs:
-        if on_date:
-            on_date(epoch.key)
-        scan = ingest(project, epoch, virtual, coarse)
-        result = process_epoch(chosen, virtual, scan.points, coarse, project.config, epoch.key, meshes)  # steps 3-6
-        epochs.append(result)
-        raw.append(raw_rows(epoch.key, result.elements))
-        registrations.append(registration_row(scan, result.registration, coarse))
-    poc = roll_up(pd.concat(raw, ignore_index=True), project)  # steps 7-8
-    return ProjectResult(poc=poc, registration=pd.DataFrame(registrations), epochs=epochs)
+def roll_up(
+    raw: pd.DataFrame,
+    element_names: Sequence[str],
+    precedence: Sequence[tuple[str, str]],
+    schedule: pd.DataFrame,
+    config: ProjectConfig,
+) -> pd.DataFrame:
+    """Steps 7-8: the rules across dates, then planned POC and differences (contract columns first)."""
+    final = rules.apply_rules(raw, element_names, precedence, config.thresholds.successor_complete)
+    compared = planning.compare_with_plan(final, schedule)
+    return compared[POC_COLUMNS + [c for c in compared.columns if c not in POC_COLUMNS]]
+
+
+@dataclass(frozen=True)
+class ProjectResult:
+    """What ``run`` prints and exports: the roll-ups (read back from the lake)."""
+
+    poc: pd.DataFrame  # element, scan_date, poc, poc_raw, planned_poc, difference, detected, ...
+    registration: pd.DataFrame  # scan_date, points_in, points_matched, rmse_m, ...

@@ -255,7 +255,18 @@ class Lake:
             f.write(memoryview(buf))
         return Written(rel, digest, table.num_rows)
 
-    def read_asset(self, rel: str) -> StoredAsset:
+    def file_key(self, rel: str) -> tuple:
+        """What identifies a file's current content without reading it (path, size, mtime, inode): a file
+        rewritten (atomically, by rename) gets a new inode."""
+        try:
+            st = self.abspath(rel).stat()
+        except FileNotFoundError:
+            raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
+        return (str(self.abspath(rel)), st.st_size, st.st_mtime_ns, st.st_ino)
+
+    def read_asset(self, rel: str, sha256: str | None = None) -> StoredAsset:
+        """An asset file, its table and key-value metadata; ``sha256`` when the caller already knows it (it
+        wrote the file), else computed from the bytes read."""
         path = self.abspath(rel)
         try:
             raw = path.read_bytes()
@@ -265,7 +276,7 @@ class Lake:
         meta = table.schema.metadata or {}
         provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
         data = json.loads(meta.get(DATA_KEY, b"{}"))
-        return StoredAsset(rel, hashlib.sha256(raw).hexdigest(), table, provenance, data)
+        return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
 
     # ---------------------------------------------------------------------------------------- lineage
 

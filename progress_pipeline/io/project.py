@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +42,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
             raise InputError(
                 "--coarse", f"unknown coarse registration '{coarse}'; choose one of {', '.join(COARSE_MODES)}"
             )
-        cfg = replace(cfg, registration=replace(cfg.registration, coarse=coarse))
+        cfg = cfg.replace(registration={"coarse": coarse})
     scale = cfg.unit_scale
     files: dict[str, Path] = {"project.toml": toml_path}
 

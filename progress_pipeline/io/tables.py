@@ -10,15 +10,16 @@ import datetime as dt
 import io
 import math
 import re
+import typing
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+import pydantic
 
-from .. import config
-from ..config import ProjectConfig, RegistrationConfig, SamplingConfig, Thresholds
+from ..config import ProjectConfig, Section
 from ..errors import ConfigError, InputError
 from ..model import ControlPoints
 from ._atomic import atomic_output
@@ -28,111 +29,86 @@ try:  # Python >= 3.11
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-NAME_RE = re.compile(r"^[a-z0-9-]+$")
 _DATE_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 
 # ------------------------------------------------------------------------------------------ project.toml
 
 
-def _is_number(v: Any) -> bool:
-    # TOML booleans are Python bools, which are ints: do not let `match = true` pass as 1.
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+def _bounds(info) -> dict:
+    out = {}
+    for m in info.metadata:
+        for key in ("gt", "ge", "lt", "le"):
+            if getattr(m, key, None) is not None:
+                out[key] = getattr(m, key)
+    return out
 
 
-def _positive(key: str, v: Any, path: Path) -> float:
-    if not (_is_number(v) and v > 0):
-        raise ConfigError(path, f"{key} must be a positive number, got {v!r}")
-    return float(v)
+def _fmt(v) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
 
 
-def _non_negative(key: str, v: Any, path: Path) -> float:
-    if not (_is_number(v) and v >= 0):
-        raise ConfigError(path, f"{key} must be a number >= 0, got {v!r}")
-    return float(v)
+def _expected(info) -> str:
+    """What a project.toml value must be, from the field's type and bounds (one phrase)."""
+    kind = info.annotation
+    args = typing.get_args(kind)
+    if typing.get_origin(kind) is typing.Literal:
+        return "must be one of " + ", ".join(args)
+    b = _bounds(info)
+    if kind is int:
+        if b.get("gt") == 0 and "le" not in b:
+            return "must be a positive integer"
+        low = f"> {b['gt']}" if "gt" in b else f">= {b.get('ge', 0)}"
+        return f"must be an integer {low}" + (f" and <= {b['le']}" if "le" in b else "")
+    if kind is str:
+        return "must match [a-z0-9-]+ (lower-case letters, digits, '-'; not starting or ending with '-')"
+    if typing.get_origin(kind) is tuple:
+        return "must be a list of positive numbers"
+    if "le" in b:
+        if b.get("ge") == 0:
+            return f"must be a number from 0 to {_fmt(b['le'])}"
+        low = f"> {_fmt(b['gt'])}" if "gt" in b else f">= {_fmt(b.get('ge', 0))}"
+        return f"must be a number {low} and <= {_fmt(b['le'])}"
+    if b.get("gt") == 0:
+        return "must be a positive number"
+    if "ge" in b:
+        return f"must be a number >= {_fmt(b['ge'])}"
+    return "must be a number"
 
 
-def _percent(key: str, v: Any, path: Path) -> float:
-    if not (_is_number(v) and 0 <= v <= 100):
-        raise ConfigError(path, f"{key} must be a number from 0 to 100, got {v!r}")
-    return float(v)
-
-
-def _positive_int(key: str, v: Any, path: Path) -> int:
-    if not (isinstance(v, int) and not isinstance(v, bool) and v > 0):
-        raise ConfigError(path, f"{key} must be a positive integer, got {v!r}")
-    return int(v)
-
-
-def _spacing(key: str, v: Any, path: Path) -> float:
-    if not (_is_number(v) and 0 < v <= 1):
-        raise ConfigError(path, f"{key} must be a number > 0 and <= 1 (metres), got {v!r}")
-    return float(v)
-
-
-def _choice(choices: Sequence[str]):
-    def check(key: str, v: Any, path: Path) -> str:
-        if v not in choices:
-            raise ConfigError(path, f"{key} must be one of {', '.join(choices)}, got {v!r}")
-        return v
-
-    return check
-
-
-# table -> key -> validator; the dataclass defaults fill whatever is left out.
-_TABLES = {
-    "registration": (
-        RegistrationConfig,
-        {
-            "coarse": _choice(config.COARSE_MODES),
-            "icp_tolerance": _positive,
-            "icp_max_iterations": _positive_int,
-            "crop_margin": _non_negative,
-        },
-    ),
-    "thresholds": (
-        Thresholds,
-        {
-            "match": _positive,
-            "cluster": _positive,
-            "top_slice": _positive,
-            "successor_complete": _percent,
-            "min_matches": _positive_int,
-            "max_rmse": _positive,
-        },
-    ),
-    "sampling": (SamplingConfig, {"spacing": _spacing}),
-}
+def _config_problem(error: dict) -> str:
+    """One pydantic error as project.toml's one-line problem (the key, what it must be, what it was)."""
+    loc = [str(part) for part in error["loc"] if not isinstance(part, int)]
+    key = ".".join(loc)
+    kind = error["type"]
+    if kind == "extra_forbidden":
+        return f"unknown key '{key}'"
+    if kind == "missing":
+        return f"missing required key '{key}'"
+    model, info = ProjectConfig, None
+    for part in loc:
+        info = model.model_fields.get(part)
+        if info is None:
+            break
+        model = info.annotation
+    if isinstance(model, type) and issubclass(model, Section):
+        return f"{key} must be a table ([{key}]), got {error['input']!r}"
+    if info is None:
+        return f"{key}: {error['msg']}"
+    return f"{key} {_expected(info)}, got {error['input']!r}"
 
 
 def project_config_from_dict(data: dict[str, Any], path: Path | str | None = None) -> ProjectConfig:
-    """Validate a parsed project.toml (``path`` only names the source in errors)."""
-    kwargs: dict[str, Any] = {}
-    for key in data:
-        if key not in ("name", "units", "method") and key not in _TABLES:
-            raise ConfigError(path, f"unknown key '{key}'")
-    if "name" not in data:
-        raise ConfigError(path, "missing required key 'name'")
-    name = data["name"]
-    if not (isinstance(name, str) and NAME_RE.match(name)):
-        raise ConfigError(path, f"name must match [a-z0-9-]+ (lower-case letters, digits, '-'), got {name!r}")
-    kwargs["name"] = name
-    if "units" in data:
-        kwargs["units"] = _choice(tuple(config.UNIT_TO_METRES))("units", data["units"], path)
-    # config.METHODS is read now, not at import: later methods register themselves by extending it.
-    kwargs["method"] = _choice(tuple(config.METHODS))("method", data.get("method", config.DEFAULT_METHOD), path)
-    for table, (cls, validators) in _TABLES.items():
-        if table not in data:
-            continue
-        values = data[table]
-        if not isinstance(values, dict):
-            raise ConfigError(path, f"{table} must be a table ([{table}]), got {values!r}")
-        parsed = {}
-        for key, value in values.items():
-            if key not in validators:
-                raise ConfigError(path, f"unknown key '{table}.{key}'")
-            parsed[key] = validators[key](f"{table}.{key}", value, path)
-        kwargs[table] = cls(**parsed)
-    return ProjectConfig(**kwargs)
+    """Validate a parsed project.toml (``path`` only names the source in errors): the first problem, one line."""
+    if isinstance(data, dict):
+        # TOML arrays are lists; the config's sequences are tuples (frozen).
+        data = {
+            k: ({kk: tuple(vv) if isinstance(vv, list) else vv for kk, vv in v.items()} if isinstance(v, dict) else v)
+            for k, v in data.items()
+        }
+    try:
+        return ProjectConfig.model_validate(data)
+    except pydantic.ValidationError as err:
+        raise ConfigError(path, _config_problem(err.errors()[0])) from None
 
 
 def read_project_toml(path: Path) -> ProjectConfig:

@@ -17,7 +17,7 @@ the residual tilt is left to the 6-DOF steps. The search:
    the direction the fit constrains least (along a bridge it is pinned only by the ends of parapets and
    walls, which an ICP does not reach from a metre off), then ICP again; the best and the best different
    pose are polished on 5 cm;
-4. each refined pose is scored by the design points with scan support (within ``SUPPORT_DISTANCE`` along
+4. each refined pose is scored by the design points with scan support (within ``cfg.support_distance`` along
    the normal, normals agreeing); the best is kept only when enough of the design is supported, no other
    pose comes close (a half-turn twin) or fits more tightly, and sliding it along its weak direction loses
    clearly — otherwise the project fails loudly, naming the figure that failed.
@@ -30,46 +30,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import fft, ndimage
 
+from ..config import AutoRegistrationConfig
 from ..errors import RegistrationError
 from .neighbours import Tree
 from .point_to_plane import estimate_normals, point_to_plane_icp
 from .sampling import voxel_downsample
 from .transforms import apply, from_rotation_translation, pose_gap, rotation_z
 
-SEARCH_VOXEL = 0.2  # m: both clouds thinned to this for the global search (a pose to ~0.5 m needs no more)
-REFINE_VOXEL = 0.05  # m: each date's scan thinned to this (the normals are estimated at this density)
-FIT_VOXEL = 0.1  # m: the pooled scan for the refinement (the per-date fine step takes the last centimetres)
-CELL = 0.4  # m: plan image cells
-HEADING_STEP = 2.0  # degrees
-VERTICAL = 0.3  # |n_z| below this: a vertical surface
-FACING_DOWN = 0.3  # design faces with n_z below minus this are not seen from the road
-PEAKS_PER_HEADING = 2
-HEADINGS = 4  # distinct headings from the plan search taken to 3-D, each with its half-turn twin
-PEAKS_IN_3D = 2  # translations per heading refined
-GRID = 0.4  # m, voxels of the 3-D translation search
-COARSE_STAGES = (0.6, 0.3, 0.15)  # m, correspondence distances on the thinned clouds
-FINE_STAGES = (0.5, 0.3, 0.15, 0.08)  # m, on the 5 cm pooled scan
-FINAL_STAGES = (0.15, 0.08, 0.05)
-SLIDE_RANGE = 2.5  # m either side along the weak direction
-SLIDE_STEP = 0.05  # m (the ICP after the slide takes the rest)
-SUPPORT_DISTANCE = 0.07  # m: the matching threshold of the method (scanner noise is 3-4 cm)
-NORMAL_AGREEMENT = 0.8
-SCORE_VOXEL = 0.1  # m: design points for scoring (evenly spread, so dense patches do not outvote)
-REFINED_POSES = 4  # distinct poses refined at full resolution
-DISTINCT_TRANSLATION = 0.5  # m: two poses farther apart than this (or DISTINCT_ROTATION) differ
-DISTINCT_ROTATION = 1.0  # degrees
-MIN_SUPPORT = 0.10  # share of the design's scoring points supported by the best pose
-MAX_RUNNER_UP = 0.95  # a distinct pose with this share of the best one's support: ambiguous
-MAX_RMSE_RATIO = 1.45  # ... or the best pose's support this much looser (RMS) than the runner-up's: a wrong
-# pose gathers support from near misses (demo: wrong best poses 1.60-1.66, right ones 0.60-1.36)
-SHARP_SLIDE = 0.5  # m: the best pose slid this far (or more) along its weak direction ...
-MAX_SLID_SUPPORT = 0.90  # ... must explain less than this share of the weak-direction evidence
-MIN_PINNING = 30  # scoring points (0.1 m apart) of faces across the weak direction: below, nothing pins it
-
 
 @dataclass(frozen=True)
 class ScanDate:
-    """One date's evidence: its points thinned to REFINE_VOXEL and its sensor stations (both scan frame);
+    """One date's evidence: its points thinned to cfg.refine_voxel and its sensor stations (both scan frame);
     the stations come from the unthinned scan (``visibility.estimate_trajectory``) and orient the normals."""
 
     points: np.ndarray  # (N, 3)
@@ -89,7 +60,7 @@ class AutoRegistration:
     support: float  # share of the design's scoring points supported
     runner_up: float  # support of the best distinct pose over the best's (0: none)
     rmse_ratio: float  # the best pose's support RMS over the runner-up's (0: none)
-    slid: float  # weak-direction evidence kept when the pose slides >= SHARP_SLIDE (1: no constraint)
+    slid: float  # weak-direction evidence kept when the pose slides >= cfg.sharp_slide (1: no constraint)
     rmse: float  # m, the best pose's support RMS
 
     def figures(self) -> dict[str, float]:
@@ -110,43 +81,43 @@ def _grid_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, ...], ce
     return np.bincount(flat, minlength=int(np.prod(shape))).reshape(shape)
 
 
-def _plan_image(xy: np.ndarray, low: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def _plan_image(xy: np.ndarray, low: np.ndarray, shape: tuple[int, int], cell: float) -> np.ndarray:
     """Occupancy counts per cell, capped (a dense wall must not outweigh the shape), then smoothed so that
     half a cell of misfit still overlaps."""
-    image = _grid_counts(xy, low, shape, CELL).astype(float)
+    image = _grid_counts(xy, low, shape, cell).astype(float)
     return ndimage.gaussian_filter(np.minimum(image, 3.0), 1.0)
 
 
-def heading_candidates(design_walls: np.ndarray, scan_walls: np.ndarray) -> list[float]:
+def heading_candidates(design_walls: np.ndarray, scan_walls: np.ndarray, cfg: AutoRegistrationConfig) -> list[float]:
     """Headings (degrees) under which the design's vertical surfaces overlay the scan's best in plan, the
-    strongest ``HEADINGS`` distinct ones, each followed by its half-turn twin."""
+    strongest ``cfg.headings`` distinct ones, each followed by its half-turn twin."""
     centre = design_walls[:, :2].mean(axis=0)
-    radius = float(np.max(np.linalg.norm(design_walls[:, :2] - centre, axis=1))) + 2 * CELL
+    radius = float(np.max(np.linalg.norm(design_walls[:, :2] - centre, axis=1))) + 2 * cfg.cell
     low = scan_walls[:, :2].min(axis=0) - radius
     high = scan_walls[:, :2].max(axis=0) + radius
-    shape = tuple(int(s) for s in np.ceil((high - low) / CELL))
-    scan_spectrum = fft.rfft2(_plan_image(scan_walls[:, :2], low, shape), workers=-1)
-    anchor = low + np.ceil(radius / CELL) * CELL
+    shape = tuple(int(s) for s in np.ceil((high - low) / cfg.cell))
+    scan_spectrum = fft.rfft2(_plan_image(scan_walls[:, :2], low, shape, cfg.cell), workers=-1)
+    anchor = low + np.ceil(radius / cfg.cell) * cfg.cell
     found = []
-    for heading in np.arange(0.0, 360.0, HEADING_STEP):
+    for heading in np.arange(0.0, 360.0, cfg.heading_step):
         rotated = (design_walls[:, :2] - centre) @ rotation_z(heading)[:2, :2].T + anchor
-        image = _plan_image(rotated, low, shape)
+        image = _plan_image(rotated, low, shape, cfg.cell)
         correlation = fft.irfft2(scan_spectrum * np.conj(fft.rfft2(image, workers=-1)), s=shape, workers=-1)
         correlation /= np.sqrt((image**2).sum())
-        peaks = correlation == ndimage.maximum_filter(correlation, size=int(np.ceil(3.0 / CELL)) | 1, mode="wrap")
-        values = np.sort(correlation[peaks])[::-1][:PEAKS_PER_HEADING]
+        peaks = correlation == ndimage.maximum_filter(correlation, size=int(np.ceil(3.0 / cfg.cell)) | 1, mode="wrap")
+        values = np.sort(correlation[peaks])[::-1][: cfg.peaks_per_heading]
         found += [(float(v), float(heading)) for v in values]
     found.sort(key=lambda f: -f[0])
     chosen: list[float] = []
     for _, angle in found:
-        if all(_angle_gap(angle, a) > 2 * HEADING_STEP for a in chosen):
+        if all(_angle_gap(angle, a) > 2 * cfg.heading_step for a in chosen):
             chosen.append(angle)
-        if len(chosen) == HEADINGS:
+        if len(chosen) == cfg.headings:
             break
     out = []
     for a in chosen:
         for h in (a, (a + 180.0) % 360.0):
-            if all(_angle_gap(h, b) > HEADING_STEP / 2 for b in out):
+            if all(_angle_gap(h, b) > cfg.heading_step / 2 for b in out):
                 out.append(h)
     return out
 
@@ -155,8 +126,8 @@ def _angle_gap(a: float, b: float) -> float:
     return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
-def _voxel_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
-    return _grid_counts(points, low, shape, GRID).astype(np.float32)
+def _voxel_counts(points: np.ndarray, low: np.ndarray, shape: tuple[int, int, int], grid: float) -> np.ndarray:
+    return _grid_counts(points, low, shape, grid).astype(np.float32)
 
 
 class TranslationSearch:
@@ -166,39 +137,38 @@ class TranslationSearch:
     voxels), since a deck flush with the road fits wherever it slides along it and walls alone fit many
     wrong poses."""
 
-    def __init__(self, scan: np.ndarray, design_radius: float, design_height: float):
+    def __init__(self, scan: np.ndarray, design_radius: float, design_height: float, cfg: AutoRegistrationConfig):
+        self.cfg = cfg
         # Padding (cells): the design's plan radius across, its height up (a turn about z keeps the height).
-        pad = np.ceil(np.array([design_radius, design_radius, design_height]) / GRID).astype(int) + 2
-        self.low = scan.min(axis=0) - pad * GRID
-        self.shape = tuple(int(v) for v in np.ceil((scan.max(axis=0) - self.low) / GRID).astype(int) + pad + 2)
-        occupied = ndimage.maximum_filter(np.minimum(_voxel_counts(scan, self.low, self.shape), 1.0), size=2)
+        pad = np.ceil(np.array([design_radius, design_radius, design_height]) / cfg.grid).astype(int) + 2
+        self.low = scan.min(axis=0) - pad * cfg.grid
+        self.shape = tuple(int(v) for v in np.ceil((scan.max(axis=0) - self.low) / cfg.grid).astype(int) + pad + 2)
+        occupied = ndimage.maximum_filter(np.minimum(_voxel_counts(scan, self.low, self.shape, cfg.grid), 1.0), size=2)
         self.spectrum = fft.rfftn(occupied, workers=-1)
 
     def peaks(self, walls: np.ndarray, others: np.ndarray, count: int) -> list[np.ndarray]:
         """The ``count`` best translations (at least 2 m apart) taking the turned design onto the scan."""
+        cfg = self.cfg
         d_low = np.vstack([walls, others]).min(axis=0)
         maps = [
             fft.irfftn(
-                self.spectrum * np.conj(fft.rfftn(_voxel_counts(part, d_low, self.shape), workers=-1)),
+                self.spectrum * np.conj(fft.rfftn(_voxel_counts(part, d_low, self.shape, cfg.grid), workers=-1)),
                 s=self.shape,
                 workers=-1,
             )
             for part in (walls, others)
         ]
         score = (np.maximum(maps[0], 0) * np.maximum(maps[1], 0)).ravel()
-        top = np.argpartition(score, -PEAK_POOL)[-PEAK_POOL:]
+        top = np.argpartition(score, -cfg.peak_pool)[-cfg.peak_pool :]
         top = top[np.argsort(score[top])[::-1]]
         cells = np.column_stack(np.unravel_index(top, self.shape))
         chosen: list[np.ndarray] = []
         for cell in cells:
-            if all(np.abs(cell - c).max() * GRID >= 2.0 for c in chosen):
+            if all(np.abs(cell - c).max() * cfg.grid >= 2.0 for c in chosen):
                 chosen.append(cell)
             if len(chosen) == count:
                 break
-        return [c * GRID + self.low - d_low for c in chosen]
-
-
-PEAK_POOL = 2000  # best correlation cells considered for the distinct peaks
+        return [c * cfg.grid + self.low - d_low for c in chosen]
 
 
 class _Surface:
@@ -208,8 +178,8 @@ class _Surface:
         self.points, self.normals = points, normals
 
     @classmethod
-    def of_dates(cls, dates: list[ScanDate]) -> _Surface:
-        """Every date's planar points, normals oriented towards that date's drive, merged on REFINE_VOXEL."""
+    def of_dates(cls, dates: list[ScanDate], voxel: float) -> _Surface:
+        """Every date's planar points, normals oriented towards that date's drive, merged on ``voxel``."""
         points, normals = [], []
         for date in dates:
             n, planarity = estimate_normals(date.points)
@@ -221,7 +191,7 @@ class _Surface:
             points.append(p)
             normals.append(n)
         p, n = np.vstack(points), np.vstack(normals)
-        keep = voxel_downsample(p, REFINE_VOXEL)
+        keep = voxel_downsample(p, voxel)
         return cls(p[keep], n[keep])
 
     def thinned(self, voxel: float) -> _Surface:
@@ -246,14 +216,16 @@ class _Design:
     soffits, slab bottoms) are left out: a scanner driving on the ground never sees them, and unoriented
     they would fit the road as well as the tops do (a deck set one thickness too high)."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, voxel: float):
+    def __init__(self, points: np.ndarray, normals: np.ndarray, voxel: float, cfg: AutoRegistrationConfig):
+        self.cfg = cfg
         keep = voxel_downsample(points, voxel)
-        keep = keep[normals[keep, 2] > -FACING_DOWN]
+        keep = keep[normals[keep, 2] > -cfg.facing_down]
         self.points, self.normals = points[keep], normals[keep]
         self.tree = Tree(self.points)
 
 
 def _fit(design: _Design, scan: _Surface, transform: np.ndarray, stages) -> np.ndarray:
+    cfg = design.cfg
     """Robust point-to-plane ICP of the scan onto the design from ``transform`` (design -> scan)."""
     result = point_to_plane_icp(
         scan.points,
@@ -264,23 +236,24 @@ def _fit(design: _Design, scan: _Surface, transform: np.ndarray, stages) -> np.n
         np.linalg.inv(transform),
         stages=stages,
         iterations_per_stage=20,
-        min_normal_agreement=NORMAL_AGREEMENT,
+        min_normal_agreement=cfg.normal_agreement,
         oriented=True,
     )
     return np.linalg.inv(result.transform)
 
 
 def _supported(design: _Design, scan: _Surface, transform: np.ndarray) -> tuple[np.ndarray, float]:
-    """Which scoring design points have a scan point on them under ``transform`` (within SUPPORT_DISTANCE
+    cfg = design.cfg
+    """Which scoring design points have a scan point on them under ``transform`` (within cfg.support_distance
     along the design normal, normals agreeing), and the RMS residual of those scan points."""
     to_design = np.linalg.inv(transform)
     current = apply(to_design, scan.points)
-    d, j = design.tree.query(current, k=1, distance_upper_bound=SUPPORT_DISTANCE * 1.5)
+    d, j = design.tree.query(current, k=1, distance_upper_bound=cfg.support_distance * 1.5)
     ok = np.flatnonzero(np.isfinite(d))
     n_fixed = design.normals[j[ok]]
     residual = np.einsum("ij,ij->i", current[ok] - design.points[j[ok]], n_fixed)
-    agree = np.einsum("ij,ij->i", scan.normals[ok] @ to_design[:3, :3].T, n_fixed) > NORMAL_AGREEMENT
-    good = agree & (np.abs(residual) < SUPPORT_DISTANCE)
+    agree = np.einsum("ij,ij->i", scan.normals[ok] @ to_design[:3, :3].T, n_fixed) > cfg.normal_agreement
+    good = agree & (np.abs(residual) < cfg.support_distance)
     supported = np.zeros(len(design.points), dtype=bool)
     supported[j[ok][good]] = True
     rmse = float(np.sqrt(np.mean(residual[good] ** 2))) if good.any() else float("inf")
@@ -307,19 +280,16 @@ def slide_profile(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Offsets along ``direction`` and the weak-direction evidence at each: scoring design points with
     support whose normal has a component along ``direction`` (the only ones that respond to the slide)."""
+    cfg = design.cfg
     along = np.abs(design.normals @ direction) > 0.3
     facing = scan.facing(transform[:3, :3] @ direction)
-    offsets = np.arange(-SLIDE_RANGE, SLIDE_RANGE + SLIDE_STEP / 2, SLIDE_STEP)
+    offsets = np.arange(-cfg.slide_range, cfg.slide_range + cfg.slide_step / 2, cfg.slide_step)
     scores = np.array([(_supported(design, facing, _slide(transform, direction, s))[0] & along).sum() for s in offsets])
     return offsets, scores
 
 
-REACH_MARGIN = 0.3  # m: how far an ICP may move a point beyond its widest correspondence distance
-FIT_POINTS = 50_000  # scan points a refinement fit uses at most
-POLISH_POINTS = 300_000  # ... and the last fit of a finalist
-
-
-def _within(design: _Design, scan: _Surface, transform: np.ndarray, reach: float, cap: int = FIT_POINTS) -> _Surface:
+def _within(design: _Design, scan: _Surface, transform: np.ndarray, reach: float, cap: int | None = None) -> _Surface:
+    cap = cap or design.cfg.fit_points
     """The scan points within ``reach`` of the design placed by ``transform`` (the only ones a fit from there
     can use: terrain and clutter metres away are most of a site's points), evenly thinned to ``cap``."""
     d, _ = design.tree.query(apply(np.linalg.inv(transform), scan.points), k=1, distance_upper_bound=reach)
@@ -329,98 +299,115 @@ def _within(design: _Design, scan: _Surface, transform: np.ndarray, reach: float
 
 
 def refine(design: _Design, scan: _Surface, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cfg = design.cfg
     """A candidate pose refined to a few centimetres: ICP, then the best slide along the weak direction
     (returned, design frame), then ICP again."""
-    transform = _fit(design, _within(design, scan, start, FINE_STAGES[0] + REACH_MARGIN), start, FINE_STAGES)
+    transform = _fit(
+        design, _within(design, scan, start, cfg.fine_stages[0] + cfg.reach_margin), start, cfg.fine_stages
+    )
     direction = weak_direction(design, _supported(design, scan, transform)[0])
     offsets, scores = slide_profile(design, scan, transform, direction)
     slid = _slide(transform, direction, offsets[np.argmax(scores)])
-    return _fit(design, _within(design, scan, slid, FINE_STAGES[-1] + REACH_MARGIN), slid, FINE_STAGES[-1:]), direction
+    return _fit(
+        design, _within(design, scan, slid, cfg.fine_stages[-1] + cfg.reach_margin), slid, cfg.fine_stages[-1:]
+    ), direction
 
 
 def polish(design: _Design, scan: _Surface, transform: np.ndarray) -> np.ndarray:
+    cfg = design.cfg
     """The last centimetres, on the full-density pooled scan near the design."""
     return _fit(
-        design, _within(design, scan, transform, FINAL_STAGES[0] + REACH_MARGIN, POLISH_POINTS), transform, FINAL_STAGES
+        design,
+        _within(design, scan, transform, cfg.final_stages[0] + cfg.reach_margin, cfg.polish_points),
+        transform,
+        cfg.final_stages,
     )
 
 
 def pinning(design: _Design, scan: _Surface, transform: np.ndarray, direction: np.ndarray) -> float:
-    """The share of the weak-direction evidence kept when the pose slides SHARP_SLIDE or more along it
+    cfg = design.cfg
+    """The share of the weak-direction evidence kept when the pose slides cfg.sharp_slide or more along it
     (1: nothing pins it)."""
     offsets, scores = slide_profile(design, scan, transform, direction)
     best = scores[np.argmin(np.abs(offsets))]
-    if best < MIN_PINNING:  # too few faces across the weak direction to say anything
+    if best < cfg.min_pinning:  # too few faces across the weak direction to say anything
         return 1.0
-    return float(scores[np.abs(offsets) >= SHARP_SLIDE].max() / best)
+    return float(scores[np.abs(offsets) >= cfg.sharp_slide].max() / best)
 
 
-def _distinct(a: np.ndarray, b: np.ndarray, at: np.ndarray, translation: float = DISTINCT_TRANSLATION) -> bool:
+def _distinct(
+    a: np.ndarray, b: np.ndarray, at: np.ndarray, cfg: AutoRegistrationConfig, translation: float | None = None
+) -> bool:
     """Whether two design -> scan poses place the design (``at``: its points) differently."""
     moved, degrees = pose_gap(a, b, at)
-    return moved > translation or degrees > DISTINCT_ROTATION
+    return moved > (translation or cfg.distinct_translation) or degrees > cfg.distinct_rotation
 
 
 def candidate_poses(
-    design_points: np.ndarray, design_normals: np.ndarray, pooled: _Surface, where: str
+    design_points: np.ndarray, design_normals: np.ndarray, pooled: _Surface, where: str, cfg: AutoRegistrationConfig
 ) -> list[np.ndarray]:
-    """Steps 1-2: up to REFINED_POSES distinct design -> scan poses, to ~0.5 m, best supported first."""
-    coarse_scan = pooled.thinned(SEARCH_VOXEL)
+    """Steps 1-2: up to cfg.refined_poses distinct design -> scan poses, to ~0.5 m, best supported first."""
+    coarse_scan = pooled.thinned(cfg.search_voxel)
     thin = coarse_scan.points
-    coarse_design = _Design(design_points, design_normals, SEARCH_VOXEL)
-    walls = np.abs(coarse_scan.normals[:, 2]) < VERTICAL
-    design_walls = np.abs(coarse_design.normals[:, 2]) < VERTICAL
+    coarse_design = _Design(design_points, design_normals, cfg.search_voxel, cfg)
+    walls = np.abs(coarse_scan.normals[:, 2]) < cfg.vertical
+    design_walls = np.abs(coarse_design.normals[:, 2]) < cfg.vertical
     if walls.sum() < 50 or design_walls.sum() < 50:
         raise RegistrationError(
             where, "automatic coarse registration: too few vertical surfaces in the scans or the design"
         )
     plan = coarse_design.points[:, :2]
     radius = float(np.linalg.norm(plan - plan.mean(axis=0), axis=1).max())
-    search = TranslationSearch(thin, radius, float(np.ptp(coarse_design.points[:, 2])))
+    search = TranslationSearch(thin, radius, float(np.ptp(coarse_design.points[:, 2])), cfg)
     starts = []
-    for heading in heading_candidates(coarse_design.points[design_walls], coarse_scan.points[walls]):
+    for heading in heading_candidates(coarse_design.points[design_walls], coarse_scan.points[walls], cfg):
         rotation = rotation_z(heading)  # within a step of the truth: the first ICP stage takes the rest
         turned = coarse_design.points @ rotation.T
-        for shift in search.peaks(turned[design_walls], turned[~design_walls], PEAKS_IN_3D):
+        for shift in search.peaks(turned[design_walls], turned[~design_walls], cfg.peaks_in_3d):
             starts.append(from_rotation_translation(rotation, shift))
     candidates = []
     for start in starts:
-        transform = _fit(coarse_design, coarse_scan, start, COARSE_STAGES)
+        transform = _fit(coarse_design, coarse_scan, start, cfg.coarse_stages)
         candidates.append((int(_supported(coarse_design, coarse_scan, transform)[0].sum()), transform))
     candidates.sort(key=lambda c: -c[0])
     distinct: list[np.ndarray] = []
     for _, transform in candidates:  # poses within the slide range of a better one end up there
-        if all(_distinct(transform, other, coarse_design.points, SLIDE_RANGE) for other in distinct):
+        if all(_distinct(transform, other, coarse_design.points, cfg, cfg.slide_range) for other in distinct):
             distinct.append(transform)
-        if len(distinct) == REFINED_POSES:
+        if len(distinct) == cfg.refined_poses:
             break
     return distinct
 
 
 def auto_register(
-    design_points: np.ndarray, design_normals: np.ndarray, dates: list[ScanDate], where: str
+    design_points: np.ndarray,
+    design_normals: np.ndarray,
+    dates: list[ScanDate],
+    where: str,
+    cfg: AutoRegistrationConfig | None = None,
 ) -> AutoRegistration:
     """Design -> scan transform found without control points (module docstring). ``design_points`` and
     ``design_normals``: the virtual cloud (design frame); ``dates``: the project's scans (scan frame,
     uncropped). Raises RegistrationError (naming ``where``) when the result is not trustworthy."""
-    pooled = _Surface.of_dates(dates)
-    distinct = candidate_poses(design_points, design_normals, pooled, where)
-    fine_design = _Design(design_points, design_normals, SCORE_VOXEL)
-    fitting = pooled.thinned(FIT_VOXEL)
+    cfg = cfg or AutoRegistrationConfig()
+    pooled = _Surface.of_dates(dates, cfg.refine_voxel)
+    distinct = candidate_poses(design_points, design_normals, pooled, where, cfg)
+    fine_design = _Design(design_points, design_normals, cfg.score_voxel, cfg)
+    fitting = pooled.thinned(cfg.fit_voxel)
     refined = []
     for start in distinct:
-        near = fitting.near(apply(start, fine_design.points), SLIDE_RANGE + FINE_STAGES[0])
+        near = fitting.near(apply(start, fine_design.points), cfg.slide_range + cfg.fine_stages[0])
         transform, direction = refine(fine_design, near, start)
         refined.append((int(_supported(fine_design, near, transform)[0].sum()), transform, direction))
     refined.sort(key=lambda r: -r[0])
     # The best pose and the best that differs from it, polished and scored alike on the full-density scan.
     finalists = [refined[0]] + [
-        next((r for r in refined[1:] if _distinct(refined[0][1], r[1], fine_design.points)), None)
+        next((r for r in refined[1:] if _distinct(refined[0][1], r[1], fine_design.points, cfg)), None)
     ]
     poses, directions = [], []
     for finalist in filter(None, finalists):
         _, transform, direction = finalist
-        near = pooled.near(apply(transform, fine_design.points), FINAL_STAGES[0] + REACH_MARGIN)
+        near = pooled.near(apply(transform, fine_design.points), cfg.final_stages[0] + cfg.reach_margin)
         transform = polish(fine_design, near, transform)
         supported, rmse = _supported(fine_design, near, transform)
         poses.append(Pose(transform, int(supported.sum()), rmse))
@@ -436,35 +423,35 @@ def auto_register(
         rmse_ratio=best.rmse / runner.rmse if runner is not None and runner.rmse > 0 else 0.0,
         slid=pinning(
             fine_design,
-            pooled.near(apply(best.transform, fine_design.points), SLIDE_RANGE + 0.1),
+            pooled.near(apply(best.transform, fine_design.points), cfg.slide_range + 0.1),
             best.transform,
             direction,
         ),
         rmse=best.rmse,
     )
-    check(result, where)
+    check(result, where, cfg)
     return result
 
 
-def check(result: AutoRegistration, where: str) -> None:
+def check(result: AutoRegistration, where: str, cfg: AutoRegistrationConfig) -> None:
     """Fail loudly unless the pose is supported, unique and pinned along its weak direction."""
-    if result.support < MIN_SUPPORT:
+    if result.support < cfg.min_support:
         raise RegistrationError(
             where,
-            f"automatic coarse registration found no pose: the best supports {result.support:.0%} of the design (need {MIN_SUPPORT:.0%}); use control points",
+            f"automatic coarse registration found no pose: the best supports {result.support:.0%} of the design (need {cfg.min_support:.0%}); use control points",
         )
-    if result.runner_up > MAX_RUNNER_UP:
+    if result.runner_up > cfg.max_runner_up:
         raise RegistrationError(
             where,
-            f"automatic coarse registration is ambiguous: a different pose (often the bridge turned half a turn) fits {result.runner_up:.0%} as well as the best (limit {MAX_RUNNER_UP:.0%}); use control points or add later scans",
+            f"automatic coarse registration is ambiguous: a different pose (often the bridge turned half a turn) fits {result.runner_up:.0%} as well as the best (limit {cfg.max_runner_up:.0%}); use control points or add later scans",
         )
-    if result.rmse_ratio > MAX_RMSE_RATIO:
+    if result.rmse_ratio > cfg.max_rmse_ratio:
         raise RegistrationError(
             where,
-            f"automatic coarse registration is ambiguous: the pose explaining the most fits it {result.rmse_ratio:.2f}x as loosely (RMS) as another pose (limit {MAX_RMSE_RATIO}); use control points or add later scans",
+            f"automatic coarse registration is ambiguous: the pose explaining the most fits it {result.rmse_ratio:.2f}x as loosely (RMS) as another pose (limit {cfg.max_rmse_ratio}); use control points or add later scans",
         )
-    if result.slid > MAX_SLID_SUPPORT:
+    if result.slid > cfg.max_slid_support:
         raise RegistrationError(
             where,
-            f"automatic coarse registration is not pinned along the structure: slid {SHARP_SLIDE} m it keeps {result.slid:.0%} of its support (limit {MAX_SLID_SUPPORT:.0%}); use control points",
+            f"automatic coarse registration is not pinned along the structure: slid {cfg.sharp_slide} m it keeps {result.slid:.0%} of its support (limit {cfg.max_slid_support:.0%}); use control points",
         )

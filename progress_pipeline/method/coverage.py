@@ -18,13 +18,12 @@ it showing is *in forms* (what is inside cannot be seen: unknown that date).
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..config import ProjectConfig
+from ..config import CoverageConfig, ProjectConfig, ScannerModel
 from ..errors import RegistrationError
 from ..model import (
     COMPLETE,
@@ -43,50 +42,9 @@ from .point_to_plane import estimate_normals, point_to_plane_icp
 from .registration import Registration, check_registration
 from .sampling import voxel_downsample
 from .transforms import apply, from_rotation_translation
-from .visibility import ScannerModel, estimate_trajectory, mesh_self_occlusion, observation_weight
+from .visibility import estimate_trajectory, mesh_self_occlusion, observation_weight
 
-NAME = "coverage"
-
-CELL = 0.25  # m, design-surface cell edge
-REGISTRATION_VOXEL = 0.10  # m, scan thinning for registration
-MIN_SUPPORT = 1  # scan points a covered cell needs (its patch must hold MIN_PATCH_SUPPORT on the face)
-MAX_MEAN_OFFSET = 0.025  # m, |mean signed offset| of a covered cell (formwork skins stand 3-5 cm proud)
-MAX_OVERLAY = 0.08  # m, thickest layer on a top face still read as resting on built concrete
-MIN_NORMAL_AGREEMENT = 0.8  # |cos| between the scan's local normal and the face normal
-MIN_PLANARITY = 0.5
-MIN_EXPECTED_RETURNS = 4.0  # an uncovered cell counts as seen-empty only if it should have had this many (P(0) < 2 %)
-UP, SIDE, DOWN = 0, 1, 2
-PATCH = 0.75  # m, patches over which the mean offset from the face is judged (a cell alone has too few points)
-MIN_PATCH_SUPPORT = 8
-BEARING_GAP = 0.06  # m, another element's surface this close above an upward face rests on it
-BEARING_REACH = 1.5  # m, a built element's top this close above a bearing cell proves the cell built (deck 0.9 m)
-BEARING_PLAN_REACH = 0.2  # m, in plan: the cell right above
-MIN_SEEN_FRACTION = 0.25  # below this share of its faces observed, an element with no support is occluded
-SIDES_MATTER = 0.25  # seen side area / seen top area below which forms at the sides do not decide the face
-MIN_FORMED_SHARE = 0.5  # of its seen side area standing in forms (off the face, proud), nothing built: in forms
-MIN_FORMED_AREA = 1.0  # m²
-MAX_BUILT_IN_FORMS = 0.1  # built area over formed area still read as in forms (a stray covered cell or two)
-MIN_SEEN_EMPTY = (
-    0.10  # ... and below this share of all its top and side faces (a wall buried but for a strip of its top showed 3 %)
-)
-REGISTRATION_STAGES = (0.15, 0.10, 0.07, 0.05)  # m; control points leave a few cm, clutter lies farther
-PATCH_KERNELS = (0.05, 0.03, 0.015, 0.01)  # m, per registration stage
-TRIM_ROUNDS = 4
-TRIM_INITIAL = 0.03  # m: at the start, a patch this far off its face on average is not concrete
-TRIM_OFFSET = 0.015  # m: after ICP, a patch whose support sits this far off its face on average is not trusted
-TRIM_MIN_POINTS = 5
-TRIM_PASSES = 3
-TRIM_PAIR_POINTS = 8  # support of each face before a wall's two faces are compared (thickness, shift)
-TRIM_THICKER = 0.02  # m: a wall's faces this far proud of the design on average are forms, not concrete
-WALL_THICKNESS = 2.0  # m, the thickest wall whose two faces are compared
-WALL_SHIFT_HUBER = 0.01  # m
-WALL_AGREEMENT = (
-    0.03  # m: a fit the two-faced walls place farther off than this has slid (they read 0.3-1.5 cm at right fits)
-)
-WALL_SHIFT_SPAN = 0.01  # of the best-pinned direction's weight, to be shifted along (at 5 % a pinned one was left out)
-TRIM_SETTLED = 0.01  # m, a fit this close to the start it was trimmed at is not judged again
-DESIGN_REGISTRATION_VOXEL = 0.10  # m, the design is thinned for registration: planes need no dense points
-REGISTRATION_REACH = 0.5  # m: scan points farther than this from the design at the coarse alignment never pair
+UP, SIDE, DOWN = 0, 1, 2  # face orientations of a design cell
 
 
 @dataclass(frozen=True)
@@ -99,7 +57,7 @@ class SurfaceCells:
     area: np.ndarray  # (C,) m²
     element: np.ndarray  # (C,) element label
     face: np.ndarray  # (C,) UP / SIDE / DOWN
-    patch: np.ndarray  # (C,) index of the coarser patch (PATCH m) whose mean offset judges the cell
+    patch: np.ndarray  # (C,) index of the coarser patch (cfg.patch m) whose mean offset judges the cell
     bearing: np.ndarray  # (C,) element resting on this upward face (deck on an abutment seat), -1 for none
 
 
@@ -131,17 +89,17 @@ def _centre_and_normal(
     return count, centre, normal
 
 
-def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> SurfaceCells:
-    _, first, of_point = np.unique(_cell_keys(virtual, cell), return_index=True, return_inverse=True)
+def surface_cells(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) -> SurfaceCells:
+    _, first, of_point = np.unique(_cell_keys(virtual, cfg.cell), return_index=True, return_inverse=True)
     of_point = of_point.ravel()
     count, centre, normal = _centre_and_normal(of_point, virtual.points, virtual.normals)
     face = np.where(normal[:, 2] > 0.7, UP, np.where(normal[:, 2] < -0.7, DOWN, SIDE))
-    _, patch = np.unique(_cell_keys(virtual, PATCH, first), return_inverse=True)
+    _, patch = np.unique(_cell_keys(virtual, cfg.patch, first), return_inverse=True)
     element = virtual.labels[first]
     # Bearing cells: an upward face with another element's surface right on it.
     tree = cKDTree(virtual.points, balanced_tree=False, compact_nodes=False)
     up = np.flatnonzero(face == UP)
-    nearby = tree.query_ball_point(centre[up] + [0, 0, 0.01], r=BEARING_GAP, workers=-1)
+    nearby = tree.query_ball_point(centre[up] + [0, 0, 0.01], r=cfg.bearing_gap, workers=-1)
     bearing = np.full(len(face), -1, dtype=np.int64)
     for i, hits in zip(up, nearby):  # one list per upward cell, not per point
         others = virtual.labels[hits][virtual.labels[hits] != element[i]] if hits else []
@@ -150,49 +108,31 @@ def surface_cells(virtual: VirtualCloud, spacing: float, cell: float = CELL) -> 
     return SurfaceCells(of_point, centre, normal, count * spacing**2, element, face, patch.ravel(), bearing)
 
 
-_PER_CLOUD: dict[int, tuple[weakref.ref, dict]] = {}
-
-
-def _per_cloud(virtual: VirtualCloud, key, build):
-    """What depends on the virtual cloud alone (its KD-tree, its cells) is built once per cloud object and
-    reused by every date and step that sees the same object (the CLI's run, the benchmark); a cloud read
-    afresh (a Dagster asset's own process) builds it again. Dropped with the cloud."""
-    entry = _PER_CLOUD.get(id(virtual))
-    if entry is None or entry[0]() is not virtual:
-        ident = id(virtual)
-        entry = (weakref.ref(virtual, lambda _ref, ident=ident: _PER_CLOUD.pop(ident, None)), {})
-        _PER_CLOUD[ident] = entry
-    store = entry[1]
-    if key not in store:
-        store[key] = build()
-    return store[key]
-
-
 def design_tree(virtual: VirtualCloud) -> Tree:
-    """The KD-tree over the whole virtual cloud (built once per cloud)."""
-    return _per_cloud(virtual, "tree", lambda: Tree(virtual.points))
+    """The KD-tree over the whole virtual cloud (built once per cloud, reused by every date it meets)."""
+    return virtual.derived("tree", lambda: Tree(virtual.points))
 
 
-def cells_of(virtual: VirtualCloud, spacing: float) -> SurfaceCells:
-    """``surface_cells`` of the cloud, built once per cloud and spacing."""
-    return _per_cloud(virtual, ("cells", spacing), lambda: surface_cells(virtual, spacing))
+def cells_of(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) -> SurfaceCells:
+    """``surface_cells`` of the cloud, built once per cloud, spacing and configuration."""
+    return virtual.derived(("cells", spacing, cfg), lambda: surface_cells(virtual, spacing, cfg))
 
 
 def opposite_patches(
-    points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray
+    points: np.ndarray, normals: np.ndarray, labels: np.ndarray, patch_of: np.ndarray, cfg: CoverageConfig
 ) -> tuple[np.ndarray, np.ndarray]:
     """For each patch, the patch of the same element on the other face of the wall behind it (normals
-    opposed, straight across within PATCH, at most WALL_THICKNESS back), or -1; and each patch's normal."""
+    opposed, straight across within cfg.patch, at most cfg.wall_thickness back), or -1; and each patch's normal."""
     _, centre, normal = _centre_and_normal(patch_of, points, normals)
     element = labels[np.unique(patch_of, return_index=True)[1]]
-    pairs = cKDTree(centre).query_pairs(WALL_THICKNESS + PATCH, output_type="ndarray")
+    pairs = cKDTree(centre).query_pairs(cfg.wall_thickness + cfg.patch, output_type="ndarray")
     a, b = pairs[:, 0], pairs[:, 1]
     gap = centre[b] - centre[a]
     across = np.einsum("ij,ij->i", gap, normal[a])
     lateral = np.linalg.norm(gap - across[:, None] * normal[a], axis=1)
     # b behind a's face (and so a behind b's): opposed normals, same element
     ok = (element[a] == element[b]) & (np.einsum("ij,ij->i", normal[a], normal[b]) < -0.9)
-    ok &= (across < 0) & (-across <= WALL_THICKNESS) & (lateral < PATCH / 2)
+    ok &= (across < 0) & (-across <= cfg.wall_thickness) & (lateral < cfg.patch / 2)
     a, b, lateral = a[ok], b[ok], lateral[ok]
     opposite = np.full(len(centre), -1, dtype=np.int64)
     order = np.argsort(-lateral)  # the straightest-across pair written last wins
@@ -201,35 +141,39 @@ def opposite_patches(
     return opposite, normal
 
 
-def _registration_design(virtual: VirtualCloud) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray], Tree]:
+def _registration_design(
+    virtual: VirtualCloud, cfg: CoverageConfig
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray], Tree]:
     """The thinned design points the registration fits to (indices), the patch of each, (the opposite patch,
     the normal) of each patch (``opposite_patches``) and their KD-tree (built once per cloud)."""
 
     def build():
-        design = voxel_downsample(virtual.points, DESIGN_REGISTRATION_VOXEL)
+        design = voxel_downsample(virtual.points, cfg.design_registration_voxel)
         design = design[
             virtual.normals[design, 2] > -0.7
         ]  # bottoms touch the ground: they attract terrain, not concrete
-        patch_of = np.unique(_cell_keys(virtual, PATCH, design), return_inverse=True)[1].ravel()
+        patch_of = np.unique(_cell_keys(virtual, cfg.patch, design), return_inverse=True)[1].ravel()
         opposite, patch_normal = opposite_patches(
-            virtual.points[design], virtual.normals[design], virtual.labels[design], patch_of
+            virtual.points[design], virtual.normals[design], virtual.labels[design], patch_of, cfg
         )
         return design, patch_of, (opposite, patch_normal), Tree(virtual.points[design])
 
-    return _per_cloud(virtual, "registration-design", build)
+    return virtual.derived(("registration-design", cfg), build)
 
 
-def _paired(count: np.ndarray, opposite: np.ndarray) -> np.ndarray:
-    """Patches whose wall is seen on both faces (each with TRIM_PAIR_POINTS of support)."""
-    return (opposite >= 0) & (count >= TRIM_PAIR_POINTS) & (count[opposite] >= TRIM_PAIR_POINTS)
+def _paired(count: np.ndarray, opposite: np.ndarray, min_points: int) -> np.ndarray:
+    """Patches whose wall is seen on both faces (each with ``min_points`` of support)."""
+    return (opposite >= 0) & (count >= min_points) & (count[opposite] >= min_points)
 
 
-def wall_shift(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal: np.ndarray) -> np.ndarray:
+def wall_shift(
+    mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal: np.ndarray, cfg: CoverageConfig
+) -> np.ndarray:
     """Where a scan sits off the design, told by walls seen on both faces: half the difference of the two
     faces' mean offsets is the shift along the wall's normal, whatever stands proud of both (forms, a skin of
     noise). Least squares over the walls (Huber-weighted), in the directions they span; 0 along the others.
     ``mean``, ``count``: per patch at the current pose."""
-    a = np.flatnonzero(_paired(count, opposite))
+    a = np.flatnonzero(_paired(count, opposite, cfg.trim_pair_points))
     if len(a) < 3:
         return np.zeros(3)
     n = normal[a]
@@ -238,10 +182,10 @@ def wall_shift(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal
     shift = np.zeros(3)
     for _ in range(5):
         residual = along - n @ shift
-        w = base * np.minimum(1.0, WALL_SHIFT_HUBER / np.maximum(np.abs(residual), 1e-12))
+        w = base * np.minimum(1.0, cfg.wall_shift_huber / np.maximum(np.abs(residual), 1e-12))
         h = (n * w[:, None]).T @ n
         values, vectors = np.linalg.eigh(h)
-        spanned = values > WALL_SHIFT_SPAN * values[-1]
+        spanned = values > cfg.wall_shift_span * values[-1]
         g = vectors.T @ ((n * w[:, None]).T @ along)
         shift = vectors[:, spanned] @ (g[spanned] / values[spanned])
     return shift
@@ -258,7 +202,7 @@ def register(
     coarse: CoarseRegistration,
     config: ProjectConfig,
     where: str,
-    reach: float | None = REGISTRATION_REACH,
+    limit_reach: bool = True,
 ) -> Registration:
     """Robust point-to-plane ICP of the scan onto the design, trimmed by patches: formwork skins 3-5 cm proud
     of a face, or fill and gravel a few cm under a slab top, pull a plain robust ICP by centimetres and tenths
@@ -267,17 +211,18 @@ def register(
     self-consistent part of the design. Which patches are off is judged at the start, so the start is first
     moved to where the walls seen on both faces put the scan (``wall_shift``: forms stand proud of both faces
     alike), and the judgement is made again from the fit until it settles."""
-    t = config.thresholds
-    design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual)
-    thin = scan[voxel_downsample(scan, REGISTRATION_VOXEL)]
+    t, cfg = config.thresholds, config.coverage
+    reach = cfg.registration_reach if limit_reach else None
+    design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual, cfg)
+    thin = scan[voxel_downsample(scan, cfg.registration_voxel)]
     normals, planarity = estimate_normals(thin)
-    planar = planarity > MIN_PLANARITY
+    planar = planarity > cfg.min_planarity
     moving, moving_normals = thin[planar], normals[planar]
     to_design = np.linalg.inv(coarse.transform)
     # Only scan points that can ever fall within the widest correspondence distance take part (about half:
     # the rest is terrain and clutter metres from the design). Exact as long as no point moves farther than
     # ``reach`` - widest distance during registration, checked below (the fine correction is cm); else the
-    # registration is redone with every point (``reach=None``).
+    # registration is redone with every point (``limit_reach=False``).
     start, all_moving = to_design, moving
     if reach is not None:
         at_start = apply(start, all_moving)
@@ -287,7 +232,7 @@ def register(
     def patch_offsets(transform):
         """Mean signed offset and support count of every design patch under ``transform``."""
         current = apply(transform, moving)
-        d, j = thinned_tree.query(current, k=1, distance_upper_bound=REGISTRATION_STAGES[0])
+        d, j = thinned_tree.query(current, k=1, distance_upper_bound=cfg.registration_stages[0])
         near = np.isfinite(d)
         jj = j[near]
         offset = np.einsum("ij,ij->i", current[near] - virtual.points[design[jj]], virtual.normals[design[jj]])
@@ -299,13 +244,13 @@ def register(
         """Trim before the first ICP: at a start a few cm off, a form skin or gravel already sits 3-7 cm off
         its face, concrete within the start's error; once ICP has slid onto the forms it is too late."""
         mean, count = patch_offsets(to_design)
-        usable = ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_INITIAL))[patch_of]
+        usable = ~((count >= cfg.trim_min_points) & (np.abs(mean) > cfg.trim_initial))[patch_of]
         # A wall in forms scans thicker than designed on both faces; the sum of the two faces' offsets does
         # not depend on where the start is (a shift moves one face out as far as the other in).
-        thicker = _paired(count, opposite) & ((mean + mean[opposite]) / 2 > TRIM_THICKER)
+        thicker = _paired(count, opposite, cfg.trim_pair_points) & ((mean + mean[opposite]) / 2 > cfg.trim_thicker)
         usable &= ~thicker[patch_of]
         result = None
-        for _ in range(TRIM_ROUNDS):
+        for _ in range(cfg.trim_rounds):
             kept = design[usable]
             result = point_to_plane_icp(
                 moving,
@@ -314,20 +259,20 @@ def register(
                 virtual.points[kept],
                 virtual.normals[kept],
                 initial=to_design,
-                stages=REGISTRATION_STAGES,
+                stages=cfg.registration_stages,
                 min_normal_agreement=0.9,
                 fixed_patches=patch_of[usable],
-                patch_kernels=PATCH_KERNELS,
+                patch_kernels=cfg.patch_kernels,
             )
             if not np.isfinite(result.rmse):
                 raise RegistrationError(where, "no scan surface lies near the design after coarse registration")
             to_design = result.transform
             if reach is not None:
                 moved = np.max(np.linalg.norm(apply(to_design, all_moving) - at_start, axis=1))
-                if moved > reach - REGISTRATION_STAGES[0]:
+                if moved > reach - cfg.registration_stages[0]:
                     return None
             mean, count = patch_offsets(to_design)
-            new_usable = usable & ~((count >= TRIM_MIN_POINTS) & (np.abs(mean) > TRIM_OFFSET))[patch_of]
+            new_usable = usable & ~((count >= cfg.trim_min_points) & (np.abs(mean) > cfg.trim_offset))[patch_of]
             if np.array_equal(new_usable, usable):
                 break
             usable = new_usable
@@ -337,15 +282,15 @@ def register(
 
     def settled_fit(to_design):
         """The first trim is only as good as the start it is judged at (control points or the automatic
-        search leave 3-7 cm): while the fit moved farther than TRIM_SETTLED from its start, judge it again
+        search leave 3-7 cm): while the fit moved farther than cfg.trim_settled from its start, judge it again
         from the fit."""
-        for _ in range(TRIM_PASSES):
+        for _ in range(cfg.trim_passes):
             result = trimmed_fit(to_design)
             if result is None:
                 return None
             moved = np.linalg.norm(apply(result.transform, corners) - apply(to_design, corners), axis=1).max()
             to_design = result.transform
-            if moved < TRIM_SETTLED:
+            if moved < cfg.trim_settled:
                 break
         return result
 
@@ -354,22 +299,22 @@ def register(
         return (
             np.inf
             if fit is None
-            else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal)))
+            else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal, cfg)))
         )
 
     # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
     # they still disagree with slid along a direction little concrete pins (forms and gravel pulling
     # together): then the fit from the start as given is tried too, and the one the walls agree with kept.
-    walls_say = wall_shift(*patch_offsets(to_design), opposite, patch_normal)
+    walls_say = wall_shift(*patch_offsets(to_design), opposite, patch_normal, cfg)
     shifted = from_rotation_translation(np.eye(3), -walls_say) @ to_design
     result = settled_fit(shifted)
     disagreement = walls_disagree(result)
-    if result is not None and disagreement > WALL_AGREEMENT:
+    if result is not None and disagreement > cfg.wall_agreement:
         other = settled_fit(to_design)
         if other is None or walls_disagree(other) < disagreement:
             result = other
     if result is None:
-        return register(virtual, scan, coarse, config, where, reach=None)
+        return register(virtual, scan, coarse, config, where, limit_reach=False)
     design_to_scan = np.linalg.inv(result.transform)
     registration = Registration(
         coarse=coarse.transform,
@@ -384,7 +329,7 @@ def register(
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 
-def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float):
+def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float, cfg: CoverageConfig):
     """Scan points that support a design surface: (scan index, design point index, signed offset).
 
     A supporting point lies within ``threshold`` of the face along its normal, over the face (its nearest
@@ -398,8 +343,8 @@ def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float,
     in_order = scan_in_design[perm]
     near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, ordered=True)
     normals, planarity = estimate_normals(in_order, subset=near, presorted=True)
-    agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= MIN_NORMAL_AGREEMENT
-    ok = np.flatnonzero(agree & (planarity > MIN_PLANARITY))
+    agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= cfg.min_normal_agreement
+    ok = np.flatnonzero(agree & (planarity > cfg.min_planarity))
     index = perm[near[ok]]
     back = np.argsort(index)  # in scan order
     return index[back], design_index[ok][back], offset[ok][back]
@@ -427,7 +372,9 @@ def segment(
     if scan is None:
         raise ValueError("the coverage method segments the as-built scan; pass scan=")
     in_design = apply(np.linalg.inv(registration.transform), scan)
-    keep, design_index, _ = support(virtual, in_design, config.thresholds.match, config.sampling.spacing)
+    keep, design_index, _ = support(
+        virtual, in_design, config.thresholds.match, config.sampling.spacing, config.coverage
+    )
     return Segments(points=scan[keep], labels=virtual.labels[design_index].astype(np.int32))
 
 
@@ -446,6 +393,7 @@ def cell_evidence(
     supported: tuple[np.ndarray, np.ndarray],
     meshes: list[tuple[np.ndarray, np.ndarray]] | None,
     scanner: ScannerModel,
+    cfg: CoverageConfig,
 ) -> CellEvidence:
     """``supported``: (design point index, signed offset) of the supporting scan points (``support``)."""
     design_index, offset = supported
@@ -458,21 +406,24 @@ def cell_evidence(
     n_patch = cells.patch.max() + 1
     patch_count = np.bincount(patch, minlength=n_patch)
     patch_offset = np.bincount(patch, offset, minlength=n_patch) / np.maximum(patch_count, 1)
-    on_face = (patch_count >= MIN_PATCH_SUPPORT) & (np.abs(patch_offset) <= MAX_MEAN_OFFSET)
+    on_face = (patch_count >= cfg.min_patch_support) & (np.abs(patch_offset) <= cfg.max_mean_offset)
     # On a top face, a layer a few cm *above* it (wearing surface, spoil) rests on concrete: still built.
     # Beside a wall the same offset is a form skin, and below a top it is sub-grade: not built.
     patch_up = np.bincount(cells.patch, cells.face == UP, minlength=n_patch) > 0
     overlay = (
-        patch_up & (patch_count >= MIN_PATCH_SUPPORT) & (patch_offset > MAX_MEAN_OFFSET) & (patch_offset <= MAX_OVERLAY)
+        patch_up
+        & (patch_count >= cfg.min_patch_support)
+        & (patch_offset > cfg.max_mean_offset)
+        & (patch_offset <= cfg.max_overlay)
     )
     on_face |= overlay
-    covered = (count >= MIN_SUPPORT) & on_face[cells.patch] & (cells.face != DOWN)
-    covered |= _bearing_inferred(cells, covered)
+    covered = (count >= cfg.min_support) & on_face[cells.patch] & (cells.face != DOWN)
+    covered |= _bearing_inferred(cells, covered, cfg)
     # A coherent surface just off the face (a form skin outside it, sub-grade below a slab top) shows the
     # place is not concrete yet: seen, and empty.
     off_face = (
-        (count >= MIN_SUPPORT)
-        & (patch_count[cells.patch] >= MIN_PATCH_SUPPORT)
+        (count >= cfg.min_support)
+        & (patch_count[cells.patch] >= cfg.min_patch_support)
         & ~on_face[cells.patch]
         & (cells.face != DOWN)
     )
@@ -493,14 +444,14 @@ def cell_evidence(
     empty_candidate = ~covered & (through > 0) & (cells.face != DOWN)
     patch_expected = np.bincount(cells.patch, np.where(empty_candidate, expected, 0.0), minlength=n_patch)
     seen_empty = empty_candidate & (
-        (expected >= MIN_EXPECTED_RETURNS) | (patch_expected[cells.patch] >= MIN_EXPECTED_RETURNS)
+        (expected >= cfg.min_expected_returns) | (patch_expected[cells.patch] >= cfg.min_expected_returns)
     )
     observed = covered | off_face | seen_empty
-    formed = off_face & (cells.face == SIDE) & (patch_offset[cells.patch] > MAX_MEAN_OFFSET)
+    formed = off_face & (cells.face == SIDE) & (patch_offset[cells.patch] > cfg.max_mean_offset)
     return CellEvidence(covered, observed, off_face, formed)
 
 
-def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
+def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray, cfg: CoverageConfig) -> np.ndarray:
     """A bearing cell is built when an element resting on it is seen built right above (the deck hides the
     abutment seat it sits on, but cannot stand without it)."""
     inferred = np.zeros(len(covered), dtype=bool)
@@ -511,18 +462,20 @@ def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray) -> np.ndarray:
     if len(built) == 0:
         return inferred
     tree = cKDTree(cells.centre[built, :2])  # in plan: the resting element's top right above the cell
-    hits = tree.query_ball_point(cells.centre[candidates, :2], r=BEARING_PLAN_REACH, workers=-1)
+    hits = tree.query_ball_point(cells.centre[candidates, :2], r=cfg.bearing_plan_reach, workers=-1)
     for c, h in zip(candidates, hits):
         if h:
             others = built[h]
             above = cells.centre[others, 2] - cells.centre[c, 2]
             inferred[c] = bool(
-                np.any((cells.element[others] == cells.bearing[c]) & (above > 0) & (above < BEARING_REACH))
+                np.any((cells.element[others] == cells.bearing[c]) & (above > 0) & (above < cfg.bearing_reach))
             )
     return inferred
 
 
-def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name: str) -> ElementResult:
+def element_poc(
+    cells: SurfaceCells, evidence: CellEvidence, element: int, name: str, cfg: CoverageConfig
+) -> ElementResult:
     mine = cells.element == element
     groups = {}
     for f in (UP, SIDE):
@@ -530,7 +483,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
         total = cells.area[g].sum()
         seen = cells.area[g & evidence.observed].sum()
         built = cells.area[g & evidence.covered].sum()
-        groups[f] = (total, seen, built, bool(total > 0 and seen >= 0.25 and seen >= MIN_SEEN_FRACTION * total))
+        groups[f] = (total, seen, built, bool(total > 0 and seen >= 0.25 and seen >= cfg.min_seen_fraction * total))
 
     # Measure on the top faces when they are seen and show work (slabs, seats, parapet tops: the report's
     # choice); on the side faces when only they show it (a wall poured in lifts has an empty top). When
@@ -544,7 +497,7 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     up_works, side_works = works(UP), works(SIDE)
     side_formed = cells.area[mine & (cells.face == SIDE) & evidence.off_face].sum() >= 0.1 * max(groups[SIDE][1], 1e-9)
     # ... but a few m² of noisy sides (a slab's edges) do not overrule a well-seen top many times larger.
-    sides_matter = groups[SIDE][1] >= SIDES_MATTER * groups[UP][1]
+    sides_matter = groups[SIDE][1] >= cfg.sides_matter * groups[UP][1]
     if up_works and side_works and side_formed and sides_matter:
         face = UP if share(UP) <= share(SIDE) else SIDE
     elif up_works:
@@ -560,15 +513,15 @@ def element_poc(cells: SurfaceCells, evidence: CellEvidence, element: int, name:
     # Nothing built is a verdict on the whole element: it needs a real share of all its measurable faces
     # seen empty, not a few cells of one face (a top strip above spoil that buries the rest of a wall).
     seen_all = groups[UP][1] + groups[SIDE][1]
-    seen_enough = seen_all >= MIN_SEEN_EMPTY * (groups[UP][0] + groups[SIDE][0])
+    seen_enough = seen_all >= cfg.min_seen_empty * (groups[UP][0] + groups[SIDE][0])
     # Standing in forms, nothing of it showing but a stray cell: the forms hide whether a lift is cast inside
     # (a wall in its forms with nothing poured and one with its first lift cast scan alike). Unknown, not 0 %.
     formed = cells.area[mine & (cells.face == SIDE) & evidence.formed].sum()
     built_any = groups[UP][2] + groups[SIDE][2]
     if (
-        formed >= MIN_FORMED_AREA
-        and formed >= MIN_FORMED_SHARE * groups[SIDE][1]
-        and built_any <= MAX_BUILT_IN_FORMS * formed
+        formed >= cfg.min_formed_area
+        and formed >= cfg.min_formed_share * groups[SIDE][1]
+        and built_any <= cfg.max_built_in_forms * formed
     ):
         return ElementResult(name, False, None, 0.0, seen, 0, status=IN_FORMS, confidence=round(confidence, 3))
     if built == 0 and not ((groups[UP][3] or groups[SIDE][3]) and seen_enough):
@@ -593,12 +546,31 @@ def measure(
 ) -> list[ElementResult]:
     if scan is None:
         raise ValueError("the coverage method measures on the as-built scan; pass scan=")
-    t, spacing = config.thresholds, config.sampling.spacing
-    cells = cells_of(virtual, spacing)
+    t, spacing, cfg = config.thresholds, config.sampling.spacing, config.coverage
+    cells = cells_of(virtual, spacing, cfg)
     to_design = np.linalg.inv(registration.transform)
     in_design = apply(to_design, scan)
     # The date's segments are its supporting scan points (``segment``): their design points and offsets are
     # re-derived geometrically, without the local normals that selected them (the costly part).
     _, design_index, offset = _near_faces(virtual, apply(to_design, segments.points), t.match, spacing)
-    evidence = cell_evidence(virtual, cells, in_design, (design_index, offset), meshes, ScannerModel())
-    return [element_poc(cells, evidence, i, name) for i, name in enumerate(virtual.names)]
+    evidence = cell_evidence(virtual, cells, in_design, (design_index, offset), meshes, config.scanner, cfg)
+    return [element_poc(cells, evidence, i, name, cfg) for i, name in enumerate(virtual.names)]
+
+
+class CoverageMethod:
+    """The default method (this module), configured by the project's ``thresholds``, ``sampling``,
+    ``scanner`` and ``coverage`` sections."""
+
+    name = "coverage"
+
+    def __init__(self, config: ProjectConfig):
+        self.config = config
+
+    def register(self, virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, where: str) -> Registration:
+        return register(virtual, scan, coarse, self.config, where)
+
+    def segment(self, virtual: VirtualCloud, registration: Registration, scan: np.ndarray) -> Segments:
+        return segment(virtual, registration, self.config, scan)
+
+    def measure(self, virtual, registration, segments, scan, meshes) -> list[ElementResult]:
+        return measure(virtual, registration, segments, self.config, scan, meshes)

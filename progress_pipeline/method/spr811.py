@@ -18,8 +18,6 @@ from .registration import Registration, check_registration, register_point_to_po
 from .segmentation import element_fragment
 from .transforms import apply
 
-NAME = "spr811"
-
 
 def register(
     virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str
@@ -46,7 +44,7 @@ def segment(
 
 
 def measure(
-    virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig, **_unused
+    virtual: VirtualCloud, registration: Registration, segments: Segments, config: ProjectConfig
 ) -> list[ElementResult]:
     t = config.thresholds
     results = []
@@ -60,3 +58,21 @@ def measure(
         poc = percentage_of_completion(built_area, design_area)
         results.append(ElementResult(name, True, poc, built_area, design_area, len(fragment)))
     return results
+
+
+class Spr811Method:
+    """The report's method (this module), configured by the project's ``thresholds`` and ``registration``."""
+
+    name = "spr811"
+
+    def __init__(self, config: ProjectConfig):
+        self.config = config
+
+    def register(self, virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, where: str) -> Registration:
+        return register(virtual, scan, coarse, self.config, where)
+
+    def segment(self, virtual: VirtualCloud, registration: Registration, scan: np.ndarray) -> Segments:
+        return segment(virtual, registration, self.config)
+
+    def measure(self, virtual, registration, segments, scan, meshes) -> list[ElementResult]:
+        return measure(virtual, registration, segments, self.config)

@@ -10,21 +10,9 @@ from that position). Each cell gets a relative expected return density, sum of c
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass(frozen=True)
-class ScannerModel:
-    sensor_height: float = 2.0  # m above the driven surface
-    elevation_max_deg: float = 2.0  # HDL-64E beam span
-    elevation_min_deg: float = -24.8
-    max_range: float = 80.0
-    station_spacing: float = 2.0  # m between sampled sensor positions along the trajectory
-    azimuth_bin_deg: float = 0.5  # narrow, so a neighbouring surface does not leak into a cell's direction
-    elevation_bin_deg: float = 0.4  # about the beam spacing
-    occluder_margin: float = 0.25  # m: a scan return this much closer than the cell hides it
+from ..config import ScannerModel
 
 
 def estimate_trajectory(

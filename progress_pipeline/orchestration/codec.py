@@ -1,54 +1,122 @@
-"""Model objects <-> Arrow tables for the lake: exact (float64 in, float64 out), no Dagster, no geometry.
+"""Asset values <-> Arrow tables for the lake: exact (float64 in, float64 out), no Dagster, no geometry.
 
-Point clouds are float64 columns x, y, z (metres, in the frame named by the file's ``frame`` data key)
-plus ``label`` (int32 index into the element names) and ``element`` (the name, dictionary-encoded);
-small scalars a reader needs (names, transforms, counts) travel in the file's key-value data.
+Each asset of a project has one value type and one codec here (``CODECS``): ``encode(value) -> (table, data)``
+and ``decode(table, data) -> value``. Point clouds are float64 columns x, y, z (metres, in the frame named by
+the file's ``frame`` data key) plus ``label`` (int32 index into the element names) and ``element`` (the
+name, dictionary-encoded); small scalars a reader needs (names, transforms, counts) travel in the file's
+key-value data. What a value derives from in the landing area (``sources``: lake path -> sha256) travels with
+it, so lineage can name the scan and design files behind every number.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import typing
-from pathlib import Path
+from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 
 from ..config import ProjectConfig
-from ..io.lake import StoredAsset
 from ..method.coarse import CoarseRegistration
 from ..method.registration import Registration
-from ..model import ControlPoints, ElementMesh, Project, Segments, VirtualCloud
+from ..method.transforms import apply
+from ..model import ControlPoints, ElementMesh, Segments, VirtualCloud
 from ..stages import AsBuiltCloud
 
-# ------------------------------------------------------------------------------------------- config
+# --------------------------------------------------------------------------------------- value types
 
 
-def config_to_dict(config: ProjectConfig) -> dict:
-    return dataclasses.asdict(config)
+@dataclasses.dataclass(frozen=True)
+class DesignElements:
+    """The design: element meshes (metres, design frame) with their files' lake paths and hashes."""
+
+    elements: tuple[ElementMesh, ...]
+    design_origin: np.ndarray
+    files: tuple[tuple[str, str], ...]  # (lake path, sha256) per element, same order
+    sources: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return [e.name for e in self.elements]
 
 
-def _from_dict(cls, data: dict):
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name not in data:
-            continue
-        value = data[f.name]
-        kind = hints.get(f.name)
-        if dataclasses.is_dataclass(kind) and isinstance(value, dict):
-            value = _from_dict(kind, value)
-        kwargs[f.name] = value
-    return cls(**kwargs)
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    table: pd.DataFrame  # element, date (datetime.date), planned_poc
+    sources: dict = dataclasses.field(default_factory=dict)
 
 
-def config_from_dict(data: dict) -> ProjectConfig:
-    """The inverse of config_to_dict (no re-validation: the values were validated when project.toml was read)."""
-    return _from_dict(ProjectConfig, data)
+@dataclasses.dataclass(frozen=True)
+class Precedence:
+    pairs: tuple[tuple[str, str], ...]
+    sources: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """What every dated step runs with: the configuration in force (the run's method override applied), both
+    frames' origins, the coarse transform (with control-point residuals or the automatic search's figures)."""
+
+    config: ProjectConfig
+    coarse: CoarseRegistration
+    design_origin: np.ndarray
+    scan_origin: np.ndarray
+    control_points: ControlPoints | None
+    sources: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def parameters(self) -> dict:
+        return self.config.to_dict()
+
+
+@dataclasses.dataclass(frozen=True)
+class StoredVirtualCloud:
+    """The virtual cloud and the box of its coarse-aligned points (scan frame), which each date crops around."""
+
+    cloud: VirtualCloud
+    scan_box: tuple[np.ndarray, np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class RegisteredCloud:
+    """A date's virtual cloud in the scan frame. Derived state is not stored: the lake file holds only the
+    transform; the points are the virtual cloud's, moved when read (``registered``)."""
+
+    transform: np.ndarray  # 4x4 design -> scan
+
+
+@dataclasses.dataclass(frozen=True)
+class DatedTable:
+    """A table and the dates it covers (the roll-ups): ``dates`` present, ``dates_missing`` registered but absent."""
+
+    table: pd.DataFrame
+    dates: tuple[str, ...] = ()
+    dates_missing: tuple[str, ...] = ()
+    sources: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class DateRegistration:
+    registration: Registration
+    row: dict  # the date's registration.csv row (report Table 5.3)
+
+
+def registered(virtual: VirtualCloud, transform: np.ndarray) -> VirtualCloud:
+    """The virtual cloud moved into the scan frame by a date's composite transform (a pure re-expression)."""
+    normals = None if virtual.normals is None else virtual.normals @ transform[:3, :3].T
+    return VirtualCloud(apply(transform, virtual.points), virtual.labels, virtual.names, normals)
 
 
 # --------------------------------------------------------------------------------------------- clouds
+
+
+def _matrix(m) -> list[float]:
+    return [float(v) for v in np.asarray(m, dtype=np.float64).ravel()]
+
+
+def _m4(values) -> np.ndarray:
+    return np.asarray(values, dtype=np.float64).reshape(4, 4)
 
 
 def cloud_table(
@@ -68,188 +136,168 @@ def cloud_table(
     return pa.table(columns)
 
 
-def _xyz(table: pa.Table, prefix: str = "") -> np.ndarray:
-    cols = [f"{prefix}x", f"{prefix}y", f"{prefix}z"] if prefix else ["x", "y", "z"]
+def _xyz(table: pa.Table, names=("x", "y", "z")) -> np.ndarray:
     out = np.empty((table.num_rows, 3), dtype=np.float64)
-    for k, name in enumerate(cols):
+    for k, name in enumerate(names):
         out[:, k] = table.column(name).to_numpy()
     return out
 
 
-def virtual_cloud_table(virtual: VirtualCloud) -> tuple[pa.Table, dict]:
-    table = cloud_table(virtual.points, virtual.labels, virtual.names, virtual.normals)
-    return table, {"names": list(virtual.names), "frame": "design"}
+def _encode_virtual(value: StoredVirtualCloud):
+    v = value.cloud
+    table = cloud_table(v.points, v.labels, v.names, v.normals)
+    return table, {
+        "names": list(v.names),
+        "frame": "design",
+        "scan_box": [_vec(value.scan_box[0]), _vec(value.scan_box[1])],
+    }
 
 
-def virtual_cloud_from(stored: StoredAsset) -> VirtualCloud:
-    t = stored.table
-    normals = None
-    if "nx" in t.column_names:
-        normals = np.column_stack([t.column(c).to_numpy() for c in ("nx", "ny", "nz")]).astype(np.float64)
-    return VirtualCloud(_xyz(t), t.column("label").to_numpy().astype(np.int32), tuple(stored.data["names"]), normals)
+def _decode_virtual(table: pa.Table, data: dict) -> StoredVirtualCloud:
+    normals = _xyz(table, ("nx", "ny", "nz")) if "nx" in table.column_names else None
+    cloud = VirtualCloud(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]), normals)
+    low, high = (np.asarray(b, dtype=np.float64) for b in data["scan_box"])
+    return StoredVirtualCloud(cloud, (low, high))
 
 
-def as_built_table(scan: AsBuiltCloud) -> tuple[pa.Table, dict]:
+def _vec(v) -> list[float]:
+    return [float(x) for x in np.asarray(v, dtype=np.float64).ravel()]
+
+
+def _encode_as_built(scan: AsBuiltCloud):
     return cloud_table(scan.points), {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
 
 
-def as_built_from(stored: StoredAsset) -> AsBuiltCloud:
-    return AsBuiltCloud(stored.data["date"], _xyz(stored.table), int(stored.data["points_read"]))
+def _decode_as_built(table: pa.Table, data: dict) -> AsBuiltCloud:
+    return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
 
 
-def segments_table(segments: Segments, names) -> tuple[pa.Table, dict]:
+def _encode_segments(segments: Segments):
+    names = segments.names
     return cloud_table(segments.points, segments.labels, names), {"names": list(names), "frame": "scan"}
 
 
-def segments_from(stored: StoredAsset) -> Segments:
-    return Segments(_xyz(stored.table), stored.table.column("label").to_numpy().astype(np.int32))
+def _decode_segments(table: pa.Table, data: dict) -> Segments:
+    return Segments(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]))
 
 
-def registered_cloud(virtual: VirtualCloud, registration: Registration) -> VirtualCloud:
-    """The virtual cloud moved into the scan frame by the date's composite transform (a pure re-expression)."""
-    from ..method.transforms import apply
+def _encode_registered(value: RegisteredCloud):
+    return pa.table({"transform": _matrix(value.transform)}), {"frame": "scan", "derived_from": "virtual_cloud"}
 
-    t = registration.transform
-    normals = None if virtual.normals is None else virtual.normals @ t[:3, :3].T
-    return VirtualCloud(apply(t, virtual.points), virtual.labels, virtual.names, normals)
+
+def _decode_registered(table: pa.Table, data: dict) -> RegisteredCloud:
+    return RegisteredCloud(_m4(table.column("transform").to_numpy()))
 
 
 # --------------------------------------------------------------------------------------- registration
 
 
-def _matrix(m) -> list[float]:
-    return [float(v) for v in np.asarray(m, dtype=np.float64).ravel()]
-
-
-def registration_table(registration: Registration, row: dict) -> tuple[pa.Table, dict]:
-    table = pa.table({"matched_virtual": np.asarray(registration.matched_virtual, dtype=np.int64)})
+def _encode_registration(value: DateRegistration):
+    r = value.registration
+    table = pa.table({"matched_virtual": np.asarray(r.matched_virtual, dtype=np.int64)})
     data = {
-        "coarse": _matrix(registration.coarse),
-        "fine": _matrix(registration.fine),
-        "rmse": float(registration.rmse),
-        "points_in": int(registration.points_in),
-        "points_matched": int(registration.points_matched),
-        "iterations": int(registration.iterations),
-        "converged": bool(registration.converged),
-        "row": row,  # the registration.csv row of the date (report Table 5.3)
+        "coarse": _matrix(r.coarse),
+        "fine": _matrix(r.fine),
+        "rmse": float(r.rmse),
+        "points_in": int(r.points_in),
+        "points_matched": int(r.points_matched),
+        "iterations": int(r.iterations),
+        "converged": bool(r.converged),
+        "row": value.row,
     }
     return table, data
 
 
-def registration_from(stored: StoredAsset) -> Registration:
-    d = stored.data
-    return Registration(
-        coarse=np.asarray(d["coarse"], dtype=np.float64).reshape(4, 4),
-        fine=np.asarray(d["fine"], dtype=np.float64).reshape(4, 4),
+def _decode_registration(table: pa.Table, d: dict) -> DateRegistration:
+    registration = Registration(
+        coarse=_m4(d["coarse"]),
+        fine=_m4(d["fine"]),
         rmse=float(d["rmse"]),
         points_in=int(d["points_in"]),
         points_matched=int(d["points_matched"]),
         iterations=int(d["iterations"]),
         converged=bool(d["converged"]),
-        matched_virtual=stored.table.column("matched_virtual").to_numpy().astype(np.int64),
+        matched_virtual=table.column("matched_virtual").to_numpy().astype(np.int64),
     )
+    return DateRegistration(registration, d["row"])
 
 
 # ------------------------------------------------------------------------------------ project inputs
 
 
-def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
-    """One row per element: name, source file and its sha256 (``file_of(path) -> (rel, sha256)``), the mesh
-    (flattened vertices and faces, metres relative to the design origin), counts, surface area, z range."""
+def _encode_design(value: DesignElements):
     import trimesh
 
-    rows = {
-        k: []
-        for k in (
-            "element",
-            "file",
-            "sha256",
-            "vertices",
-            "faces",
-            "n_vertices",
-            "n_triangles",
-            "surface_area_m2",
-            "z_min_m",
-            "z_max_m",
-        )
-    }
-    for e in project.elements:
-        rel, sha = file_of(e.source)
-        rows["element"].append(e.name)
-        rows["file"].append(rel)
-        rows["sha256"].append(sha)
-        rows["vertices"].append(np.asarray(e.vertices, dtype=np.float64).ravel())
-        rows["faces"].append(np.asarray(e.faces, dtype=np.int64).ravel())
-        rows["n_vertices"].append(len(e.vertices))
-        rows["n_triangles"].append(len(e.faces))
-        rows["surface_area_m2"].append(float(trimesh.Trimesh(e.vertices, e.faces, process=False).area))
-        rows["z_min_m"].append(float(e.vertices[:, 2].min()))
-        rows["z_max_m"].append(float(e.vertices[:, 2].max()))
+    columns = {k: [] for k in ("element", "file", "sha256", "vertices", "faces", "n_vertices", "n_triangles")}
+    columns.update({k: [] for k in ("surface_area_m2", "z_min_m", "z_max_m")})
+    for e, (rel, sha) in zip(value.elements, value.files):
+        columns["element"].append(e.name)
+        columns["file"].append(rel)
+        columns["sha256"].append(sha)
+        columns["vertices"].append(np.asarray(e.vertices, dtype=np.float64).ravel())
+        columns["faces"].append(np.asarray(e.faces, dtype=np.int64).ravel())
+        columns["n_vertices"].append(len(e.vertices))
+        columns["n_triangles"].append(len(e.faces))
+        columns["surface_area_m2"].append(float(trimesh.Trimesh(e.vertices, e.faces, process=False).area))
+        columns["z_min_m"].append(float(e.vertices[:, 2].min()))
+        columns["z_max_m"].append(float(e.vertices[:, 2].max()))
+    columns["vertices"] = pa.array(columns["vertices"], pa.list_(pa.float64()))
+    columns["faces"] = pa.array(columns["faces"], pa.list_(pa.int64()))
+    return pa.table(columns), {"design_origin": _vec(value.design_origin), "frame": "design"}
+
+
+def _decode_design(table: pa.Table, data: dict) -> DesignElements:
+    t = table.to_pydict()
+    elements = tuple(
+        ElementMesh(name, np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3))
+        for name, v, f in zip(t["element"], t["vertices"], t["faces"])
+    )
+    files = tuple(zip(t["file"], t["sha256"]))
+    return DesignElements(elements, np.asarray(data["design_origin"], dtype=np.float64), files)
+
+
+def _encode_schedule(value: Schedule):
+    s = value.table
     table = pa.table(
         {
-            **{k: rows[k] for k in ("element", "file", "sha256")},
-            "vertices": pa.array(rows["vertices"], pa.list_(pa.float64())),
-            "faces": pa.array(rows["faces"], pa.list_(pa.int64())),
-            **{k: rows[k] for k in ("n_vertices", "n_triangles", "surface_area_m2", "z_min_m", "z_max_m")},
+            "element": pa.array(s["element"].astype(object).tolist(), pa.string()),
+            "date": pa.array(list(s["date"]), pa.date32()),
+            "planned_poc": pa.array(s["planned_poc"].to_numpy(dtype=np.float64)),
         }
     )
-    return table, {"design_origin": _matrix(project.design_origin), "frame": "design"}
+    return table, {}
 
 
-def design_elements_from(stored: StoredAsset, lake_root: Path) -> tuple[ElementMesh, ...]:
-    t = stored.table.to_pydict()
-    out = []
-    for name, rel, v, f in zip(t["element"], t["file"], t["vertices"], t["faces"]):
-        out.append(
-            ElementMesh(
-                name,
-                np.asarray(v, dtype=np.float64).reshape(-1, 3),
-                np.asarray(f, dtype=np.int64).reshape(-1, 3),
-                lake_root / rel,
-            )
-        )
-    return tuple(out)
-
-
-def schedule_table(schedule: pd.DataFrame) -> pa.Table:
-    return pa.table(
+def _decode_schedule(table: pa.Table, data: dict) -> Schedule:
+    frame = pd.DataFrame(
         {
-            "element": pa.array(schedule["element"].astype(object).tolist(), pa.string()),
-            "date": pa.array(list(schedule["date"]), pa.date32()),
-            "planned_poc": pa.array(schedule["planned_poc"].to_numpy(dtype=np.float64)),
+            "element": pd.Series(table.column("element").to_pylist(), dtype=object),
+            "date": pd.Series(table.column("date").to_pylist(), dtype=object),
+            "planned_poc": pd.Series(table.column("planned_poc").to_numpy(), dtype=np.float64),
         }
     )
+    return Schedule(frame)
 
 
-def schedule_from(stored: StoredAsset) -> pd.DataFrame:
-    t = stored.table
-    return pd.DataFrame(
+def _encode_precedence(value: Precedence):
+    pairs = value.pairs
+    table = pa.table(
         {
-            "element": pd.Series(t.column("element").to_pylist(), dtype=object),
-            "date": pd.Series(t.column("date").to_pylist(), dtype=object),
-            "planned_poc": pd.Series(t.column("planned_poc").to_numpy(), dtype=np.float64),
+            "predecessor": pa.array([a for a, _ in pairs], pa.string()),
+            "successor": pa.array([b for _, b in pairs], pa.string()),
         }
     )
+    return table, {}
 
 
-def precedence_table(precedence) -> pa.Table:
-    return pa.table(
-        {
-            "predecessor": pa.array([a for a, _ in precedence], pa.string()),
-            "successor": pa.array([b for _, b in precedence], pa.string()),
-        }
-    )
+def _decode_precedence(table: pa.Table, data: dict) -> Precedence:
+    t = table.to_pydict()
+    return Precedence(tuple(zip(t["predecessor"], t["successor"])))
 
 
-def precedence_from(stored: StoredAsset) -> tuple[tuple[str, str], ...]:
-    t = stored.table.to_pydict()
-    return tuple(zip(t["predecessor"], t["successor"]))
-
-
-def settings_table(project: Project, config: ProjectConfig, coarse: CoarseRegistration) -> tuple[pa.Table, dict]:
-    """Registration settings: the configuration in force, both frames' origins, the coarse transform and
-    per-control-point residuals (one row per control point pair; no rows when coarse = none)."""
-    cp = project.control_points
+def _encode_settings(value: Settings):
+    """One row per control point pair (none when coarse = none or auto); the rest in the file's data."""
+    cp, coarse = value.control_points, value.coarse
     n = 0 if cp is None else len(cp.design)
     residuals = np.asarray(coarse.residuals, dtype=np.float64)
     columns = {}
@@ -258,78 +306,70 @@ def settings_table(project: Project, config: ProjectConfig, coarse: CoarseRegist
             columns[f"{prefix}_{axis}"] = pa.array([] if pts is None else pts[:, k], pa.float64())
     columns["residual_m"] = pa.array(residuals if len(residuals) == n else np.full(n, np.nan), pa.float64())
     data = {
-        "config": config_to_dict(config),
-        "method": config.method,
-        "coarse_mode": config.registration.coarse,
+        "config": value.config.to_dict(),
+        "method": value.config.method,
+        "coarse_mode": value.config.registration.coarse,
         "coarse_transform": _matrix(coarse.transform),
         "coarse_residuals": residuals.tolist(),
         "control_rmse_m": coarse.rmse if len(residuals) else None,
         "coarse_figures": dict(coarse.figures),
-        "design_origin": _matrix(project.design_origin),
-        "scan_origin": _matrix(project.scan_origin),
+        "design_origin": _vec(value.design_origin),
+        "scan_origin": _vec(value.scan_origin),
     }
     return pa.table(columns), data
 
 
-@dataclasses.dataclass(frozen=True)
-class Settings:
-    config: ProjectConfig
-    coarse: CoarseRegistration
-    design_origin: np.ndarray
-    scan_origin: np.ndarray
-    control_points: ControlPoints | None
-
-
-def settings_from(stored: StoredAsset) -> Settings:
-    d, t = stored.data, stored.table
+def _decode_settings(table: pa.Table, d: dict) -> Settings:
     coarse = CoarseRegistration(
-        np.asarray(d["coarse_transform"], dtype=np.float64).reshape(4, 4),
-        np.asarray(d["coarse_residuals"], dtype=np.float64),
-        d.get("coarse_figures") or {},
+        _m4(d["coarse_transform"]), np.asarray(d["coarse_residuals"], dtype=np.float64), d.get("coarse_figures") or {}
     )
     control = None
-    if t.num_rows:
-        design = np.column_stack([t.column(f"design_{a}").to_numpy() for a in "xyz"]).astype(np.float64)
-        scan = np.column_stack([t.column(f"scan_{a}").to_numpy() for a in "xyz"]).astype(np.float64)
-        control = ControlPoints(design, scan)
-    return Settings(
-        config_from_dict(d["config"]),
-        coarse,
-        np.asarray(d["design_origin"], dtype=np.float64),
-        np.asarray(d["scan_origin"], dtype=np.float64),
-        control,
-    )
-
-
-def project_view(
-    landing: Path,
-    settings: Settings,
-    elements: tuple[ElementMesh, ...] = (),
-    schedule: pd.DataFrame | None = None,
-    precedence: tuple[tuple[str, str], ...] = (),
-    epochs=(),
-) -> Project:
-    """A model.Project assembled from stored assets (the parts a stage needs; the rest left empty)."""
-    if schedule is None:
-        schedule = pd.DataFrame(
-            {
-                "element": pd.Series([], dtype=object),
-                "date": pd.Series([], dtype=object),
-                "planned_poc": pd.Series([], dtype=np.float64),
-            }
+    if table.num_rows:
+        control = ControlPoints(
+            _xyz(table, ("design_x", "design_y", "design_z")), _xyz(table, ("scan_x", "scan_y", "scan_z"))
         )
-    return Project(
-        root=landing,
-        config=settings.config,
-        elements=tuple(elements),
-        schedule=schedule,
-        precedence=tuple(precedence),
-        control_points=settings.control_points,
-        epochs=tuple(epochs),
-        design_origin=settings.design_origin,
-        scan_origin=settings.scan_origin,
-    )
+    origin = (np.asarray(d[k], dtype=np.float64) for k in ("design_origin", "scan_origin"))
+    return Settings(ProjectConfig.from_dict(d["config"]), coarse, *origin, control)
+
+
+# ----------------------------------------------------------------------------------------- tables
 
 
 def frame_table(df: pd.DataFrame) -> pa.Table:
     return pa.Table.from_pandas(df, preserve_index=False)
+
+
+def _encode_frame(df: pd.DataFrame):
+    return frame_table(df), {}
+
+
+def _decode_frame(table: pa.Table, data: dict) -> pd.DataFrame:
+    return table.to_pandas()
+
+
+def _encode_dated(value: DatedTable):
+    return frame_table(value.table), {"dates": list(value.dates), "dates_missing": list(value.dates_missing)}
+
+
+def _decode_dated(table: pa.Table, data: dict) -> DatedTable:
+    return DatedTable(table.to_pandas(), tuple(data.get("dates", ())), tuple(data.get("dates_missing", ())))
+
+
+Encoder = Callable[[object], tuple[pa.Table, dict]]
+Decoder = Callable[[pa.Table, dict], object]
+
+CODECS: dict[str, tuple[Encoder, Decoder]] = {
+    "design_elements": (_encode_design, _decode_design),
+    "schedule": (_encode_schedule, _decode_schedule),
+    "precedence": (_encode_precedence, _decode_precedence),
+    "registration_settings": (_encode_settings, _decode_settings),
+    "virtual_cloud": (_encode_virtual, _decode_virtual),
+    "as_built_cloud": (_encode_as_built, _decode_as_built),
+    "registration": (_encode_registration, _decode_registration),
+    "registered_cloud": (_encode_registered, _decode_registered),
+    "segments": (_encode_segments, _decode_segments),
+    "raw_poc": (_encode_frame, _decode_frame),
+    "poc_table": (_encode_dated, _decode_dated),
+    "registration_table": (_encode_dated, _decode_dated),
+    "progress_report": (_encode_frame, _decode_frame),
+}

@@ -13,6 +13,7 @@ import dagster as dg
 
 from ..io.lake import Lake, default_lake_root
 from .assets import ProjectAssets, project_assets
+from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 from .sensors import TAG_PROJECT, rollup_automation_sensor, scan_upload_sensor
 
@@ -46,7 +47,13 @@ def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_se
         assets=[a for pa in projects for a in pa.assets],
         sensors=sensors,
         jobs=[job for pa in projects for job in project_jobs(pa)],
-        resources={"lake": LakeResource(root=str(root)), "pipeline_settings": PipelineSettings()},
+        resources={
+            "io_manager": LakeIOManager(root=str(root)),
+            "lake": LakeResource(root=str(root)),
+            "pipeline_settings": PipelineSettings(),
+        },
+        # A date's steps share one process: each step of its own reloads the date's clouds (measured 3x slower).
+        executor=dg.in_process_executor,
     )
 
 

@@ -6,6 +6,8 @@ from __future__ import annotations
 import dagster as dg
 from pydantic import Field
 
+from ..config import METHODS, ProjectConfig
+from ..errors import InputError
 from ..io.lake import LAKE_ENV, Lake, default_lake_root
 
 
@@ -20,9 +22,19 @@ class LakeResource(dg.ConfigurableResource):
 
 
 class PipelineSettings(dg.ConfigurableResource):
-    """Run-level settings. ``method`` overrides project.toml's method for the run (empty: project.toml's).
+    """Run-level settings. ``method`` overrides project.toml's method for the run (empty: project.toml's), and
+    ``coarse`` its coarse registration mode (``evaluate`` compares the modes on one project).
 
     It is applied where the configuration is captured, the ``registration_settings`` asset, so every
     downstream step of a date uses the same method as the settings it reads."""
 
     method: str = Field(default="", description="method for this run (empty: project.toml's)")
+    coarse: str = Field(default="", description="coarse registration for this run (empty: project.toml's)")
+
+    def apply(self, config: ProjectConfig) -> ProjectConfig:
+        """``config`` with this run's method (an unknown method is a one-line input error)."""
+        if not self.method:
+            return config
+        if self.method not in METHODS:
+            raise InputError("--method", f"unknown method '{self.method}'; choose one of {', '.join(METHODS)}")
+        return config.model_copy(update={"method": self.method})

@@ -19,9 +19,10 @@ from ..errors import InputError, PipelineError
 from ..io.lake import Lake
 from ..io.project import load_project
 from ..io.scans import list_epochs
-from ..stages import ProjectResult, method_module
+from ..stages import ProjectResult
 from . import codec
 from .assets import project_assets
+from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
@@ -70,9 +71,19 @@ def register_project_folder(project_dir: Path, lake: Lake, method: str | None = 
     """Validate a project folder (input errors surface here, before anything lands), then copy it into the
     lake's landing area. Returns the project name."""
     project = load_project(Path(project_dir))
-    method_module(method, project.config)
+    PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
     lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
+
+
+def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
+    """The resources of an in-process run on ``lake`` (the same as the code location's)."""
+    root = str(lake.root)
+    return {
+        "io_manager": LakeIOManager(root=root),
+        "lake": LakeResource(root=root),
+        "pipeline_settings": PipelineSettings(method=method or "", coarse=coarse or ""),
+    }
 
 
 def materialize_project(
@@ -84,6 +95,7 @@ def materialize_project(
     dates: list[str] | None = None,
     on_date=None,
     tags: dict[str, str] | None = None,
+    coarse: str | None = None,
 ) -> LakeRun:
     pa = project_assets(project)
     landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
@@ -97,7 +109,7 @@ def materialize_project(
     new = [d for d in landing_dates if d not in known]
     if new:
         instance.add_dynamic_partitions(pa.partitions_def.name, new)
-    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method=method or "")}
+    resources = run_resources(lake, method, coarse)
 
     def run(selection, partition=None):
         return dg.materialize(
@@ -124,6 +136,11 @@ def materialize_project(
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
 
+def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
+    stored = lake.read_asset(lake.asset_rel(project, asset, partition))
+    return codec.CODECS[asset][1](stored.table, stored.data)
+
+
 class LakeScans(Mapping):
     """date -> the date's stored as-built points (scan frame, cropped), read from the lake on access, one date
     at a time: what the report needs, without reading and cropping the scan files again."""
@@ -132,9 +149,7 @@ class LakeScans(Mapping):
         self._lake, self._project, self._dates = lake, project, list(dates)
 
     def __getitem__(self, date: str) -> np.ndarray:
-        return codec.as_built_from(
-            self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))
-        ).points
+        return _read(self._lake, self._project, "as_built_cloud", date).points
 
     def __contains__(self, date) -> bool:  # without reading the cloud (Mapping's default reads it)
         return date in self._dates
@@ -147,24 +162,32 @@ class LakeScans(Mapping):
 
 
 def read_virtual_cloud(lake: Lake, project: str):
-    return codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(project, "virtual_cloud")))
+    return _read(lake, project, "virtual_cloud").cloud
+
+
+def read_transforms(lake: Lake, project: str, dates) -> dict[str, np.ndarray]:
+    """date -> the date's exact composite design -> scan transform."""
+    return {d: _read(lake, project, "registration", d).registration.transform for d in dates}
 
 
 def read_result(lake: Lake, project: str) -> ProjectResult:
     """The CLI's tables, from the lake's roll-ups."""
-    poc = lake.read_asset(lake.asset_rel(project, "poc_table")).to_pandas()
-    registration = lake.read_asset(lake.asset_rel(project, "registration_table")).to_pandas()
-    return ProjectResult(poc=poc, registration=registration, epochs=[])
+    return ProjectResult(
+        poc=_read(lake, project, "poc_table").table, registration=_read(lake, project, "registration_table").table
+    )
 
 
-def run_in_lake(project_dir: Path, lake_root: Path, method: str | None = None, on_date=None) -> ProjectResult:
+def run_in_lake(
+    project_dir: Path, lake_root: Path, method: str | None = None, on_date=None, coarse: str | None = None
+) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
-    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason."""
+    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
+    ``method`` and ``coarse`` override project.toml's for this run."""
     lake = Lake(lake_root)
     name = register_project_folder(project_dir, lake, method)
     instance = dg.DagsterInstance.ephemeral()
     try:
-        out = materialize_project(lake, name, instance, method=method, on_date=on_date)
+        out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse)
     finally:
         instance.dispose()
     if out.failed:

@@ -23,24 +23,26 @@ Pure: no Dagster and no terminal output here (``orchestration.metadata`` and ``t
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from ..config import ProjectConfig
 from ..io.tables import write_csv_atomic
 from ..method.transforms import parse_matrix
-from ..model import Project, VirtualCloud
+from ..model import ElementMesh, Project, VirtualCloud
 from . import clouds, html, plots, views
 from .labels import label_asbuilt, label_counts
 from .status import element_status
 
 __all__ = [
+    "ReportProject",
     "element_table",
     "label_asbuilt",
     "label_counts",
-    "reread_scans",
     "write_date_report",
     "write_index_page",
     "write_project_pictures",
@@ -78,35 +80,19 @@ def transform_of(registration_row: Mapping) -> np.ndarray | None:
         return None
 
 
-class reread_scans(Mapping):  # noqa: N801 - used like a function returning a mapping
-    """date -> the date's as-built points (scan frame, cropped), read again from the project's scan files on
-    access, one date at a time (nothing is kept: a project's scans may not fit in memory together)."""
+@dataclass(frozen=True)
+class ReportProject:
+    """What the report needs of a project (a ``model.Project`` has the same attributes)."""
 
-    def __init__(self, project: Project, virtual: VirtualCloud | None = None):
-        from .. import stages as pipeline
-
-        self._project = project
-        self._virtual = virtual if virtual is not None else pipeline.build_virtual_cloud(project)
-        self._coarse = pipeline.coarse_registration(project, self._virtual)
-        self._epochs = {e.key: e for e in project.epochs}
-
-    def __getitem__(self, date: str) -> np.ndarray:
-        from .. import stages as pipeline
-
-        return pipeline.ingest(self._project, self._epochs[date], self._virtual, self._coarse).points
-
-    def __contains__(self, date) -> bool:  # without reading the scan (Mapping's default reads it)
-        return date in self._epochs
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._epochs)
-
-    def __len__(self) -> int:
-        return len(self._epochs)
+    config: ProjectConfig
+    elements: tuple[ElementMesh, ...]
+    schedule: pd.DataFrame
+    design_origin: np.ndarray
+    scan_origin: np.ndarray
 
 
 def write_project_pictures(
-    table: pd.DataFrame, project: Project, out: Path, weights_by: str = "area"
+    table: pd.DataFrame, project: ReportProject | Project, out: Path, weights_by: str = "area"
 ) -> dict[str, Path]:
     """The project-wide pictures and tables (``table`` from ``element_table``) into ``out``."""
     out = Path(out)
@@ -138,7 +124,7 @@ def write_project_pictures(
 
 def write_date_report(
     out: Path,
-    project: Project,
+    project: ReportProject | Project,
     table: pd.DataFrame,
     registration_row: Mapping,
     date: str,
@@ -251,7 +237,7 @@ def write_date_report(
 
 def write_index_page(
     out: Path,
-    project: Project,
+    project: ReportProject | Project,
     table: pd.DataFrame,
     registration: pd.DataFrame,
     pictures: Mapping[str, Path],
@@ -300,18 +286,20 @@ def write_index_page(
 
 def write_reports(
     result,
-    project: Project,
+    project: ReportProject | Project,
     directory: Path,
     virtual: VirtualCloud | None = None,
     scans: Mapping[str, np.ndarray] | None = None,
     weights_by: str = "area",
     on_date=None,
+    transforms: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Path]:
     """Every picture, table, report and cloud of a ``ProjectResult`` into ``directory/report/``.
 
-    ``scans``: date -> that date's as-built points in the scan frame (``AsBuiltCloud.points``), e.g.
-    ``reread_scans(project, virtual)``; with ``virtual`` (``pipeline.build_virtual_cloud``) the per-date
-    labelled LAS clouds and the distance pictures are written too. Returns name -> path of every file
+    ``project``: a ``ReportProject`` (or a ``model.Project``). ``scans``: date -> that date's as-built points in
+    the scan frame (``AsBuiltCloud.points``); with ``virtual`` (the virtual cloud) the per-date labelled LAS
+    clouds and the distance pictures are written too. ``transforms``: date -> the date's exact composite
+    transform (else parsed from the registration table's 9-digit ``transform``). Returns name -> path of every file
     (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...).
     ``on_date(date)`` is called as each date's page starts (a progress bar)."""
     out = Path(directory) / REPORT_DIR
@@ -320,7 +308,6 @@ def write_reports(
     files = write_project_pictures(table, project, out, weights_by=weights_by)
     registration = result.registration
     rows = {str(r["scan_date"])[:10]: r.to_dict() for _, r in registration.iterrows()}
-    epochs = {e.date: e for e in getattr(result, "epochs", [])}
     dates = sorted(table["scan_date"].unique())
     reports = {}
     for i, date in enumerate(dates):
@@ -332,7 +319,6 @@ def write_reports(
         if i + 1 < len(dates):
             nav.append((f"next scan ({dates[i + 1]}) \u2192", f"{dates[i + 1]}.html"))
         scan_points = scans[date] if (scans is not None and virtual is not None and date in scans) else None
-        epoch = epochs.get(date)
         date_files = write_date_report(
             out,
             project,
@@ -341,9 +327,8 @@ def write_reports(
             date,
             virtual=virtual,
             scan_points=scan_points,
-            segments=epoch.segments if epoch is not None else None,
             nav=tuple(nav),
-            transform=epoch.registration.transform if epoch is not None else None,
+            transform=(transforms or {}).get(date),
         )
         for key, path in date_files.items():
             files[f"{key}:{date}"] = path

@@ -96,20 +96,24 @@ def _project(path: str):
 
 
 def child_method(spec: dict) -> dict:
-    """One epoch, one method, stage by stage (as pipeline.run_project composes them)."""
+    """One epoch, one method, stage by stage (the stage functions the assets call, without the lake)."""
     from .. import stages as P
+    from ..method import build_method
 
     timer = StageTimer()
     project = timer("load_project", _project, spec["project"])
-    virtual = timer("virtual_cloud", P.build_virtual_cloud, project)
-    coarse = P.coarse_registration(project)
-    method = P.method_module(spec["method"], project.config)
+    config = project.config.model_copy(update={"method": spec["method"]})
+    virtual = timer("virtual_cloud", P.virtual_cloud, project.elements, config)
+    coarse = P.coarse_registration(
+        config, project.control_points, project.epochs, project.scan_origin, virtual, project.root / "scans"
+    )
+    method = build_method(config)
     epoch = project.epochs[0]
-    scan = timer("ingest", P.ingest, project, epoch, virtual, coarse)
-    reg = timer("register", P.register_epoch, method, virtual, scan.points, coarse, project.config, epoch.key)
-    seg = timer("segment", P.segment_epoch, method, virtual, reg, project.config, scan.points)
-    meshes = P.design_meshes(project)
-    elements = timer("measure", P.measure_epoch, method, virtual, reg, seg, project.config, scan.points, meshes)
+    box = P.scan_box(virtual, coarse)
+    scan = timer("ingest", P.ingest, epoch, config, project.scan_origin, box)
+    reg = timer("register", P.register, method, virtual, scan, coarse)
+    seg = timer("segment", P.segment, method, virtual, reg, scan)
+    raw = timer("measure", P.measure, method, virtual, reg, seg, scan, project.elements)
     timer.sampler.stop()
     return {
         "stages": timer.stages,
@@ -121,7 +125,7 @@ def child_method(spec: dict) -> dict:
         "rmse_m": reg.rmse,
         "points_matched": reg.points_matched,
         "icp_iterations": reg.iterations,
-        "poc_raw": {e.element: e.poc_raw for e in elements},
+        "poc_raw": {e: (None if v != v else v) for e, v in zip(raw["element"], raw["poc_raw"])},
     }
 
 
@@ -169,8 +173,10 @@ def child_open3d(spec: dict) -> dict:
 
     timer = StageTimer()
     project = timer("load_project", _project, spec["project"])
-    virtual = timer("virtual_cloud", P.build_virtual_cloud, project)
-    coarse = P.coarse_registration(project)
+    virtual = timer("virtual_cloud", P.virtual_cloud, project.elements, project.config)
+    coarse = P.coarse_registration(
+        project.config, project.control_points, project.epochs, project.scan_origin, virtual, project.root / "scans"
+    )
 
     def read():
         parts = []
@@ -243,7 +249,7 @@ def child_rollup(spec: dict) -> dict:
     times = []
     for _ in range(spec["repeat"]):
         t0 = time.perf_counter()
-        out = P.roll_up(raw, project)
+        out = P.roll_up(raw, names, project.precedence, project.schedule, project.config)
         times.append(time.perf_counter() - t0)
     return {
         "dates": spec["dates"],
@@ -265,8 +271,7 @@ def child_dagster(spec: dict) -> dict:
 
     from ..io.lake import Lake
     from ..orchestration.assets import project_assets
-    from ..orchestration.resources import LakeResource, PipelineSettings
-    from ..orchestration.runner import QUIET, materialize_project, register_project_folder
+    from ..orchestration.runner import QUIET, materialize_project, register_project_folder, run_resources
     from ..simulate.demo import generate_demo_project
 
     out = {}
@@ -283,7 +288,7 @@ def child_dagster(spec: dict) -> dict:
             out["all_dates_s"] = time.perf_counter() - t0
             out["dates"] = len(run.outcomes)
             pa = project_assets(name)
-            resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method="")}
+            resources = run_resources(lake)
 
             def timed(selection, partition=None):
                 t0 = time.perf_counter()

@@ -73,14 +73,23 @@ def cmd_run(args) -> int:
 def export_report(result, project, directory: Path, lake) -> None:
     """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/, from the clouds
     the run stored in the lake."""
-    from ..orchestration.runner import LakeScans, read_virtual_cloud
+    from ..orchestration.runner import LakeScans, read_transforms, read_virtual_cloud
     from ..report import write_reports
     from .progress import DateProgress
 
     name = project.config.name
-    scans = LakeScans(lake, name, [e.key for e in project.epochs])
-    with DateProgress(len(project.epochs), desc="report") as bar:
-        write_reports(result, project, directory, virtual=read_virtual_cloud(lake, name), scans=scans, on_date=bar)
+    dates = sorted(result.registration["scan_date"].astype(str))
+    scans = LakeScans(lake, name, dates)
+    with DateProgress(len(dates), desc="report") as bar:
+        write_reports(
+            result,
+            project,
+            directory,
+            virtual=read_virtual_cloud(lake, name),
+            scans=scans,
+            on_date=bar,
+            transforms=read_transforms(lake, name, dates),
+        )
 
 
 def cmd_backfill(args) -> int:

@@ -177,11 +177,11 @@ def evaluate(
     log=None,
     coarse: list[str] | None = None,
 ) -> pd.DataFrame:
-    """Run each method on each scenario (in-process, the same stage code as the assets); one row each, per
+    """Run each method on each scenario (in-process, through the assets, one lake per run); one row each, per
     coarse registration mode in ``coarse`` (default: the project's, control points). An ``auto`` row also
     says how far its per-date transforms land from the control-point run's (max over design vertices)."""
+    from ..orchestration.runner import run_in_lake
     from ..simulate import generate_demo_project
-    from ..stages import run_project
 
     rows = []
     for name in scenarios:
@@ -194,7 +194,8 @@ def evaluate(
                 project = load_project(folder, coarse=mode)
                 started = time.perf_counter()
                 try:
-                    result = run_project(project, method=method)
+                    lake = Path(work) / "lakes" / f"{folder.name}-{method}-{project.config.registration.coarse}"
+                    result = run_in_lake(folder, lake, method=method, coarse=mode)
                     seconds = time.perf_counter() - started
                     by_mode[mode] = (project, result)
                     _, stats = score_project(folder, result, project)

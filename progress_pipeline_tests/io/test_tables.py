@@ -72,12 +72,11 @@ spacing = 0.02
     assert cfg.unit_scale == pytest.approx(1200 / 3937)
 
 
-def test_toml_method_list_is_read_at_call_time(tmp_path, monkeypatch):
-    path = _write(tmp_path, "project.toml", 'name = "p"\nmethod = "occupancy"\n')
-    with pytest.raises(ConfigError, match="method must be one of"):
-        read_project_toml(path)
-    monkeypatch.setattr(config, "METHODS", config.METHODS + ("occupancy",))
-    assert read_project_toml(path).method == "occupancy"
+def test_method_names_are_listed_once_and_each_builds_its_method():
+    from progress_pipeline.method import build_method
+
+    for name in config.METHODS:
+        assert build_method(ProjectConfig(name="p", method=name)).name == name
 
 
 @pytest.mark.parametrize(
@@ -87,30 +86,30 @@ def test_toml_method_list_is_read_at_call_time(tmp_path, monkeypatch):
         ('name = "p"\n[thresholds]\nfoo = 1\n', "unknown key 'thresholds.foo'"),
         ('name = "p"\n[registration]\nicp = 1\n', "unknown key 'registration.icp'"),
         ('name = "p"\n[output]\nx = 1\n', "unknown key 'output'"),
-        ('name = "p"\n[thresholds]\nmatch = -1\n', "thresholds.match must be a positive number, got -1"),
-        ('name = "p"\n[thresholds]\nmatch = "7cm"\n', "thresholds.match must be a positive number, got '7cm'"),
-        ('name = "p"\n[thresholds]\nmatch = true\n', "thresholds.match must be a positive number, got True"),
-        ('name = "p"\n[thresholds]\nmatch = nan\n', "thresholds.match must be a positive number, got nan"),
-        ('name = "p"\n[thresholds]\ncluster = 0\n', "thresholds.cluster must be a positive number, got 0"),
+        ('name = "p"\n[thresholds]\nmatch = -1\n', "thresholds.match must be a number > 0 and <= 0.5, got -1"),
+        ('name = "p"\n[thresholds]\nmatch = "7cm"\n', "thresholds.match must be a number > 0 and <= 0.5, got '7cm'"),
+        ('name = "p"\n[thresholds]\nmatch = true\n', "thresholds.match must be a number > 0 and <= 0.5, got True"),
+        ('name = "p"\n[thresholds]\nmatch = nan\n', "thresholds.match must be a number > 0 and <= 0.5, got nan"),
+        ('name = "p"\n[thresholds]\ncluster = 0\n', "thresholds.cluster must be a number > 0 and <= 20, got 0"),
         (
             'name = "p"\n[thresholds]\nsuccessor_complete = 101\n',
             "thresholds.successor_complete must be a number from 0 to 100",
         ),
         ('name = "p"\n[thresholds]\nmin_matches = 2.5\n', "thresholds.min_matches must be a positive integer, got 2.5"),
         ('name = "p"\n[thresholds]\nmin_matches = 0\n', "thresholds.min_matches must be a positive integer, got 0"),
-        ('name = "p"\n[thresholds]\nmax_rmse = 0\n', "thresholds.max_rmse must be a positive number"),
+        ('name = "p"\n[thresholds]\nmax_rmse = 0\n', "thresholds.max_rmse must be a number > 0 and <= 0.5"),
         (
             'name = "p"\n[registration]\ncoarse = "manual"\n',
             "registration.coarse must be one of control-points, none, auto",
         ),
-        ('name = "p"\n[registration]\nicp_tolerance = 0\n', "registration.icp_tolerance must be a positive number"),
+        ('name = "p"\n[registration]\nicp_tolerance = 0\n', "registration.icp_tolerance must be a number > 0 and <= 1"),
         (
             'name = "p"\n[registration]\nicp_max_iterations = -3\n',
-            "registration.icp_max_iterations must be a positive integer",
+            "registration.icp_max_iterations must be an integer > 0 and <= 100000",
         ),
         (
             'name = "p"\n[registration]\ncrop_margin = -0.5\n',
-            "registration.crop_margin must be a number >= 0, got -0.5",
+            "registration.crop_margin must be a number from 0 to 100, got -0.5",
         ),
         ('name = "p"\n[sampling]\nspacing = 2\n', "sampling.spacing must be a number > 0 and <= 1"),
         ('name = "p"\n[sampling]\nspacing = 0\n', "sampling.spacing must be a number > 0 and <= 1"),
@@ -118,6 +117,13 @@ def test_toml_method_list_is_read_at_call_time(tmp_path, monkeypatch):
         ('name = "p"\nunits = "yards"\n', "units must be one of m, ft, us-ft, got 'yards'"),
         ('name = "p"\nmethod = "magic"\n', "method must be one of"),
         ('name = "Truax Creek"\n', "name must match [a-z0-9-]+"),
+        ('name = "-"\n', "name must match [a-z0-9-]+"),
+        ('name = "p"\n[thresholds]\nmatch = 1000\n', "thresholds.match must be a number > 0 and <= 0.5, got 1000"),
+        ('name = "p"\n[coverage]\ncell = -1\n', "coverage.cell must be a number > 0 and <= 5, got -1"),
+        (
+            'name = "p"\n[coverage]\nregistration_stages = "x"\n',
+            "coverage.registration_stages must be a list of positive numbers",
+        ),
         ("name = 5\n", "name must match"),
         ('units = "m"\n', "missing required key 'name'"),
     ],

@@ -7,18 +7,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from progress_pipeline.config import AutoRegistrationConfig
 from progress_pipeline.errors import RegistrationError
 from progress_pipeline.io.project import load_project
-from progress_pipeline.method.auto_registration import REFINE_VOXEL, AutoRegistration, ScanDate, auto_register, check
+from progress_pipeline.method.auto_registration import AutoRegistration, ScanDate, auto_register, check
 from progress_pipeline.method.sampling import virtual_cloud, voxel_downsample
 from progress_pipeline.method.transforms import apply, from_rotation_translation, pose_gap, rotation_z
 from progress_pipeline.method.visibility import estimate_trajectory
 from progress_pipeline.model import ElementMesh
+from progress_pipeline.orchestration.runner import run_in_lake
 from progress_pipeline.simulate import generate_demo_project
 from progress_pipeline.simulate.bridge import get_layout
 from progress_pipeline.simulate.lidar import ScannerConfig, lane_trajectory, simulate_pass
 from progress_pipeline.simulate.scene import Crop, Scene, SceneMesh
-from progress_pipeline.stages import run_project
 from progress_pipeline.tools.evaluation import transform_gaps
 from progress_pipeline_tests.builders import box_mesh
 
@@ -44,7 +45,9 @@ def scan_of(boxes, seed=3) -> list[ScanDate]:
         scene, lane_trajectory(-10, 45, -6.0, 2.0, 4.0), cfg, np.random.default_rng(seed), max_points=400_000
     )[0]
     moved = apply(TRUE, points)
-    return [ScanDate(moved[voxel_downsample(moved, REFINE_VOXEL)], estimate_trajectory(moved, 2.0))]
+    return [
+        ScanDate(moved[voxel_downsample(moved, AutoRegistrationConfig().refine_voxel)], estimate_trajectory(moved, 2.0))
+    ]
 
 
 def design_of(boxes):
@@ -81,8 +84,8 @@ def test_each_quality_figure_fails_the_registration_on_its_own(figures, message)
     good = dict(support=0.5, runner_up=0.8, rmse_ratio=1.0, slid=0.1)
     result = AutoRegistration(np.eye(4), **{**good, **figures}, rmse=0.02)
     with pytest.raises(RegistrationError, match=message):
-        check(result, "scans/")
-    check(AutoRegistration(np.eye(4), **good, rmse=0.02), "scans/")
+        check(result, "scans/", AutoRegistrationConfig())
+    check(AutoRegistration(np.eye(4), **good, rmse=0.02), "scans/", AutoRegistrationConfig())
 
 
 @pytest.fixture(scope="module")
@@ -91,10 +94,11 @@ def late_demo(tmp_path_factory):
     return generate_demo_project(tmp_path_factory.mktemp("auto") / "demo", dates=["2018-09-04", "2018-10-22"])
 
 
-def test_demo_scans_register_without_control_points_as_with_them(late_demo):
+def test_demo_scans_register_without_control_points_as_with_them(late_demo, tmp_path):
     with_points = load_project(late_demo)
     automatic = load_project(late_demo, coarse="auto")
-    reference, found = run_project(with_points), run_project(automatic)
+    reference = run_in_lake(late_demo, tmp_path / "with-points")
+    found = run_in_lake(late_demo, tmp_path / "auto", coarse="auto")
     gaps = transform_gaps(with_points, reference, automatic, found)
     assert len(gaps) == 2
     assert gaps["gap_m"].max() < 0.02 and gaps["gap_deg"].max() < 0.1, gaps

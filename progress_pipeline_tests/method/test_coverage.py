@@ -23,6 +23,7 @@ SLAB = ((0.0, 0.0, 0.0), (10.0, 6.0, 0.4))  # on the ground
 WALL = ((14.0, 2.0, 0.0), (24.0, 2.4, 3.0))  # a wall poured in lifts
 BLOCK = ((30.0, 1.0, 0.0), (33.0, 3.0, 1.5))  # behind a tall truck
 CONFIG = ProjectConfig(name="small", registration=RegistrationConfig(coarse="none"))
+CFG = CONFIG.coverage
 
 
 def mesh(category, lo, hi) -> SceneMesh:
@@ -61,10 +62,11 @@ def scan(meshes: list[SceneMesh], seed=1) -> np.ndarray:
 def measure(points: np.ndarray, elements: dict[str, tuple]) -> dict:
     design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in elements.items()]
     virtual = virtual_cloud(design, CONFIG.sampling.spacing)
-    registration = coverage.register(virtual, points, identity(), CONFIG, "small scene")
-    segments = coverage.segment(virtual, registration, CONFIG, scan=points)
+    method = coverage.CoverageMethod(CONFIG)
+    registration = method.register(virtual, points, identity(), "small scene")
+    segments = method.segment(virtual, registration, points)
     meshes = [(e.vertices, e.faces) for e in design]
-    results = coverage.measure(virtual, registration, segments, CONFIG, scan=points, meshes=meshes)
+    results = method.measure(virtual, registration, segments, points, meshes)
     return {r.element: r for r in results}
 
 
@@ -158,9 +160,9 @@ def test_nothing_built_needs_a_real_share_of_the_element_seen():
     """A strip of a buried wall's top seen empty (a third of the top, 1.7 % of the wall's faces; the demo's
     spoil-covered wingwall showed 3 % with 1 cm noise) is no evidence the wall is not built; a third of its sides
     seen empty is."""
-    strip = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=0), 0, "Wall")
+    strip = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=0), 0, "Wall", CFG)
     assert strip.status == "occluded" and strip.poc_raw is None, strip
-    sides = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=230), 0, "Wall")
+    sides = coverage.element_poc(*_wall_cells(seen_up=12, seen_side=230), 0, "Wall", CFG)
     assert sides.status == "not-started" and not sides.detected, sides
 
 
@@ -169,11 +171,11 @@ def test_noisy_slab_edges_do_not_overrule_its_top():
     look like forms (what 6 cm range noise did to the demo's end panels): the top decides, not the edges.
     A parapet with forms along the rest of it, whose sides are most of what is seen, still takes the lesser."""
     slab = coverage.element_poc(
-        *_cells(1264, 192, seen_up=1258, seen_side=72, built_up=472, built_side=6, formed_side=26), 0, "Slab"
+        *_cells(1264, 192, seen_up=1258, seen_side=72, built_up=472, built_side=6, formed_side=26), 0, "Slab", CFG
     )
     assert abs(slab.poc_raw - 37) <= 1, slab
     parapet = coverage.element_poc(
-        *_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet"
+        *_cells(160, 1056, seen_up=150, seen_side=700, built_up=150, built_side=420, formed_side=200), 0, "Parapet", CFG
     )
     assert parapet.poc_raw == 60, parapet
 
@@ -193,17 +195,17 @@ def test_wall_shift_reads_the_shift_whatever_stands_proud_of_both_faces():
     mean = np.r_[proud, proud] + normal @ shift
     opposite = np.r_[np.arange(4, 8), np.arange(4)]
     count = np.full(8, 50)
-    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal), shift, atol=1e-9)
+    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal, CFG), shift, atol=1e-9)
     count[[0, 4]] = 3  # a wall with too little support on one face is not read: the other three still pin it
-    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal), shift, atol=1e-9)
+    np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal, CFG), shift, atol=1e-9)
 
 
 def test_opposite_patches_pair_the_two_faces_of_a_wall_or_plate_only():
     wall, slab = ((0.0, 0.0, 0.0), (6.0, 0.4, 3.0)), ((10.0, 0.0, 0.0), (16.0, 6.0, 0.4))
     design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {"Wall": wall, "Slab": slab}.items()]
     virtual = virtual_cloud(design, CONFIG.sampling.spacing)
-    patch_of = np.unique(coverage._cell_keys(virtual, coverage.PATCH), return_inverse=True)[1].ravel()
-    opposite, normal = coverage.opposite_patches(virtual.points, virtual.normals, virtual.labels, patch_of)
+    patch_of = np.unique(coverage._cell_keys(virtual, CFG.patch), return_inverse=True)[1].ravel()
+    opposite, normal = coverage.opposite_patches(virtual.points, virtual.normals, virtual.labels, patch_of, CFG)
     labels = virtual.labels[np.unique(patch_of, return_index=True)[1]]
     long_faces = (labels == 0) & (np.abs(normal[:, 1]) > 0.99)
     assert np.all(opposite[long_faces] >= 0)
@@ -241,6 +243,8 @@ def test_forms_on_both_faces_of_a_wall_do_not_pull_the_fine_step():
     virtual = virtual_cloud(design, CONFIG.sampling.spacing)
     start = np.eye(4)
     start[1, 3] = 0.04
-    registration = coverage.register(virtual, points, CoarseRegistration(start, np.zeros(0)), CONFIG, "small scene")
+    registration = coverage.CoverageMethod(CONFIG).register(
+        virtual, points, CoarseRegistration(start, np.zeros(0)), "small scene"
+    )
     vertices = np.vstack([e.vertices for e in design])
     assert _error_along(registration, vertices) < 0.01, registration.transform

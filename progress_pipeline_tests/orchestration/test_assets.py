@@ -17,7 +17,6 @@ from progress_pipeline.config import DEFAULT_METHOD
 from progress_pipeline.io.lake import LINEAGE_SCHEMA, Lake
 from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import write_las
-from progress_pipeline.orchestration import codec
 from progress_pipeline.orchestration.assets import (
     DATE_ASSETS,
     DESIGN_ASSETS,
@@ -25,9 +24,16 @@ from progress_pipeline.orchestration.assets import (
     code_version,
     project_assets,
 )
-from progress_pipeline.orchestration.resources import LakeResource, PipelineSettings
-from progress_pipeline.orchestration.runner import QUIET, materialize_project, read_result
-from progress_pipeline.stages import build_virtual_cloud, run_project
+from progress_pipeline.orchestration.resources import PipelineSettings
+from progress_pipeline.orchestration.runner import (
+    QUIET,
+    materialize_project,
+    read_result,
+    read_transforms,
+    read_virtual_cloud,
+    run_resources,
+)
+from progress_pipeline.stages import virtual_cloud
 from progress_pipeline.tools.cli import main
 from progress_pipeline_tests.builders import GEOREF, make_project, read_csv
 
@@ -57,12 +63,12 @@ def lake_copy(ran, tmp_path):
     return Lake(tmp_path / "lake")
 
 
-def test_cli_output_is_the_pipelines_and_comes_from_the_lake(ran):
-    root, lake, out = ran
-    direct = run_project(load_project(root))
+def test_cli_output_comes_from_the_lakes_roll_ups(ran):
+    _root, lake, out = ran
     from_lake = read_result(lake, NAME)
-    pd.testing.assert_frame_equal(from_lake.poc, direct.poc)
-    pd.testing.assert_frame_equal(from_lake.registration, direct.registration)
+    exported = pd.read_csv(out / "poc.csv")
+    assert list(exported["element"]) == list(from_lake.poc["element"])
+    np.testing.assert_allclose(exported["poc"], from_lake.poc["poc"].astype(float))
     rows = read_csv(out / "poc.csv")
     assert list(rows[0])[:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
     assert len(rows) == 8
@@ -86,7 +92,6 @@ def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
     for rel in (
         lake.asset_rel(NAME, "virtual_cloud"),
         lake.asset_rel(NAME, "segments", DATES[0]),
-        lake.asset_rel(NAME, "registered_cloud", DATES[1]),
     ):
         schema = pq.read_schema(lake.abspath(rel))
         assert all(str(schema.field(c).type) == "double" for c in "xyz")
@@ -105,10 +110,19 @@ def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
         f"landing/{NAME}/scans/2018-07-01_pass2.laz",
     }
     # exact round trip: the stored virtual cloud is the one the pipeline builds
-    stored = codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(NAME, "virtual_cloud")))
-    fresh = build_virtual_cloud(load_project(root))
+    stored = read_virtual_cloud(lake, NAME)
+    project = load_project(root)
+    fresh = virtual_cloud(project.elements, project.config)
     assert np.array_equal(stored.points, fresh.points) and np.array_equal(stored.labels, fresh.labels)
     assert stored.names == fresh.names and np.array_equal(stored.normals, fresh.normals)
+
+
+def test_registered_cloud_is_stored_as_its_transform_not_as_points(ran):
+    _, lake, _ = ran
+    stored = lake.read_asset(lake.asset_rel(NAME, "registered_cloud", DATES[1]))
+    assert stored.table.num_rows == 16 and stored.data["derived_from"] == "virtual_cloud"
+    (transform,) = read_transforms(lake, NAME, [DATES[1]]).values()
+    np.testing.assert_array_equal(stored.table.column("transform").to_numpy().reshape(4, 4), transform)
 
 
 def test_lineage_has_one_row_per_materialization_and_answers_who_produced_the_poc(ran):
@@ -175,11 +189,11 @@ def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date
     pa = project_assets(NAME)
     defs = dg.Definitions(
         assets=list(pa.assets),
-        resources={"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()},
+        resources=run_resources(lake),
     )
     instance = dg.DagsterInstance.ephemeral()
     instance.add_dynamic_partitions(pa.partitions_def.name, DATES + ["2018-07-20"])
-    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings()}
+    resources = run_resources(lake)
     assert dg.materialize(
         pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET
     ).success
@@ -214,7 +228,7 @@ def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date
 def test_method_override_is_captured_by_registration_settings(lake_copy):
     lake = lake_copy
     pa = project_assets(NAME)
-    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method="coverage")}
+    resources = run_resources(lake, method="coverage")
     assert dg.materialize(
         pa.assets,
         selection=pa.design_keys,

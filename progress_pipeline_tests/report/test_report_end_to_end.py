@@ -1,5 +1,5 @@
-"""The reports of a real (small) run: the tiny project of test_end_to_end through run_project, then
-write_reports with the clouds. Checks what ops staff open: pictures decode at their size, the HTML is
+"""The reports of a real (small) run: the tiny project through ``run`` into a lake (the spr811 method), then
+write_reports with the clouds the run stored. Checks what ops staff open: pictures decode at their size, the HTML is
 self-contained and shows the numbers, the LAS classes match the labels, the meshes carry status colours,
 and headless Chromium renders the index page with the table."""
 
@@ -18,14 +18,15 @@ import pandas as pd
 import pytest
 import trimesh
 
+from progress_pipeline.io.lake import Lake
 from progress_pipeline.io.project import load_project
-from progress_pipeline.report import element_table, reread_scans, write_reports
+from progress_pipeline.orchestration.runner import LakeScans, read_transforms, read_virtual_cloud, run_in_lake
+from progress_pipeline.report import element_table, write_reports
 from progress_pipeline.report.clouds import CLASS_BASE
 from progress_pipeline.report.labels import label_asbuilt, label_counts
 from progress_pipeline.report.plots import S_CURVE_SIZE, grid_size
 from progress_pipeline.report.status import STATUS_COLOURS, status_rgba
 from progress_pipeline.report.views import VIEW_SIZE
-from progress_pipeline.stages import build_virtual_cloud, run_project
 from progress_pipeline_tests.builders import ELEMENTS, make_project
 
 DATES = ["2018-07-01", "2018-07-15"]
@@ -36,16 +37,18 @@ IMAGE_DATA = re.compile(r"data:image/png;base64,[A-Za-z0-9+/=]+")
 def reported(tmp_path_factory):
     root = make_project(tmp_path_factory.mktemp("project") / "tiny")
     project = load_project(root)
-    result = run_project(project, method="spr811")
-    virtual = build_virtual_cloud(project)
-    scans = reread_scans(project, virtual)
+    lake = Lake(tmp_path_factory.mktemp("lake"))
+    result = run_in_lake(root, lake.root, method="spr811")
+    virtual = read_virtual_cloud(lake, "tiny-bridge")
+    scans = LakeScans(lake, "tiny-bridge", DATES)
     out = tmp_path_factory.mktemp("export")
-    files = write_reports(result, project, out, virtual=virtual, scans=scans)
-    return project, result, virtual, scans, out / "report", files
+    transforms = read_transforms(lake, "tiny-bridge", DATES)
+    files = write_reports(result, project, out, virtual=virtual, scans=scans, transforms=transforms)
+    return project, result, virtual, scans, out / "report", files, transforms
 
 
 def test_every_file_is_written(reported):
-    _, _, _, _, report, files = reported
+    _, _, _, _, report, files, _ = reported
     for name in ("index.html", "heat_map.png", "difference_map.png", "s_curve.png", "s_curve.csv", "schedule_variance.csv",
                  "schedule_variance.png", "elements.csv"):  # fmt: skip
         assert (report / name).is_file(), name
@@ -58,7 +61,7 @@ def test_every_file_is_written(reported):
 
 
 def test_pictures_decode_at_their_size(reported):
-    _, _, _, _, report, _ = reported
+    _, _, _, _, report, _, _ = reported
     n_el, n_d = len(ELEMENTS), len(DATES)
     sizes = {"heat_map.png": grid_size(n_el, n_d), "difference_map.png": grid_size(n_el, n_d), "schedule_variance.png": grid_size(n_el, n_d),
              "s_curve.png": S_CURVE_SIZE, f"{DATES[0]}/plan_by_element.png": VIEW_SIZE, f"{DATES[1]}/oblique_by_distance.png": VIEW_SIZE,
@@ -70,7 +73,7 @@ def test_pictures_decode_at_their_size(reported):
 
 
 def test_s_curve_and_variance_tables(reported):
-    _, result, _, _, report, _ = reported
+    _, result, _, _, report, _, _ = reported
     s = pd.read_csv(report / "s_curve.csv")
     assert list(s.columns) == ["scan_date", "planned_pct", "actual_pct"] and s["scan_date"].tolist() == DATES
     assert np.all(np.diff(s["actual_pct"]) >= 0)  # the POC never decreases, so neither does the weighted sum
@@ -82,7 +85,7 @@ def test_s_curve_and_variance_tables(reported):
 
 
 def test_scan_reports_are_self_contained_and_show_the_numbers(reported):
-    _, result, _, _, report, _ = reported
+    _, result, _, _, report, _, _ = reported
     for date in DATES:
         text = (report / f"{date}.html").read_text()
         assert text.count('src="data:image/png;base64,') >= 6  # four views, plan vs actual, heat map so far
@@ -102,11 +105,11 @@ def test_scan_reports_are_self_contained_and_show_the_numbers(reported):
 
 
 def test_las_classes_match_the_labels(reported):
-    project, result, virtual, scans, report, _ = reported
-    for epoch in result.epochs:
-        points = scans[epoch.date]
-        labels, distance = label_asbuilt(points, virtual, epoch.registration.transform, project.config.thresholds.match)
-        las = laspy.read(report / epoch.date / "asbuilt_labelled.laz")
+    project, _result, virtual, scans, report, _, transforms = reported
+    for date in DATES:
+        points = scans[date]
+        labels, distance = label_asbuilt(points, virtual, transforms[date], project.config.thresholds.match)
+        las = laspy.read(report / date / "asbuilt_labelled.laz")
         assert len(las.points) == len(points)
         counts = label_counts(labels, len(virtual.names))
         classification = np.asarray(las.classification)
@@ -119,13 +122,13 @@ def test_las_classes_match_the_labels(reported):
         assert np.allclose(np.c_[las.x, las.y, las.z][:100], points[:100] + project.scan_origin, atol=0.001)
         lookup = [v for v in las.header.vlrs if v.user_id == "LASF_Spec" and v.record_id == 0]
         assert lookup and lookup[0].lookups[CLASS_BASE + virtual.names.index("Deck")] == "Deck"  # laspy parses the VLR
-        sidecar = json.loads((report / epoch.date / "asbuilt_labelled.classes.json").read_text())
+        sidecar = json.loads((report / date / "asbuilt_labelled.classes.json").read_text())
         assert sidecar["classification"][str(CLASS_BASE + virtual.names.index("Deck"))] == "Deck"
         assert counts[virtual.names.index("Deck")] > 1000
 
 
 def test_status_meshes_carry_status_colours(reported):
-    project, result, _, _, report, _ = reported
+    project, result, _, _, report, _, _ = reported
     table = element_table(result.poc, project.schedule)
     for date in DATES:
         mesh = trimesh.load(report / date / "design_status.ply", process=False)
@@ -142,11 +145,9 @@ def test_status_meshes_carry_status_colours(reported):
 def test_glb_export_loads_with_colours(reported, tmp_path):
     from progress_pipeline.report.clouds import write_status_meshes
 
-    project, result, _, _, _, _ = reported
+    project, _, _, _, _, _, transforms = reported
     status = dict.fromkeys(ELEMENTS, "complete")
-    path = write_status_meshes(
-        tmp_path / "m.glb", project.elements, status, project.scan_origin, result.epochs[0].registration.transform
-    )
+    path = write_status_meshes(tmp_path / "m.glb", project.elements, status, project.scan_origin, transforms[DATES[0]])
     scene = trimesh.load(path)
     assert sorted(scene.geometry) == sorted(ELEMENTS)
     for geom in scene.geometry.values():
@@ -166,7 +167,7 @@ def test_index_renders_in_headless_chromium(reported, tmp_path):
     binary = _chromium()
     if binary is None:
         pytest.skip("Chromium not installed (/usr/bin/chromium): run ./setup.sh or apt-get install -y chromium")
-    _, _, _, _, report, _ = reported
+    _, _, _, _, report, _, _ = reported
     url = (report / "index.html").resolve().as_uri()
     dom = subprocess.run(
         _chromium_cmd(binary, tmp_path / "profile") + ["--dump-dom", url], capture_output=True, text=True, timeout=120
@@ -191,8 +192,8 @@ def test_reports_from_tables_alone(reported, tmp_path):
     """The lake path (``run --export`` reads the tables back, no epochs, no clouds) still gives every page."""
     from progress_pipeline.stages import ProjectResult
 
-    project, result, _, _, _, _ = reported
-    files = write_reports(ProjectResult(poc=result.poc, registration=result.registration, epochs=[]), project, tmp_path)
+    project, result, _, _, _, _, _ = reported
+    files = write_reports(ProjectResult(poc=result.poc, registration=result.registration), project, tmp_path)
     report = tmp_path / "report"
     assert files["index"] == report / "index.html"
     for date in DATES:
@@ -206,13 +207,13 @@ def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     instead of printing nan or 0."""
     from progress_pipeline.stages import ProjectResult
 
-    project, result, _, _, _, _ = reported
+    project, result, _, _, _, _, _ = reported
     poc = result.poc.copy()
     unknown = (poc["element"] == "Deck") & (poc["scan_date"] == DATES[0])
     poc.loc[unknown, ["poc", "poc_raw", "difference"]] = np.nan
     poc.loc[unknown, "detected"] = False
     poc["status"] = np.where(unknown, "occluded", poc.get("status", ""))
-    write_reports(ProjectResult(poc=poc, registration=result.registration, epochs=[]), project, tmp_path)
+    write_reports(ProjectResult(poc=poc, registration=result.registration), project, tmp_path)
     report = tmp_path / "report"
     page = (report / f"{DATES[0]}.html").read_text()
     start = page.index(">Deck<")

@@ -24,7 +24,7 @@ import pandas as pd
 
 from .config import ProjectConfig
 from .errors import InputError
-from .io.scans import read_epoch, read_epoch_within
+from .io.scans import RawPoints, read_epoch, read_epoch_within
 from .method import Method, auto_registration, planning, rules, sampling, visibility
 from .method import coarse as coarse_step
 from .method.coarse import CoarseRegistration
@@ -87,6 +87,7 @@ class AsBuiltCloud:
     points: np.ndarray  # (N, 3) float64
     points_read: int  # before cropping (the report's "points in original as-built point cloud")
     sources: dict = field(default_factory=dict)  # the scan files read: lake path -> sha256 (lineage)
+    raw: RawPoints | None = None  # the same points as the LAS files' integers (how the lake keeps them)
 
 
 def scan_box(virtual: VirtualCloud, coarse: CoarseRegistration) -> tuple[np.ndarray, np.ndarray]:
@@ -103,11 +104,11 @@ def ingest(
     (``scan_box``; cropped while decoding: the full-size float64 scan never exists)."""
     margin = config.registration.crop_margin
     low, high = crop_box(np.asarray(box, dtype=np.float64), margin)
-    cropped, points_read = read_epoch_within(epoch, config.unit_scale, scan_origin, low, high)
+    cropped, points_read, raw = read_epoch_within(epoch, config.unit_scale, scan_origin, low, high)
     if len(cropped) == 0:
         names = ", ".join(f.name for f in epoch.files)
         raise InputError(names, f"none of its {points_read} points lies within {margin} m of the design")
-    return AsBuiltCloud(epoch.key, cropped, points_read)
+    return AsBuiltCloud(epoch.key, cropped, points_read, raw=raw)
 
 
 def register(method: Method, virtual: VirtualCloud, scan: AsBuiltCloud, coarse: CoarseRegistration) -> Registration:

@@ -11,6 +11,7 @@ import datetime as dt
 import itertools
 import re
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import laspy
@@ -159,13 +160,16 @@ def _read_las_into(
     origin: np.ndarray,
     out: np.ndarray | None = None,
     box: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
+    raw_out: np.ndarray | None = None,
+) -> np.ndarray | tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Decode a LAS/LAZ file chunk by chunk straight into a float64 (N, 3) array (``out`` if given).
 
     With ``box`` = (low, high) (metres, local origin, bounds included) only the points inside are kept,
     written compactly from the start of ``out``; the filled part is returned. Cropping chunk by chunk
     never materializes the whole file as float64 and tests contiguous columns (the same float64 values
-    and comparisons as cropping afterwards)."""
+    and comparisons as cropping afterwards). With ``raw_out`` (int32, same rows as ``out``) the kept points'
+    integer X, Y, Z are written there too, and (filled part, (scales, shift)) is returned: what
+    ``RawPoints.points`` needs to give the same float64 values again."""
     with _open_las(path) as reader:
         n = int(reader.header.point_count)
         if n == 0:
@@ -209,10 +213,14 @@ def _read_las_into(
                     if box is not None:
                         inside &= col >= box[0][k]
                         inside &= col <= box[1][k]
+                    elif raw_out is not None:
+                        raw_out[i : i + m, k] = raw[name][:m]
                 if box is not None:
                     take = np.flatnonzero(inside)
-                    for k in range(3):
+                    for k, name in enumerate("XYZ"):
                         out[kept : kept + len(take), k] = columns[k, :m][take]
+                        if raw_out is not None:
+                            raw_out[kept : kept + len(take), k] = raw[name][:m][take]
                     kept += len(take)
                 i += m
                 if i >= n:
@@ -221,7 +229,8 @@ def _read_las_into(
             raise InputError(path, f"corrupt or truncated LAS/LAZ data: {_one_line(err)}") from None
         if i != n:
             raise InputError(path, f"truncated LAS/LAZ file: the header says {n} points, only {i} could be read")
-    return out if box is None else out[:kept]
+    filled = out if box is None else out[:kept]
+    return filled if raw_out is None else (filled, (scales, shift))
 
 
 def _sniff_ascii(path: Path) -> tuple[str, int]:
@@ -331,19 +340,45 @@ def read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray) -> np.ndarray
     return _read_epoch(epoch, scale, origin, None)[0]
 
 
+@dataclass(frozen=True)
+class RawPoints:
+    """A LAS epoch's points as the files store them: integer X, Y, Z and per pass the header's scales and the
+    shift to the local origin. ``points()`` computes the same float64 metres as the reader, bit for bit, so
+    the lake can keep a scan as its own integers (compact and exact)."""
+
+    xyz: np.ndarray  # (N, 3) int32
+    pass_of: np.ndarray  # (N,) uint8: index into ``passes``
+    passes: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...]  # (scales, shift)
+    unit_scale: float
+
+    def points(self) -> np.ndarray:
+        out = np.empty(self.xyz.shape, dtype=np.float64)
+        for p, (scales, shift) in enumerate(self.passes):
+            rows = np.flatnonzero(self.pass_of == p) if len(self.passes) > 1 else slice(None)
+            for k in range(3):  # the reader's operations, in its order (``_read_las_into``)
+                col = np.multiply(self.xyz[rows, k], scales[k])
+                col += shift[k]
+                if self.unit_scale != 1.0:
+                    col *= self.unit_scale
+                out[rows, k] = col
+        return out
+
+
 def read_epoch_within(
     epoch: ScanEpoch, scale: float, origin: np.ndarray, low: np.ndarray, high: np.ndarray
-) -> tuple[np.ndarray, int]:
+) -> tuple[np.ndarray, int, RawPoints | None]:
     """The points of all passes of an epoch inside the box [low, high] (metres, relative to ``origin``; bounds
-    included), and the number of points read. LAS/LAZ passes are cropped while they are decoded."""
+    included), the number of points read, and (when every pass is LAS/LAZ) the kept points as the files'
+    integers (``RawPoints``). LAS/LAZ passes are cropped while they are decoded."""
     box = (np.asarray(low, dtype=np.float64).reshape(3), np.asarray(high, dtype=np.float64).reshape(3))
-    return _read_epoch(epoch, scale, origin, box)
+    return _read_epoch(epoch, scale, origin, box, raw=True)
 
 
-def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tuple[np.ndarray, int]:
+def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box, raw: bool = False):
+    """(points, points read) and, with ``raw``, the kept points' ``RawPoints`` (None unless all passes are LAS)."""
     files = list(epoch.files)
     origin = np.asarray(origin, dtype=np.float64).reshape(3)
-    if len(files) == 1 and box is None:
+    if len(files) == 1 and box is None and not raw:
         points = read_scan(files[0], scale, origin)
         return points, len(points)
     # ASCII counts are only known after parsing; LAS counts come from the header, so LAS passes
@@ -356,17 +391,27 @@ def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tupl
         else:
             parts[path] = read_scan(path, scale, origin)
     total = sum(p if isinstance(p, int) else len(p) for p in parts.values())
+    keep_raw = raw and all(isinstance(p, int) for p in parts.values()) and len(files) <= 255
     try:
         out = np.empty((total, 3), dtype=np.float64)  # pages beyond what cropping keeps are never touched
+        raw_xyz = np.empty((total, 3), dtype=np.int32) if keep_raw else None
+        pass_of = np.empty(total, dtype=np.uint8) if keep_raw else None
     except (MemoryError, ValueError):
         raise InputError(files[0], f"corrupt LAS header or scan too large: {total} points") from None
+    passes = []
     i = 0
-    for path in files:
+    for p, path in enumerate(files):
         part = parts[path]
         if isinstance(part, int):
             if part == 0:
                 raise InputError(path, "the scan holds no points")
-            if box is None:
+            if keep_raw:
+                target = out[i : i + part] if box is None else out[i:]
+                filled, header = _read_las_into(path, float(scale), origin, target, box, raw_out=raw_xyz[i:])
+                pass_of[i : i + len(filled)] = p
+                passes.append(tuple(tuple(float(v) for v in a) for a in header))
+                i += len(filled)
+            elif box is None:
                 _read_las_into(path, float(scale), origin, out[i : i + part])
                 i += part
             else:
@@ -376,7 +421,12 @@ def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tupl
                 part = part[np.all((part >= box[0]) & (part <= box[1]), axis=1)]
             out[i : i + len(part)] = part
             i += len(part)
-    return (out if i == total else out[:i]), total
+    points = out if i == total else out[:i]
+    if not raw:
+        return points, total
+    if not keep_raw:
+        return points, total, None
+    return points, total, RawPoints(raw_xyz[:i], pass_of[:i], tuple(passes), float(scale))
 
 
 def scan_bounds(path: Path, scale: float) -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,7 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 import pandas as pd
+from dagster import AssetExecutionContext
 
 from .. import __version__, stages
 from ..errors import PipelineError
@@ -40,7 +41,8 @@ from .resources import LakeResource, PipelineSettings
 
 INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_settings")
 DESIGN_ASSETS = (*INPUT_ASSETS, "virtual_cloud")  # unpartitioned, upstream of every date
-DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc")
+DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc", "labelled_cloud")
+REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
 ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
 KINDS = {"parquet"}
 
@@ -48,7 +50,7 @@ _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
 # What each asset's result depends on, beyond the core: editing the report or the tools stales nothing else.
 CODE_OF = dict.fromkeys(DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS, _CORE)
-CODE_OF["progress_report"] = (*_CORE, "report")
+CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = (*_CORE, "report")
 
 
 @functools.cache
@@ -361,6 +363,33 @@ def project_assets(project: str) -> ProjectAssets:
             },
         )
 
+    @dg.asset(
+        **spec(
+            "labelled_cloud",
+            "The date's as-built cloud labelled by element with its distance to the design (LAZ for CloudCompare "
+            "and Potree) and its plan and oblique pictures, in the lake's report folder.",
+            **dated,
+        ),
+        ins=ins("registration_settings", "virtual_cloud", "registration", "as_built_cloud"),
+    )
+    def labelled_cloud(
+        context: AssetExecutionContext,
+        lake: LakeResource,
+        registration_settings,
+        virtual_cloud,
+        registration,
+        as_built_cloud,
+    ):
+        from ..report import REPORT_DIR, write_date_clouds
+
+        settings = registration_settings
+        out = lake.lake.report_dir(project) / REPORT_DIR
+        clouds = write_date_clouds(
+            out, context.partition_key, as_built_cloud.points, virtual_cloud.cloud, registration.registration.transform,
+            settings.config.thresholds.match, settings.scan_origin, settings.config.unit_scale,
+        )  # fmt: skip
+        return dg.Output(clouds, metadata={"files": len(clouds.files), "cloud": clouds.files["cloud"]})
+
     # ------------------------------------------------------------------------------------------ roll-ups
 
     @dg.asset(
@@ -431,12 +460,22 @@ def project_assets(project: str) -> ProjectAssets:
             "progress_report",
             "What ops staff open: heat map, difference map, S-curve, schedule variance and one HTML page per scan "
             "date with an index (report/index.html under the lake's reports/ folder for this project).",
-            automation_condition=dg.AutomationCondition.eager(),
+            automation_condition=rollup_condition([key("labelled_cloud"), key("registration")]),
         ),
-        ins=ins("poc_table", "registration_table", "design_elements", "schedule", "registration_settings"),
+        ins={
+            **ins("poc_table", "registration_table", "design_elements", "schedule", "registration_settings"),
+            **ins("labelled_cloud", "registration", all_dates=True),
+        },
     )
     def progress_report(
-        lake: LakeResource, poc_table, registration_table, design_elements, schedule, registration_settings
+        lake: LakeResource,
+        poc_table,
+        registration_table,
+        design_elements,
+        schedule,
+        registration_settings,
+        labelled_cloud: Dated,
+        registration: Dated,
     ):
         from ..report import ReportProject, write_reports
 
@@ -448,7 +487,10 @@ def project_assets(project: str) -> ProjectAssets:
             settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
         )
         with one_line_failures():
-            files = write_reports(result, view, lake.lake.report_dir(project))  # no per-date clouds (run --export)
+            transforms = {d: registration[d].registration.transform for d in registration}
+            files = write_reports(
+                result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+            )
         listing = pd.DataFrame(
             [
                 {"name": name, "file": lake.lake.relpath(Path(path)), "sha256": lake.lake.hash_source(Path(path))[1]}
@@ -476,6 +518,7 @@ def project_assets(project: str) -> ProjectAssets:
             registered_cloud,
             segments,
             raw_poc,
+            labelled_cloud,
             poc_table,
             registration_table,
             progress_report,

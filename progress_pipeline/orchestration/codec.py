@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 
 from ..config import ProjectConfig
+from ..io.scans import RawPoints
 from ..method.coarse import CoarseRegistration
 from ..method.registration import Registration
 from ..method.transforms import apply
@@ -122,13 +123,15 @@ def _m4(values) -> np.ndarray:
 def cloud_table(
     points: np.ndarray, labels: np.ndarray | None = None, names=None, normals: np.ndarray | None = None
 ) -> pa.Table:
+    """Points as float64 x, y, z, labels as int16 with the element name dictionary-encoded beside them,
+    normals as float64 nx, ny, nz."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
+    columns = {c: points[:, k] for k, c in enumerate("xyz")}
     if labels is not None:
-        labels = np.asarray(labels, dtype=np.int32)
+        labels = np.asarray(labels, dtype=np.int16)
         columns["label"] = labels
         columns["element"] = pa.DictionaryArray.from_arrays(
-            pa.array(labels, pa.int32()), pa.array(list(names), pa.string())
+            pa.array(labels, pa.int16()), pa.array(list(names), pa.string())
         )
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float64)
@@ -143,6 +146,10 @@ def _xyz(table: pa.Table, names=("x", "y", "z")) -> np.ndarray:
     return out
 
 
+def _labels(table: pa.Table) -> np.ndarray:
+    return table.column("label").to_numpy().astype(np.int32)
+
+
 def _encode_virtual(value: StoredVirtualCloud):
     v = value.cloud
     table = cloud_table(v.points, v.labels, v.names, v.normals)
@@ -155,7 +162,7 @@ def _encode_virtual(value: StoredVirtualCloud):
 
 def _decode_virtual(table: pa.Table, data: dict) -> StoredVirtualCloud:
     normals = _xyz(table, ("nx", "ny", "nz")) if "nx" in table.column_names else None
-    cloud = VirtualCloud(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]), normals)
+    cloud = VirtualCloud(_xyz(table), _labels(table), tuple(data["names"]), normals)
     low, high = (np.asarray(b, dtype=np.float64) for b in data["scan_box"])
     return StoredVirtualCloud(cloud, (low, high))
 
@@ -165,11 +172,23 @@ def _vec(v) -> list[float]:
 
 
 def _encode_as_built(scan: AsBuiltCloud):
-    return cloud_table(scan.points), {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
+    """A LAS epoch as the files' own integers (int32 X, Y, Z and the pass of each point; per pass the header's
+    scales and shift): exact and compact; an epoch with ASCII passes as float64 x, y, z."""
+    data = {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
+    raw = scan.raw
+    if raw is None:
+        return cloud_table(scan.points), data
+    table = pa.table({"X": raw.xyz[:, 0], "Y": raw.xyz[:, 1], "Z": raw.xyz[:, 2], "pass": raw.pass_of})
+    return table, {**data, "passes": [list(map(list, p)) for p in raw.passes], "unit_scale": raw.unit_scale}
 
 
 def _decode_as_built(table: pa.Table, data: dict) -> AsBuiltCloud:
-    return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
+    if "X" not in table.column_names:
+        return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
+    xyz = np.column_stack([table.column(c).to_numpy() for c in "XYZ"]).astype(np.int32, copy=False)
+    passes = tuple((tuple(s), tuple(o)) for s, o in data["passes"])
+    raw = RawPoints(xyz, table.column("pass").to_numpy().astype(np.uint8), passes, float(data["unit_scale"]))
+    return AsBuiltCloud(data["date"], raw.points(), int(data["points_read"]), raw=raw)
 
 
 def _encode_segments(segments: Segments):
@@ -178,7 +197,7 @@ def _encode_segments(segments: Segments):
 
 
 def _decode_segments(table: pa.Table, data: dict) -> Segments:
-    return Segments(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]))
+    return Segments(_xyz(table), _labels(table), tuple(data["names"]))
 
 
 def _encode_registered(value: RegisteredCloud):
@@ -355,6 +374,19 @@ def _decode_dated(table: pa.Table, data: dict) -> DatedTable:
     return DatedTable(table.to_pandas(), tuple(data.get("dates", ())), tuple(data.get("dates_missing", ())))
 
 
+def _encode_date_clouds(value):
+    table = pa.table({"key": list(value.files), "file": list(value.files.values())})
+    data = {"images": value.images, "downloads": value.downloads, "notes": list(value.notes)}
+    return table, data
+
+
+def _decode_date_clouds(table: pa.Table, data: dict):
+    from ..report import DateClouds
+
+    t = table.to_pydict()
+    return DateClouds(dict(zip(t["key"], t["file"])), data["images"], data["downloads"], tuple(data["notes"]))
+
+
 Encoder = Callable[[object], tuple[pa.Table, dict]]
 Decoder = Callable[[pa.Table, dict], object]
 
@@ -369,6 +401,7 @@ CODECS: dict[str, tuple[Encoder, Decoder]] = {
     "registered_cloud": (_encode_registered, _decode_registered),
     "segments": (_encode_segments, _decode_segments),
     "raw_poc": (_encode_frame, _decode_frame),
+    "labelled_cloud": (_encode_date_clouds, _decode_date_clouds),
     "poc_table": (_encode_dated, _decode_dated),
     "registration_table": (_encode_dated, _decode_dated),
     "progress_report": (_encode_frame, _decode_frame),

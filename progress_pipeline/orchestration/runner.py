@@ -21,7 +21,7 @@ from ..io.project import load_project
 from ..io.scans import list_epochs
 from ..stages import ProjectResult
 from . import codec
-from .assets import project_assets
+from .assets import REPORT_ASSETS, project_assets
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 
@@ -96,8 +96,12 @@ def materialize_project(
     on_date=None,
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
+    report: bool = True,
 ) -> LakeRun:
+    """The project inputs, then one run per scan date, then the roll-ups; ``report=False`` leaves out the
+    report's assets (the labelled clouds and pages)."""
     pa = project_assets(project)
+    skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
     landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
@@ -130,9 +134,9 @@ def materialize_project(
     for date in dates:
         if on_date:
             on_date(date)
-        r = run(pa.date_keys, date)
+        r = run([k for k in pa.date_keys if k not in skip], date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
-    rollups = run(pa.rollup_keys)
+    rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
 
@@ -178,7 +182,12 @@ def read_result(lake: Lake, project: str) -> ProjectResult:
 
 
 def run_in_lake(
-    project_dir: Path, lake_root: Path, method: str | None = None, on_date=None, coarse: str | None = None
+    project_dir: Path,
+    lake_root: Path,
+    method: str | None = None,
+    on_date=None,
+    coarse: str | None = None,
+    report: bool = True,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
     (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
@@ -187,7 +196,7 @@ def run_in_lake(
     name = register_project_folder(project_dir, lake, method)
     instance = dg.DagsterInstance.ephemeral()
     try:
-        out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse)
+        out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report)
     finally:
         instance.dispose()
     if out.failed:

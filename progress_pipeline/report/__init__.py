@@ -23,6 +23,8 @@ Pure: no Dagster and no terminal output here (``orchestration.metadata`` and ``t
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from ..config import ProjectConfig
+from ..io._atomic import atomic_output
 from ..io.tables import write_csv_atomic
 from ..method.transforms import parse_matrix
 from ..model import ElementMesh, Project, VirtualCloud
@@ -39,10 +42,13 @@ from .labels import label_asbuilt, label_counts
 from .status import element_status
 
 __all__ = [
+    "DateClouds",
+    "RenderCache",
     "ReportProject",
     "element_table",
     "label_asbuilt",
     "label_counts",
+    "write_date_clouds",
     "write_date_report",
     "write_index_page",
     "write_project_pictures",
@@ -122,105 +128,131 @@ def write_project_pictures(
     return files
 
 
+@dataclass(frozen=True)
+class DateClouds:
+    """A date's cloud products (``write_date_clouds``): files relative to the report folder, the pictures'
+    captions, the download links and notes its page shows."""
+
+    files: dict[str, str]  # key -> path relative to the report folder
+    images: dict[str, str]  # caption -> path relative to the report folder, in page order
+    downloads: dict[str, str]  # link text -> href relative to the report folder
+    notes: tuple[str, ...] = ()
+
+
+def write_date_clouds(
+    out: Path,
+    date: str,
+    points: np.ndarray,
+    virtual: VirtualCloud,
+    transform: np.ndarray,
+    match: float,
+    scan_origin: np.ndarray,
+    unit_scale: float,
+) -> DateClouds:
+    """The heavy part of a date's report, which depends only on that date: its as-built cloud (scan frame)
+    labelled by element with the distance to design, as LAZ for CloudCompare/Potree, and pictured in plan and
+    oblique views by element and by distance. Written into ``out/<date>/``."""
+    date = str(date)[:10]
+    folder = Path(out) / date
+    points = np.asarray(points, dtype=np.float64)
+    names = list(virtual.names)
+    labels, distance = label_asbuilt(points, virtual, transform, match)
+    cloud = clouds.write_labelled_las(
+        folder / CLOUD_NAME, points, scan_origin, labels, names, distance, scale=unit_scale, date=date
+    )
+    images = {
+        "Plan view (north up) of the as-built points, coloured by element": views.plan_view_png(
+            points, labels, names, folder / "plan_by_element.png"
+        ),
+        "Oblique view of the as-built points, coloured by element": views.oblique_view_png(
+            points, labels, names, folder / "oblique_by_element.png"
+        ),
+        "Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)": views.plan_view_png(
+            points, labels, names, folder / "plan_by_distance.png", distance=distance, color_by="distance"
+        ),
+        "Oblique view coloured by distance to the design": views.oblique_view_png(
+            points, labels, names, folder / "oblique_by_distance.png", distance=distance, color_by="distance"
+        ),
+    }
+    sidecar = cloud.with_name(f"{cloud.stem}.classes.json")
+    files = {"cloud": cloud, "cloud_classes": sidecar} | {f"image:{path.stem}": path for path in images.values()}
+    downloads = {
+        "labelled as-built cloud (LAZ; classification 64 + element, extra dims element_id, distance_to_design)": cloud,
+        "class \u2192 element table (JSON)": sidecar,
+    }
+    note = (
+        "Points are labelled with the element of the nearest registered design point within "
+        f"{match * 100:.0f} cm; {int((labels < 0).sum()):,} of {len(labels):,} points are on no element. "
+        "Points on faces shared by two elements (a deck top under a parapet) take either label. "
+        "Distance to design = distance to the nearest sampled design point (measured up to 1 m)."
+    )
+
+    def rel(path: Path) -> str:
+        return Path(path).relative_to(out).as_posix()
+
+    return DateClouds(
+        {k: rel(v) for k, v in files.items()},
+        {k: rel(v) for k, v in images.items()},
+        {k: rel(v) for k, v in downloads.items()},
+        (note,),
+    )
+
+
 def write_date_report(
     out: Path,
     project: ReportProject | Project,
     table: pd.DataFrame,
     registration_row: Mapping,
     date: str,
-    virtual: VirtualCloud | None = None,
-    scan_points: np.ndarray | None = None,
-    segments=None,
+    clouds_of_date: DateClouds | None = None,
     nav: tuple[tuple[str, str], ...] = (("project index", "index.html"),),
     transform: np.ndarray | None = None,
+    cache: RenderCache | None = None,
 ) -> dict[str, Path]:
-    """One date's pictures, clouds and HTML report into ``out`` (``out/<date>.html`` and ``out/<date>/``).
+    """One date's page into ``out`` (``out/<date>.html`` and ``out/<date>/``): its element table with status
+    and plan, registration, the POC pictures up to that date, the design meshes coloured by status, and the
+    date's cloud products when given (``write_date_clouds``, already in ``out``).
 
-    ``table``: ``element_table`` of all dates (the heat map shows the dates up to this one). With
-    ``virtual`` and ``scan_points`` (the date's cropped scan, scan frame) the as-built cloud is labelled,
-    pictured and exported; without them, the pictures show ``segments`` (the method's top-face fragments)
-    when given. The status meshes are always written (they need only the design and the transform).
-    ``transform``: the date's ``Registration.transform``; by default parsed from ``registration_row`` (9
-    significant digits, enough for pictures, but labels of points on faces two elements share may differ)."""
+    ``table``: ``element_table`` of all dates (the heat map shows the dates up to this one). ``transform``:
+    the date's ``Registration.transform``; by default parsed from ``registration_row`` (9 significant digits).
+    ``cache``: pictures whose inputs did not change since they were drawn are not drawn again."""
     out = Path(out)
     date = str(date)[:10]
     folder = out / date
-    names = [e.name for e in project.elements]
+    cache = cache if cache is not None else RenderCache(out)
     day = table[table["scan_date"] == date]
     so_far = table[table["scan_date"] <= date]
     files: dict[str, Path] = {}
     images: dict[str, Path] = {}
+    downloads: dict[str, str] = {}
     transform = np.asarray(transform, dtype=np.float64) if transform is not None else transform_of(registration_row)
-    downloads = {}
-
-    points = labels = distance = None
-    if virtual is not None and scan_points is not None and transform is not None:
-        points = np.asarray(scan_points, dtype=np.float64)
-        labels, distance = label_asbuilt(points, virtual, transform, project.config.thresholds.match)
-        files["cloud"] = clouds.write_labelled_las(
-            folder / CLOUD_NAME,
-            points,
-            project.scan_origin,
-            labels,
-            list(virtual.names),
-            distance,
-            scale=project.config.unit_scale,
-            date=date,
-        )
-        downloads[
-            "labelled as-built cloud (LAZ; classification 64 + element, extra dims element_id, distance_to_design)"
-        ] = f"{date}/{CLOUD_NAME}"
-        downloads["class \u2192 element table (JSON)"] = f"{date}/{Path(CLOUD_NAME).stem}.classes.json"
-        names = list(virtual.names)
-    elif segments is not None and len(segments.points):
-        points, labels = segments.points, segments.labels
-    if points is not None:
-        kind = "as-built points" if distance is not None else "detected top-face fragments"
-        images[f"Plan view (north up) of the {kind}, coloured by element"] = views.plan_view_png(
-            points, labels, names, folder / "plan_by_element.png"
-        )
-        images[f"Oblique view of the {kind}, coloured by element"] = views.oblique_view_png(
-            points, labels, names, folder / "oblique_by_element.png"
-        )
-        if distance is not None:
-            images["Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)"] = views.plan_view_png(
-                points, labels, names, folder / "plan_by_distance.png", distance=distance, color_by="distance"
-            )
-            images["Oblique view coloured by distance to the design"] = views.oblique_view_png(
-                points, labels, names, folder / "oblique_by_distance.png", distance=distance, color_by="distance"
-            )
-    images["Plan vs as-built POC on this date (bar colour = status, black tick = plan)"] = plots.plan_vs_actual_png(
-        table, date, folder / "plan_vs_actual.png"
+    if clouds_of_date is not None:
+        images.update({caption: out / rel for caption, rel in clouds_of_date.images.items()})
+        downloads.update(clouds_of_date.downloads)
+        files.update({key: out / rel for key, rel in clouds_of_date.files.items()})
+    images["Plan vs as-built POC on this date (bar colour = status, black tick = plan)"] = cache.draw(
+        folder / "plan_vs_actual.png", (day, date), lambda p: plots.plan_vs_actual_png(table, date, p)
     )
-    images["As-built POC up to this date"] = plots.heat_map_png(so_far, folder / "heat_map_so_far.png")
+    images["As-built POC up to this date"] = cache.draw(
+        folder / "heat_map_so_far.png", (so_far,), lambda p: plots.heat_map_png(so_far, p)
+    )
     if so_far["planned_poc"].notna().any():
-        images["As-built \u2212 planned up to this date"] = plots.difference_map_png(
-            so_far, folder / "difference_map_so_far.png"
+        images["As-built \u2212 planned up to this date"] = cache.draw(
+            folder / "difference_map_so_far.png", (so_far,), lambda p: plots.difference_map_png(so_far, p)
         )
-    for _caption, path in images.items():
-        files[f"image:{path.stem}"] = path
+    files.update({f"image:{path.stem}": path for path in images.values()})
 
     status = dict(zip(day["element"], day["status"]))
-    files["meshes"] = clouds.write_status_meshes(
+    origin = project.scan_origin if transform is not None else project.design_origin
+    files["meshes"] = cache.draw(
         folder / MESH_NAME,
-        project.elements,
-        status,
-        project.scan_origin if transform is not None else project.design_origin,
-        transform=transform,
-        scale=project.config.unit_scale,
-        date=date,
+        (sorted(status.items()), transform, origin, [(e.name, e.vertices, e.faces) for e in project.elements]),
+        lambda p: clouds.write_status_meshes(
+            p, project.elements, status, origin, transform=transform, scale=project.config.unit_scale, date=date
+        ),
     )
     downloads["design meshes coloured by status (PLY, scan frame)"] = f"{date}/{MESH_NAME}"
     downloads["status of each mesh (JSON)"] = f"{date}/{Path(MESH_NAME).stem}.elements.json"
-
-    notes = []
-    if labels is not None and distance is not None:
-        notes.append(
-            "Points are labelled with the element of the nearest registered design point within "
-            f"{project.config.thresholds.match * 100:.0f} cm; {int((labels < 0).sum()):,} of {len(labels):,} points are on no element. "
-            "Points on faces shared by two elements (a deck top under a parapet) take either label. "
-            "Distance to design = distance to the nearest sampled design point."
-        )
     files["report"] = html.write_scan_report(
         out / f"{date}.html",
         date,
@@ -230,7 +262,7 @@ def write_date_report(
         project.config.name,
         nav=nav,
         downloads=downloads,
-        notes=notes,
+        notes=clouds_of_date.notes if clouds_of_date is not None else (),
     )
     return files
 
@@ -293,21 +325,26 @@ def write_reports(
     weights_by: str = "area",
     on_date=None,
     transforms: Mapping[str, np.ndarray] | None = None,
+    date_clouds: Mapping[str, DateClouds] | None = None,
 ) -> dict[str, Path]:
     """Every picture, table, report and cloud of a ``ProjectResult`` into ``directory/report/``.
 
-    ``project``: a ``ReportProject`` (or a ``model.Project``). ``scans``: date -> that date's as-built points in
-    the scan frame (``AsBuiltCloud.points``); with ``virtual`` (the virtual cloud) the per-date labelled LAS
-    clouds and the distance pictures are written too. ``transforms``: date -> the date's exact composite
-    transform (else parsed from the registration table's 9-digit ``transform``). Returns name -> path of every file
-    (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...).
+    ``project``: a ``ReportProject`` (or a ``model.Project``). ``date_clouds``: date -> the date's cloud
+    products already written into ``directory/report/`` (``write_date_clouds``); or ``scans`` (date -> that
+    date's as-built points in the scan frame) with ``virtual`` (the virtual cloud) and ``transforms`` (date ->
+    the date's exact composite transform) to write them here. Pictures whose inputs did not change since the
+    last call on the same folder are kept (a new date redraws only its own). Returns name -> path of every
+    file (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...).
     ``on_date(date)`` is called as each date's page starts (a progress bar)."""
     out = Path(directory) / REPORT_DIR
     out.mkdir(parents=True, exist_ok=True)
+    cache = RenderCache(out)
     table = element_table(result.poc, project.schedule)
     files = write_project_pictures(table, project, out, weights_by=weights_by)
     registration = result.registration
     rows = {str(r["scan_date"])[:10]: r.to_dict() for _, r in registration.iterrows()}
+    transforms = dict(transforms or {})
+    date_clouds = dict(date_clouds or {})
     dates = sorted(table["scan_date"].unique())
     reports = {}
     for i, date in enumerate(dates):
@@ -318,21 +355,77 @@ def write_reports(
             nav.append((f"\u2190 previous scan ({dates[i - 1]})", f"{dates[i - 1]}.html"))
         if i + 1 < len(dates):
             nav.append((f"next scan ({dates[i + 1]}) \u2192", f"{dates[i + 1]}.html"))
-        scan_points = scans[date] if (scans is not None and virtual is not None and date in scans) else None
+        if (
+            date not in date_clouds
+            and scans is not None
+            and virtual is not None
+            and date in scans
+            and date in transforms
+        ):
+            date_clouds[date] = write_date_clouds(
+                out, date, scans[date], virtual, transforms[date], project.config.thresholds.match,
+                project.scan_origin, project.config.unit_scale,
+            )  # fmt: skip
         date_files = write_date_report(
-            out,
-            project,
-            table,
-            rows.get(date, {"scan_date": date}),
-            date,
-            virtual=virtual,
-            scan_points=scan_points,
-            nav=tuple(nav),
-            transform=(transforms or {}).get(date),
-        )
+            out, project, table, rows.get(date, {"scan_date": date}), date, date_clouds.get(date), tuple(nav),
+            transform=transforms.get(date), cache=cache,
+        )  # fmt: skip
         for key, path in date_files.items():
             files[f"{key}:{date}"] = path
         reports[date] = f"{date}.html"
 
     files["index"] = write_index_page(out, project, table, registration, files, reports, weights_by=weights_by)
+    cache.save()
     return files
+
+
+class RenderCache:
+    """Which inputs each drawn file of a report folder was drawn from (a digest per file, kept in the folder's
+    ``.render-cache.json``): a file whose inputs are unchanged and whose bytes are still there is not drawn
+    again. Inputs are tables, arrays and plain values; the digest covers their contents exactly."""
+
+    NAME = ".render-cache.json"
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        try:
+            self._digests = json.loads((self.folder / self.NAME).read_text())
+        except (FileNotFoundError, ValueError):
+            self._digests = {}
+
+    @staticmethod
+    def digest(inputs) -> str:
+        h = hashlib.sha256()
+
+        def feed(value):
+            if isinstance(value, pd.DataFrame):
+                h.update(repr(list(value.columns)).encode())
+                h.update(pd.util.hash_pandas_object(value, index=False).to_numpy().tobytes())
+            elif isinstance(value, np.ndarray):
+                h.update(repr((value.dtype.str, value.shape)).encode())
+                h.update(np.ascontiguousarray(value).tobytes())
+            elif isinstance(value, (list, tuple)):
+                h.update(b"(")
+                for v in value:
+                    feed(v)
+                h.update(b")")
+            else:
+                h.update(repr(value).encode())
+
+        feed(inputs)
+        return h.hexdigest()
+
+    def draw(self, path: Path, inputs, draw) -> Path:
+        """``path``, drawn by ``draw(path)`` unless it exists and was drawn from the same ``inputs``."""
+        path = Path(path)
+        key = path.relative_to(self.folder).as_posix()
+        digest = self.digest(inputs)
+        if self._digests.get(key) == digest and path.is_file():
+            return path
+        drawn = Path(draw(path))
+        self._digests[key] = digest
+        return drawn
+
+    def save(self) -> None:
+        with atomic_output(self.folder / self.NAME) as f:
+            f.write(json.dumps(self._digests, indent=0, sort_keys=True).encode())

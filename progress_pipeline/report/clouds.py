@@ -99,7 +99,7 @@ def write_labelled_las(
         raise ValueError(f"{len(points)} points, {len(labels)} labels, {len(distance)} distances")
     if len(labels) and (labels.min() < -1 or labels.max() >= len(names)):
         raise ValueError("labels must be -1 or index the element names")
-    distance32 = np.where(np.isfinite(distance), distance, -1.0).astype(np.float32)  # -1: no design to measure to
+    distance32 = np.where(np.isfinite(distance), distance, -1.0).astype(np.float32)  # -1: farther than measured
     table = class_table(names)
     write_las(
         path,
@@ -125,7 +125,7 @@ def write_labelled_las(
             "element_id": {str(i): n for i, n in enumerate(names)} | {"-1": "not on an element"},
             "points_per_element": {n: int(counts[i + 1]) for i, n in enumerate(names)}
             | {"not on an element": int(counts[0])},
-            "distance_to_design": "metres to the nearest design point (sampled surfaces); -1 if none",
+            "distance_to_design": "metres to the nearest design point (sampled surfaces); -1 if farther than 1 m",
         },
     )
     return path

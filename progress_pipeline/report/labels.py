@@ -8,18 +8,22 @@ threshold (7 cm by default, the same distance the method segments with); otherwi
 ``distance`` is the distance to the nearest virtual point, a proxy for the distance to the design surface:
 on a face sampled at spacing s it over-estimates the true point-to-surface distance by at most about
 s / sqrt(2) (2 cm at the default 3 cm spacing) and is exact at the sample points. It is what the colour
-maps and the ``distance_to_design`` dimension of the exported clouds show.
+maps and the ``distance_to_design`` dimension of the exported clouds show, measured up to ``REACH`` (1 m;
+farther points are inf): the pictures grey everything beyond 0.5 m, and a bounded search is 5x faster than
+an unbounded one on a site whose points are mostly ground metres from the design (measured: 1.9 against
+9.6 s of CPU for 3.1 M points).
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from ..method.neighbours import Tree
 from ..method.transforms import apply
 from ..model import VirtualCloud
 
 UNLABELLED = -1
+REACH = 1.0  # m: how far from the design distances are measured
 
 
 def registered_virtual(virtual: VirtualCloud, transform: np.ndarray) -> np.ndarray:
@@ -28,22 +32,25 @@ def registered_virtual(virtual: VirtualCloud, transform: np.ndarray) -> np.ndarr
 
 
 def label_asbuilt(
-    scan_points: np.ndarray, virtual: VirtualCloud, transform: np.ndarray, threshold: float
+    scan_points: np.ndarray, virtual: VirtualCloud, transform: np.ndarray, threshold: float, reach: float = REACH
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(labels (N,) int32, -1 = not on any element; distance (N,) float64 metres to the nearest design point).
+    """(labels (N,) int32, -1 = not on any element; distance (N,) float64 metres to the nearest design point,
+    inf beyond ``reach``).
 
     ``scan_points`` are in the scan frame (metres relative to the scan origin, as ``AsBuiltCloud.points``);
-    ``transform`` is the date's composite design -> scan transform (``Registration.transform``).
+    ``transform`` is the date's composite design -> scan transform (``Registration.transform``). The points
+    are taken to the design frame, so the virtual cloud's KD-tree (built once per cloud) serves every date.
     """
     scan = np.asarray(scan_points, dtype=np.float64).reshape(-1, 3)
     if len(scan) == 0 or len(virtual.points) == 0:
         return np.full(len(scan), UNLABELLED, dtype=np.int32), np.full(len(scan), np.inf)
-    # Sliding-midpoint splits (balanced_tree=False): the virtual cloud lies on planes, and median splits make
-    # exact queries from points far off those planes (ground, machines) ~10x slower.
-    tree = cKDTree(registered_virtual(virtual, transform), leafsize=32, balanced_tree=False, compact_nodes=False)
-    distance, index = tree.query(scan, k=1, workers=-1)
-    labels = np.where(distance <= threshold, np.asarray(virtual.labels, dtype=np.int32)[index], UNLABELLED)
-    return labels.astype(np.int32, copy=False), np.asarray(distance, dtype=np.float64)
+    tree = virtual.derived("tree", lambda: Tree(virtual.points))
+    in_design = apply(np.linalg.inv(np.asarray(transform, dtype=np.float64)), scan)
+    distance, index = tree.query(in_design, k=1, distance_upper_bound=max(reach, threshold))
+    near = distance <= threshold
+    labels = np.full(len(scan), UNLABELLED, dtype=np.int32)
+    labels[near] = np.asarray(virtual.labels, dtype=np.int32)[index[near]]
+    return labels, np.asarray(distance, dtype=np.float64)
 
 
 def label_counts(labels: np.ndarray, n_elements: int) -> np.ndarray:

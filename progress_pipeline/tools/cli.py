@@ -59,37 +59,25 @@ def cmd_run(args) -> int:
 
     lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
+    report = not args.no_report
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
-        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar)
+        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar, report=report)
     print_result(result)
     if args.export:
         export(result, Path(args.export))
-        if not args.no_report:
-            export_report(result, project, Path(args.export), Lake(lake))
+        if report:
+            export_report(project.config.name, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
     return 0
 
 
-def export_report(result, project, directory: Path, lake) -> None:
-    """Pictures, per-date HTML pages, labelled LAS clouds and status meshes under DIR/report/, from the clouds
-    the run stored in the lake."""
-    from ..orchestration.runner import LakeScans, read_transforms, read_virtual_cloud
-    from ..report import write_reports
-    from .progress import DateProgress
+def export_report(project_name: str, directory: Path, lake) -> int:
+    """The report the run rendered in the lake (pages, pictures, labelled LAZ clouds, status meshes) into
+    DIR/report/: cloned (copy-on-write where the file system allows), never rendered twice."""
+    from ..io._links import clone_tree
+    from ..report import REPORT_DIR
 
-    name = project.config.name
-    dates = sorted(result.registration["scan_date"].astype(str))
-    scans = LakeScans(lake, name, dates)
-    with DateProgress(len(dates), desc="report") as bar:
-        write_reports(
-            result,
-            project,
-            directory,
-            virtual=read_virtual_cloud(lake, name),
-            scans=scans,
-            on_date=bar,
-            transforms=read_transforms(lake, name, dates),
-        )
+    return clone_tree(lake.report_dir(project_name) / REPORT_DIR, Path(directory) / REPORT_DIR)
 
 
 def cmd_backfill(args) -> int:

@@ -87,15 +87,15 @@ def test_landing_copy_is_byte_identical_and_every_asset_is_in_the_lake(ran):
     assert not [p for p in lake.root.rglob("*") if p.name.startswith(".") and p.name.endswith(".tmp")]  # no temp files
 
 
-def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
+def test_clouds_are_exact_integers_on_the_grid_with_labels_and_files_name_their_producer(ran):
     root, lake, _ = ran
-    for rel in (
-        lake.asset_rel(NAME, "virtual_cloud"),
-        lake.asset_rel(NAME, "segments", DATES[0]),
+    for rel, kind in (
+        (lake.asset_rel(NAME, "virtual_cloud"), "double"),
+        (lake.asset_rel(NAME, "segments", DATES[0]), "double"),
     ):
         schema = pq.read_schema(lake.abspath(rel))
-        assert all(str(schema.field(c).type) == "double" for c in "xyz")
-        assert str(schema.field("label").type) == "int32" and "element" in schema.names
+        assert all(str(schema.field(c).type) == kind for c in "xyz")
+        assert str(schema.field("label").type) == "int16" and "element" in schema.names
         provenance = json.loads(schema.metadata[b"progress_pipeline.provenance"])
         assert provenance["code_version"] == code_version() and provenance["run_id"]
         assert (
@@ -104,6 +104,7 @@ def test_clouds_are_float64_with_labels_and_files_name_their_producer(ran):
         )
         assert any(f.startswith(f"landing/{NAME}/design/") for f in provenance["sources"])
     as_built = pq.read_schema(lake.abspath(lake.asset_rel(NAME, "as_built_cloud", DATES[0])))
+    assert all(str(as_built.field(c).type) == "int32" for c in "XYZ")  # the LAS files' own integers
     sources = json.loads(as_built.metadata[b"progress_pipeline.provenance"])["sources"]
     assert {f for f in sources if "/scans/" in f} == {
         f"landing/{NAME}/scans/2018-07-01_pass1.las",

@@ -117,7 +117,9 @@ def test_las_classes_match_the_labels(reported):
             assert int(np.sum(classification == CLASS_BASE + i)) == n
         assert int(np.sum(classification == 1)) == int(np.sum(labels < 0))
         assert np.array_equal(np.asarray(las["element_id"]), labels)
-        assert np.allclose(np.asarray(las["distance_to_design"]), distance, atol=1e-4)
+        assert np.allclose(
+            np.asarray(las["distance_to_design"]), np.where(np.isfinite(distance), distance, -1), atol=1e-4
+        )
         # georeferenced: the file holds the scan's coordinates, not the local ones
         assert np.allclose(np.c_[las.x, las.y, las.z][:100], points[:100] + project.scan_origin, atol=0.001)
         lookup = [v for v in las.header.vlrs if v.user_id == "LASF_Spec" and v.record_id == 0]
@@ -225,3 +227,23 @@ def test_an_unknown_poc_reads_as_unknown_everywhere(reported, tmp_path):
     assert pd.isna(deck["poc"]) and deck["status"] == "occluded"
     for picture in ("heat_map.png", "s_curve.png"):  # drawn, not crashed on the NaN
         assert mpimg.imread(report / picture).ndim == 3
+
+
+def test_a_second_report_on_the_same_folder_redraws_nothing_and_a_new_date_only_its_own(reported, tmp_path):
+    """Pictures whose inputs did not change are kept (their files untouched); a date added later draws its own
+    pictures, and the pages of the other dates keep theirs."""
+    from progress_pipeline.stages import ProjectResult
+
+    project, result, _, _, _, _, _ = reported
+    first = result.poc[result.poc["scan_date"] == DATES[0]]
+    reg_first = result.registration[result.registration["scan_date"] == DATES[0]]
+    write_reports(ProjectResult(poc=first, registration=reg_first), project, tmp_path)
+    report = tmp_path / "report"
+    drawn = {p: p.stat().st_mtime_ns for p in (report / DATES[0]).glob("*.png")}
+    assert drawn
+    write_reports(ProjectResult(poc=first, registration=reg_first), project, tmp_path)
+    assert {p: p.stat().st_mtime_ns for p in drawn} == drawn  # nothing redrawn
+    write_reports(result, project, tmp_path)  # the second date arrives
+    assert {p: p.stat().st_mtime_ns for p in drawn} == drawn  # the first date's pictures kept
+    assert (report / DATES[1] / "heat_map_so_far.png").is_file()
+    assert "next scan" in (report / f"{DATES[0]}.html").read_text()  # its page links the new date

@@ -178,7 +178,8 @@ def test_label_asbuilt_nearest_element_within_threshold():
     scan = np.array([[1.02, 0, 0], [11.0, 0.05, 0], [5.0, 0, 0], [11.0, 0, 0.2]])
     labels, distance = label_asbuilt(scan, virtual, shift, 0.07)
     assert labels.dtype == np.int32 and labels.tolist() == [0, 1, -1, -1]
-    assert distance == pytest.approx([0.02, 0.05, 4.0, 0.2])
+    assert distance[[0, 1, 3]] == pytest.approx([0.02, 0.05, 0.2])
+    assert distance[2] == np.inf  # 4 m off: beyond the 1 m the distance is measured to
     assert label_counts(labels, 2).tolist() == [1, 1]
 
 

@@ -35,6 +35,25 @@ def test_poc_csv_has_contract_columns_and_known_answers(exported):
     assert float(deck["difference"]) == pytest.approx(float(deck["poc"]) - float(deck["planned_poc"]))
 
 
+def test_export_holds_the_report_the_run_rendered_in_the_lake(exported, tmp_path):
+    """`run --export` clones the lake's report (pages, pictures, labelled LAZ clouds) instead of rendering it
+    again; `--no-report` leaves it out (and the run skips the report's assets)."""
+    import laspy
+
+    _, out = exported
+    report = out / "report"
+    assert (report / "index.html").is_file()
+    for date in ("2018-07-01", "2018-07-15"):
+        assert (report / f"{date}.html").is_file()
+        las = laspy.read(report / date / "asbuilt_labelled.laz")
+        assert len(las.points) > 100_000 and "distance_to_design" in las.point_format.dimension_names
+    root = make_project(tmp_path / "again")
+    bare = tmp_path / "bare"
+    assert main(["run", str(root), "--export", str(bare), "--no-report", "--lake", str(tmp_path / "lake")]) == 0
+    assert (bare / "poc.csv").is_file() and not (bare / "report").exists()
+    assert not list((tmp_path / "lake" / "assets").rglob("labelled_cloud"))
+
+
 def test_registration_csv_reports_matches_and_rmse(exported):
     _, out = exported
     rows = read_csv(out / "registration.csv")

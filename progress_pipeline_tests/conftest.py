@@ -30,6 +30,7 @@ def _session_lake(tmp_path_factory):
 @pytest.fixture(autouse=True)
 def _test_lake(tmp_path, monkeypatch):
     monkeypatch.setenv("PROGRESS_PIPELINE_LAKE", str(tmp_path / "data_lake"))
+    monkeypatch.delenv("DAGSTER_HOME", raising=False)  # `run` records into $DAGSTER_HOME: never a developer's
 
 
 @pytest.fixture

@@ -446,6 +446,19 @@ def scan_bounds(path: Path, scale: float) -> tuple[np.ndarray, np.ndarray]:
     return pts.min(axis=0), pts.max(axis=0)
 
 
+ASCII_BYTES_PER_POINT = 30  # "x y z" of a georeferenced scan with millimetres, one line: about 30 bytes
+
+
+def point_count(path: Path) -> int:
+    """How many points a scan file holds: LAS/LAZ from the header, ASCII estimated from the file size (sizing
+    the workers, not the method)."""
+    path = Path(path)
+    if _is_las(path):
+        with _open_las(path) as reader:
+            return int(reader.header.point_count)
+    return path.stat().st_size // ASCII_BYTES_PER_POINT
+
+
 # ---------------------------------------------------------------------------------------------- writing
 
 

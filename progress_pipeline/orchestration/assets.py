@@ -36,7 +36,7 @@ from ..report.text import element_date_text
 from . import codec
 from .io_manager import PROJECT_KEY, Dated
 from .metadata import POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
-from .partitions import dagster_name, scan_dates
+from .partitions import DATE_POOL, dagster_name, scan_dates
 from .resources import LakeResource, PipelineSettings
 
 INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_settings")
@@ -259,7 +259,7 @@ def project_assets(project: str) -> ProjectAssets:
 
     # ------------------------------------------------------------------------------------------ per date
 
-    dated = dict(partitions_def=parts)
+    dated = dict(partitions_def=parts, pool=DATE_POOL)  # a date run holds one slot of the dates' pool
 
     @dg.asset(
         **spec(

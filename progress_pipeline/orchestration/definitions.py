@@ -2,11 +2,13 @@
 
 ``workspace.yaml`` (repo root) points here; ``dagster dev -h 127.0.0.1`` from the repo root loads it. The
 lake is ``$PROGRESS_PIPELINE_LAKE`` or ``./data_lake``. A project dropped into ``landing/`` later appears
-after a reload of the code location (UI: Deployment -> Reload), with its own sensor.
+after a reload of the code location (UI: Deployment -> Reload), with its own sensor. The sensors tick every
+``$PROGRESS_PIPELINE_SENSOR_INTERVAL`` seconds (default 30).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import dagster as dg
@@ -57,6 +59,9 @@ def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_se
     )
 
 
+SENSOR_INTERVAL_ENV = "PROGRESS_PIPELINE_SENSOR_INTERVAL"
+
+
 @dg.definitions
 def defs() -> dg.Definitions:
-    return build_definitions()
+    return build_definitions(sensor_interval_seconds=int(os.environ.get(SENSOR_INTERVAL_ENV) or 30))

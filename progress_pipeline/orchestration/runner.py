@@ -2,13 +2,16 @@
 
 The same asset definitions as the UI's, run one Dagster run per step group: the project inputs, then one
 run per scan date (a failed date does not stop the others and stays visible as that partition's failure),
-then the roll-ups over the dates that succeeded. ``run`` uses an ephemeral instance; ``backfill`` the
-persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in the UI.
+then the roll-ups over the dates that succeeded. Both ``run`` and ``backfill`` record into the instance of
+``$DAGSTER_HOME`` when it is set (production: deploy/dagster.yaml, PostgreSQL), so their runs and partition
+statuses show in the UI; without it ``run`` uses an ephemeral instance (``cli_instance``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -49,6 +52,21 @@ class LakeRun:
     @property
     def failed(self) -> list[DateOutcome]:
         return [o for o in self.outcomes if not o.ok]
+
+
+@contextlib.contextmanager
+def cli_instance() -> Iterator[dg.DagsterInstance]:
+    """The Dagster instance a command-line run records into: ``$DAGSTER_HOME``'s (its dagster.yaml; production:
+    deploy/dagster.yaml on PostgreSQL) when the variable is set, else an ephemeral one (nothing kept)."""
+    if os.environ.get("DAGSTER_HOME"):
+        with dg.DagsterInstance.get() as instance:
+            yield instance
+        return
+    instance = dg.DagsterInstance.ephemeral()
+    try:
+        yield instance
+    finally:
+        instance.dispose()
 
 
 def failure_message(result: dg.ExecuteInProcessResult) -> str:
@@ -189,16 +207,13 @@ def run_in_lake(
     coarse: str | None = None,
     report: bool = True,
 ) -> ProjectResult:
-    """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
-    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
+    """``progress-pipeline run``: register the folder in the lake, materialize every date in-process (recorded
+    in ``cli_instance()``), return the tables built from the lake. Any failed date raises its reason.
     ``method`` and ``coarse`` override project.toml's for this run."""
     lake = Lake(lake_root)
     name = register_project_folder(project_dir, lake, method)
-    instance = dg.DagsterInstance.ephemeral()
-    try:
+    with cli_instance() as instance:
         out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report)
-    finally:
-        instance.dispose()
     if out.failed:
         raise RunFailed(None, out.failed[0].error)
     if out.rollup_error:

@@ -81,7 +81,8 @@ def export_report(project_name: str, directory: Path, lake) -> int:
 
 
 def cmd_backfill(args) -> int:
-    """Replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (the UI's), one run per date."""
+    """Replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (the UI's): in this process, one
+    run per date; or, with --submit, as a Dagster backfill the daemon runs, up to K dates at once."""
     import uuid
 
     from ..errors import InputError
@@ -107,6 +108,10 @@ def cmd_backfill(args) -> int:
                 "no such project in the lake's landing area (give a project folder to register it)",
             )
     dates = _dates(args)
+    if args.submit:
+        return submit_backfill(args, lake, name, dates)
+    if args.parallel or args.wait or args.no_report:
+        raise InputError("--parallel/--wait/--no-report", "only with --submit (the daemon runs dates in parallel)")
     backfill_id = uuid.uuid4().hex[:8]
     from .progress import DateProgress
 
@@ -133,6 +138,69 @@ def cmd_backfill(args) -> int:
         )
         return 2
     return 0
+
+
+def submit_backfill(args, lake, name: str, dates: list[str] | None) -> int:
+    """``backfill --submit``: the dates as one Dagster asset backfill for the daemon (inputs, dates, roll-ups), at
+    most K dates at once (``--parallel K``, else the instance's setting, else from the memory a date needs)."""
+    import dagster as dg
+
+    from ..errors import InputError
+    from ..io.scans import list_epochs, point_count
+    from ..orchestration import backfills
+    from ..orchestration.assets import project_assets
+    from ..orchestration.definitions import build_definitions
+
+    if args.method:
+        raise InputError("--method", "not with --submit: the daemon's runs use project.toml's method")
+    epochs = {e.key: e for e in list_epochs(lake.scans_dir(name))}
+    dates = dates or sorted(epochs)
+    unknown = [d for d in dates if d not in epochs]
+    if unknown:
+        raise InputError(lake.scans_dir(name), f"no scan files for {', '.join(unknown)}")
+    pa = project_assets(name)
+    graph = build_definitions(lake.root).resolve_asset_graph()
+    with dg.DagsterInstance.get() as instance:
+        k, how = args.parallel, "--parallel"
+        if k is None and (k := backfills.parallel_dates(instance)) is not None:
+            how = "this instance's setting"
+        if k is None:
+            points = max(sum(point_count(f) for f in epochs[d].files) for d in dates)
+            k = backfills.default_parallel_dates(points, available_memory(), os.cpu_count() or 1)
+            how = (
+                f"{points / 1e6:.1f} M points per date, {backfills.date_run_bytes(points) / 2**30:.1f} GB per date run"
+            )
+        backfills.set_parallel_dates(instance, k)
+        backfill_id = backfills.submit_backfill(
+            instance, graph, pa, dates, tags={"progress_pipeline/project": name}, report=not args.no_report
+        )
+        print(f"backfill {backfill_id} of {name}: {len(dates)} scan dates for the daemon, {k} at once ({how})")
+        if not args.wait:
+            return 0
+        out = backfills.wait_for_backfill(instance, backfill_id, dates)
+    for date, status in out.dates.items():
+        print(f"  {date}  {'ok' if status == 'SUCCESS' else status}")
+    print(f"  roll-ups  {'ok' if out.rollups == 'SUCCESS' else out.rollups}")
+    if out.failed or out.rollups != "SUCCESS":
+        print(
+            f"progress-pipeline: backfill {backfill_id} {out.status}: {len(out.failed)} of {len(dates)} scan dates "
+            "did not succeed (their runs' logs are in the UI)",
+            file=sys.stderr,
+        )
+        return 2
+    return 0
+
+
+def available_memory() -> int:
+    """Bytes of memory available to new processes here (MemAvailable of /proc/meminfo; else free pages)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
 
 
 def cmd_demo(args) -> int:
@@ -191,6 +259,24 @@ def build_parser() -> argparse.ArgumentParser:
     backfill.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     backfill.add_argument("--dates", help="comma-separated scan dates (default: every date in landing)")
     backfill.add_argument("--method", help="method for this backfill (default: project.toml's)")
+    backfill.add_argument(
+        "--submit",
+        action="store_true",
+        help="hand the dates to the Dagster daemon as one backfill (inputs, dates, roll-ups) instead of running them here",
+    )
+    backfill.add_argument(
+        "--parallel",
+        type=int,
+        metavar="K",
+        help="with --submit: at most K dates at once on the workers (default: the instance's setting, else from the "
+        "memory a date run needs and this machine's memory and cores)",
+    )
+    backfill.add_argument(
+        "--wait", action="store_true", help="with --submit: wait for the backfill and report each date"
+    )
+    backfill.add_argument(
+        "--no-report", action="store_true", help="with --submit: leave out the report's assets (labelled clouds, pages)"
+    )
     backfill.set_defaults(func=cmd_backfill)
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import datetime as dt
+import graphlib
 import io
 import math
 import re
@@ -233,31 +234,17 @@ def read_precedence(path: Path, element_names: Sequence[str]) -> tuple[tuple[str
 
 
 def _find_cycle(edges: Sequence[tuple[str, str]]) -> list[str] | None:
-    """A cycle as [a, b, ..., a], or None (iterative DFS, deterministic order)."""
+    """A cycle as [a, b, ..., a] starting at its node named first in ``edges``, or None (graphlib finds it)."""
     graph: dict[str, list[str]] = {}
     for a, b in edges:
-        graph.setdefault(a, []).append(b)
-        graph.setdefault(b, [])
-    state = dict.fromkeys(graph, 0)  # 0 new, 1 on the stack, 2 done
-    for start in graph:
-        if state[start]:
-            continue
-        stack = [(start, iter(graph[start]))]
-        path = [start]
-        state[start] = 1
-        while stack:
-            node, children = stack[-1]
-            child = next(children, None)
-            if child is None:
-                state[node] = 2
-                stack.pop()
-                path.pop()
-            elif state[child] == 1:
-                return path[path.index(child) :] + [child]
-            elif state[child] == 0:
-                state[child] = 1
-                stack.append((child, iter(graph[child])))
-                path.append(child)
+        graph.setdefault(b, []).append(a)  # graphlib takes each node's predecessors
+    try:
+        graphlib.TopologicalSorter(graph).prepare()
+    except graphlib.CycleError as err:
+        cycle = list(err.args[1][:-1])  # each node precedes the next
+        first = {n: i for i, n in reversed(list(enumerate(x for e in edges for x in e)))}
+        k = min(range(len(cycle)), key=lambda i: first[cycle[i]])
+        return cycle[k:] + cycle[:k] + [cycle[k]]
     return None
 
 

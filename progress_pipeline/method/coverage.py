@@ -21,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..config import CoverageConfig, ProjectConfig, ScannerModel
 from ..errors import RegistrationError
@@ -37,7 +36,7 @@ from ..model import (
     VirtualCloud,
 )
 from .coarse import CoarseRegistration
-from .neighbours import Tree, morton_order
+from .neighbours import Tree, morton_order, radius_index
 from .point_to_plane import estimate_normals, point_to_plane_icp
 from .registration import Registration, check_registration
 from .sampling import voxel_downsample
@@ -97,7 +96,7 @@ def surface_cells(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) ->
     _, patch = np.unique(_cell_keys(virtual, cfg.patch, first), return_inverse=True)
     element = virtual.labels[first]
     # Bearing cells: an upward face with another element's surface right on it.
-    tree = cKDTree(virtual.points, balanced_tree=False, compact_nodes=False)
+    tree = radius_index(virtual.points, sliding_midpoint=True)
     up = np.flatnonzero(face == UP)
     nearby = tree.query_ball_point(centre[up] + [0, 0, 0.01], r=cfg.bearing_gap, workers=-1)
     bearing = np.full(len(face), -1, dtype=np.int64)
@@ -125,7 +124,7 @@ def opposite_patches(
     opposed, straight across within cfg.patch, at most cfg.wall_thickness back), or -1; and each patch's normal."""
     _, centre, normal = _centre_and_normal(patch_of, points, normals)
     element = labels[np.unique(patch_of, return_index=True)[1]]
-    pairs = cKDTree(centre).query_pairs(cfg.wall_thickness + cfg.patch, output_type="ndarray")
+    pairs = radius_index(centre).query_pairs(cfg.wall_thickness + cfg.patch, output_type="ndarray")
     a, b = pairs[:, 0], pairs[:, 1]
     gap = centre[b] - centre[a]
     across = np.einsum("ij,ij->i", gap, normal[a])
@@ -461,7 +460,7 @@ def _bearing_inferred(cells: SurfaceCells, covered: np.ndarray, cfg: CoverageCon
     built = np.flatnonzero(covered & (cells.face == UP))
     if len(built) == 0:
         return inferred
-    tree = cKDTree(cells.centre[built, :2])  # in plan: the resting element's top right above the cell
+    tree = radius_index(cells.centre[built, :2])  # in plan: the resting element's top right above the cell
     hits = tree.query_ball_point(cells.centre[candidates, :2], r=cfg.bearing_plan_reach, workers=-1)
     for c, h in zip(candidates, hits):
         if h:

@@ -8,6 +8,8 @@ querying them in Morton (Z-curve) order keeps the tree's nodes in cache — 2-4x
 returned in the caller's order, so nothing downstream sees the reordering.
 
 Falls back to cKDTree (same answers up to ties between equidistant points) when pykdtree is missing.
+``Tree`` is the index for every nearest-neighbour query; radius and pair queries, which pykdtree does not
+offer, go through ``radius_index`` (scipy's cKDTree), so every KD-tree of the package is made here.
 """
 
 from __future__ import annotations
@@ -23,6 +25,17 @@ from scipy.spatial import cKDTree
 from .transforms import apply, rotation_angle
 
 BACKEND = "pykdtree" if _PyKDTree is not None else "scipy.cKDTree"
+
+
+def radius_index(points: np.ndarray, sliding_midpoint: bool = False) -> cKDTree:
+    """A KD-tree for radius (``query_ball_point``) and pair (``query_pairs``) queries. ``sliding_midpoint``:
+    no median splits (faster to build over points on planes; the answers are the same)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if sliding_midpoint:
+        return cKDTree(points, balanced_tree=False, compact_nodes=False)
+    return cKDTree(points)
+
+
 _MORTON_BITS = 16  # per axis; the finest grid used is extent / 2^16 (a few mm over a bridge site)
 
 

@@ -60,15 +60,15 @@ def image_markdown(png: Path | bytes, alt: str) -> MetadataValue:
 
 
 def _markdown_grid(table: pd.DataFrame, signed: bool = False) -> str:
+    """Element x date as a markdown table (dates as MM-DD, unknown cells as a dash)."""
+
     def cell(v):
         if pd.isna(v):
-            return "–"
+            return "\u2013"
         return f"{v:+.0f}" if signed and round(v) != 0 else f"{v:.0f}"
 
-    head = "| element | " + " | ".join(str(c)[5:] for c in table.columns) + " |"
-    rule = "|---|" + "---:|" * len(table.columns)
-    rows = [f"| {name} | " + " | ".join(cell(v) for v in row) + " |" for name, row in table.iterrows()]
-    return "\n".join([head, rule, *rows])
+    shown = table.apply(lambda col: col.map(cell)).rename(columns=lambda c: str(c)[5:])
+    return shown.rename_axis("element").to_markdown(colalign=("left",) + ("right",) * len(shown.columns))
 
 
 def dagster_metadata(poc_df: pd.DataFrame, heat_map_png_path: Path | bytes, s_curve_png_path: Path | bytes) -> dict:
@@ -107,10 +107,8 @@ def registration_metadata(row: Mapping) -> dict:
     if row.get("transform"):
         try:
             m = parse_matrix(row["transform"])
-            lines = ["| | | | |", "|---:|---:|---:|---:|"] + [
-                "| " + " | ".join(f"{v:.6f}" for v in r) + " |" for r in m
-            ]
-            meta["transform"] = MetadataValue.md("Composite design → scan transform\n\n" + "\n".join(lines))
+            grid = pd.DataFrame(m).to_markdown(index=False, headers=[""] * 4, floatfmt=".6f")
+            meta["transform"] = MetadataValue.md("Composite design → scan transform\n\n" + grid)
         except ValueError:
             pass
     return meta

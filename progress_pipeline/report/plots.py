@@ -33,6 +33,7 @@ from pathlib import Path
 import matplotlib.dates as mdates
 import numpy as np
 import pandas as pd
+import trimesh
 from matplotlib.colors import BoundaryNorm, LinearSegmentedColormap, ListedColormap, TwoSlopeNorm
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
@@ -232,21 +233,17 @@ def difference_map_png(poc_df: pd.DataFrame, path: Path, title: str | None = Non
 def element_weights(elements: Iterable[ElementMesh], by: str = "area") -> dict[str, float]:
     """Weight of each element for overall progress: design surface area (m^2, default) or volume (m^3).
 
-    Area is the sum of the mesh's triangle areas. Volume is |sum of signed tetrahedra| (divergence theorem),
-    meaningful only for closed meshes; an element whose volume comes out 0 gets its area instead."""
+    Both from trimesh: the area is the sum of the triangle areas; the volume is meaningful only for closed
+    (watertight) meshes, so an element whose mesh is not gets its area instead."""
+    if by not in ("area", "volume"):
+        raise ValueError(f"unknown weighting {by!r}; expected 'area' or 'volume'")
     out = {}
     for e in elements:
-        tri = np.asarray(e.vertices, dtype=np.float64)[np.asarray(e.faces, dtype=np.int64)]
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
-        if by == "area":
-            out[e.name] = float(area)
-        elif by == "volume":
-            c = tri.mean(axis=(0, 1))  # about the centroid: better conditioned at large coordinates
-            t = tri - c
-            vol = abs(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum()) / 6.0
-            out[e.name] = float(vol) if vol > 0 else float(area)
-        else:
-            raise ValueError(f"unknown weighting {by!r}; expected 'area' or 'volume'")
+        mesh = trimesh.Trimesh(
+            np.asarray(e.vertices, dtype=np.float64), np.asarray(e.faces, dtype=np.int64), process=False
+        )
+        volume = abs(float(mesh.volume)) if by == "volume" and mesh.is_watertight else 0.0
+        out[e.name] = volume if volume > 0 else float(mesh.area)
     return out
 
 

@@ -240,8 +240,5 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
 
 
 def markdown_table(df: pd.DataFrame) -> str:
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in df.iterrows():
-        lines.append("| " + " | ".join("" if pd.isna(r[c]) else str(r[c]) for c in cols) + " |")
-    return "\n".join(lines)
+    """The table as markdown (docs/accuracy.md), empty cells where a value is missing."""
+    return df.to_markdown(index=False, missingval="", floatfmt="g")

@@ -36,6 +36,11 @@ class RegistrationConfig:
 
 
 @dataclass(frozen=True)
+class ScheduleConfig:
+    element_field: str = ""  # P6 activity code / UDF or MS Project custom field naming each task's element
+
+
+@dataclass(frozen=True)
 class ProjectConfig:
     name: str
     units: str = "m"
@@ -43,6 +48,7 @@ class ProjectConfig:
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     thresholds: Thresholds = field(default_factory=Thresholds)
     sampling: SamplingConfig = field(default_factory=SamplingConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
 
     @property
     def unit_scale(self) -> float:

@@ -20,6 +20,55 @@ class ElementMesh:
     vertices: np.ndarray  # (V, 3) float64
     faces: np.ndarray  # (F, 3) int64
     source: Path | None = None
+    global_id: str | None = None  # the IFC GlobalId when the design is an IFC model
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of a task schedule (IFC work schedule, P6, MS Project): its planned window, whole days (the
+    finish day counts as worked), and the design elements it produces."""
+
+    task_id: str  # P6 Activity ID, MS Project UID, IFC Identification or GlobalId
+    name: str
+    start: dt.date
+    finish: dt.date
+    elements: tuple[str, ...]
+    global_id: str | None = None  # IfcTask GlobalId (progress.ifc writes its actual times back)
+
+    @property
+    def days(self) -> int:
+        return (self.finish - self.start).days + 1
+
+
+@dataclass(frozen=True)
+class DesignSource:
+    """Where the design came from and how it was placed: for an IFC model its schema, length unit and the
+    coordinate operation applied (engineering metres -> projected CRS metres), for the run's reports."""
+
+    kind: str  # "meshes" | "ifc"
+    path: Path
+    schema: str = ""
+    length_unit_m: float = 1.0  # one file length unit in metres
+    conversion: str = "none"  # IfcMapConversion | IfcMapConversionScaled | IfcRigidOperation | none
+    target_crs: str = ""
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # engineering metres -> CRS metres
+    schedule: str = ""  # the task schedule the plan came from: "" (schedule.csv), ifc, xer, mspdi
+
+    def describe(self) -> str:
+        """One line: what was read and the georeference used."""
+        if self.kind != "ifc":
+            return f"design: meshes in {self.path}"
+        if self.conversion == "none":
+            where = "no map conversion (engineering coordinates used as they are)"
+        else:
+            e, n, h = self.to_world[:3, 3]
+            scale = float(np.linalg.norm(self.to_world[:3, 0]))
+            angle = float(np.degrees(np.arctan2(self.to_world[1, 0], self.to_world[0, 0])))
+            where = (
+                f"{self.conversion} to {self.target_crs or 'an unnamed CRS'}: origin at E {e:.3f} N {n:.3f} "
+                f"H {h:.3f} m, x axis {angle:.6f} deg from east, scale {scale:.9g}"
+            )
+        return f"design: {self.path.name} ({self.schema}, length unit {self.length_unit_m:g} m); {where}"
 
 
 @dataclass(frozen=True)
@@ -57,6 +106,9 @@ class Project:
     design_origin: np.ndarray  # (3,) float64, project units*scale = metres, subtracted from design coordinates
     scan_origin: np.ndarray  # (3,) float64, metres, subtracted from scan coordinates
     files: dict[str, Path] = field(default_factory=dict)  # role -> path, for lineage
+    tasks: tuple[Task, ...] = ()  # the task schedule the plan came from (none with schedule.csv)
+    design_source: DesignSource | None = None
+    warnings: tuple[str, ...] = ()  # one line each: what of the inputs could not be used (the CLI prints them)
 
     @property
     def element_names(self) -> list[str]:

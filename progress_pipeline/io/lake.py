@@ -48,7 +48,15 @@ PROVENANCE_KEY = b"progress_pipeline.provenance"
 DATA_KEY = b"progress_pipeline.data"
 
 # The input contract of a project folder: only these are registered into the landing area.
-PROJECT_FILES = ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv")
+PROJECT_FILES = (
+    "project.toml",
+    "schedule.csv",
+    "precedence.csv",
+    "control_points.csv",
+    "schedule.xer",
+    "schedule.xml",
+    "task_elements.csv",
+)
 PROJECT_DIRS = ("design", "scans")
 
 _NAME_RE = re.compile(r"^[a-z0-9-]+$")

@@ -32,7 +32,7 @@ def list_design(design_dir: Path) -> list[Path]:
         if path.is_dir():
             raise InputError(path, "unexpected folder; design meshes must sit directly in design/")
         if path.suffix.lower() not in MESH_SUFFIXES:
-            raise InputError(path, f"unsupported design file; expected one of {', '.join(MESH_SUFFIXES)}")
+            raise InputError(path, f"unsupported design file; expected one of {', '.join(MESH_SUFFIXES)} (or one .ifc)")
         if path.stem in found:
             raise InputError(path, f"duplicate element name '{path.stem}' (also {found[path.stem].name})")
         found[path.stem] = path

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from .. import config
-from ..config import ProjectConfig, RegistrationConfig, SamplingConfig, Thresholds
+from ..config import ProjectConfig, RegistrationConfig, SamplingConfig, ScheduleConfig, Thresholds
 from ..errors import ConfigError, InputError
 from ..model import ControlPoints
 from ._atomic import atomic_output
@@ -78,6 +78,12 @@ def _choice(choices: Sequence[str]):
     return check
 
 
+def _field_name(key: str, v: Any, path: Path) -> str:
+    if not (isinstance(v, str) and v.strip()):
+        raise ConfigError(path, f"{key} must be the name of an activity code or custom field, got {v!r}")
+    return v.strip()
+
+
 # table -> key -> validator; the dataclass defaults fill whatever is left out.
 _TABLES = {
     "registration": (
@@ -101,6 +107,7 @@ _TABLES = {
         },
     ),
     "sampling": (SamplingConfig, {"spacing": _spacing}),
+    "schedule": (ScheduleConfig, {"element_field": _field_name}),
 }
 
 

@@ -53,6 +53,7 @@ class DesignSource:
     target_crs: str = ""
     to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # engineering metres -> CRS metres
     schedule: str = ""  # the task schedule the plan came from: "" (schedule.csv), ifc, xer, mspdi
+    project_global_id: str = ""  # the IfcProject's GlobalId (BCF topics name the model by it)
 
     def describe(self) -> str:
         """One line: what was read and the georeference used."""

@@ -132,3 +132,124 @@ def make_project(root: Path, *, extra_schedule_row: str = "", points_scale: floa
 def read_csv(path: Path) -> list[dict]:
     with open(path) as f:
         return list(csv.DictReader(f))
+
+
+# ------------------------------------------------------------------------- the tiny bridge as an IFC model
+
+FOOT = 0.3048
+# Tasks of the tiny bridge's work schedule: (name, start, finish, elements). Several tasks per element (forms and
+# pour of each abutment; the deck in two stages), so that on 2018-07-01 the deck's first 5 of 10 task-days are
+# done (planned 50 %); the parapet is planned complete by 2018-07-15 but not built (100 points behind).
+IFC_TASKS = (
+    ("A-S forms", "2018-06-11", "2018-06-15", ("Abutment_S",)),
+    ("A-S pour", "2018-06-18", "2018-06-22", ("Abutment_S",)),
+    ("A-N forms", "2018-06-11", "2018-06-15", ("Abutment_N",)),
+    ("A-N pour", "2018-06-18", "2018-06-22", ("Abutment_N",)),
+    ("Deck stage 1", "2018-06-25", "2018-06-29", ("Deck",)),
+    ("Deck stage 2", "2018-07-09", "2018-07-13", ("Deck",)),
+    ("Parapet", "2018-07-14", "2018-07-15", ("Parapet_W",)),  # planned done by the second scan: off plan
+)
+# (predecessor task, successor task, IfcSequenceEnum, lag as IfcDuration or None)
+IFC_SEQUENCES = (
+    ("A-S pour", "Deck stage 1", "FINISH_START", None),
+    ("A-N pour", "Deck stage 1", "FINISH_START", "P1D"),
+    ("A-S forms", "A-S pour", "FINISH_START", None),
+    ("Deck stage 2", "Parapet", "FINISH_START", None),
+    ("Deck stage 1", "Deck stage 2", "START_START", "P10D"),  # one element: no element precedence
+)
+
+
+def write_tiny_ifc(path: Path, schema: str = "IFC4") -> Path:
+    """The tiny bridge written with ifcopenshell.api as a model in feet: extruded rectangles (IfcExtrudedAreaSolid,
+    not the demo's tessellation), an IfcMapConversion to the scans' CRS (GEOREF, metres) and a work schedule."""
+    import ifcopenshell
+    import ifcopenshell.api.aggregate
+    import ifcopenshell.api.context
+    import ifcopenshell.api.georeference
+    import ifcopenshell.api.root
+    import ifcopenshell.api.sequence
+    import ifcopenshell.api.spatial
+    import ifcopenshell.api.unit
+
+    model = ifcopenshell.api.project.create_file(version=schema)
+    project = ifcopenshell.api.root.create_entity(model, ifc_class="IfcProject", name="Tiny bridge")
+    foot = ifcopenshell.api.unit.add_conversion_based_unit(model, name="foot")
+    ifcopenshell.api.unit.assign_unit(model, units=[foot])
+    context = ifcopenshell.api.context.add_context(model, context_type="Model")
+    body = ifcopenshell.api.context.add_context(
+        model, context_type="Model", context_identifier="Body", target_view="MODEL_VIEW", parent=context
+    )
+    ifcopenshell.api.georeference.add_georeferencing(model)
+    angle = np.arctan2(GEOREF[1, 0], GEOREF[0, 0])
+    ifcopenshell.api.georeference.edit_georeferencing(
+        model,
+        projected_crs={
+            "Name": "EPSG:2992",
+            "MapUnit": ifcopenshell.api.unit.add_si_unit(model, unit_type="LENGTHUNIT"),
+        },
+        coordinate_operation={
+            "Eastings": float(GEOREF[0, 3]),  # map units (metres)
+            "Northings": float(GEOREF[1, 3]),
+            "OrthogonalHeight": float(GEOREF[2, 3]),
+            "XAxisAbscissa": float(np.cos(angle)),
+            "XAxisOrdinate": float(np.sin(angle)),
+            "Scale": FOOT,  # engineering feet -> map metres
+        },
+    )
+    site = ifcopenshell.api.root.create_entity(model, ifc_class="IfcSite", name="Site")
+    ifcopenshell.api.aggregate.assign_object(model, relating_object=project, products=[site])
+    classes = {"Abutment_S": "IfcWall", "Abutment_N": "IfcWall", "Deck": "IfcSlab", "Parapet_W": "IfcRailing"}
+    products = {}
+    for name, (lo, hi) in ELEMENTS.items():
+        lo_ft, hi_ft = np.asarray(lo) / FOOT, np.asarray(hi) / FOOT
+        product = ifcopenshell.api.root.create_entity(model, ifc_class=classes[name], name=name)
+        origin = model.createIfcAxis2Placement3D(model.createIfcCartesianPoint([float(v) for v in lo_ft]))
+        product.ObjectPlacement = model.createIfcLocalPlacement(None, origin)
+        size = hi_ft - lo_ft
+        centre = model.createIfcAxis2Placement2D(model.createIfcCartesianPoint([size[0] / 2, size[1] / 2]))
+        profile = model.createIfcRectangleProfileDef("AREA", None, centre, float(size[0]), float(size[1]))
+        solid = model.createIfcExtrudedAreaSolid(
+            profile,
+            model.createIfcAxis2Placement3D(model.createIfcCartesianPoint([0.0, 0.0, 0.0])),
+            model.createIfcDirection([0.0, 0.0, 1.0]),
+            float(size[2]),
+        )
+        shape = model.createIfcShapeRepresentation(body, "Body", "SweptSolid", [solid])
+        product.Representation = model.createIfcProductDefinitionShape(None, None, [shape])
+        products[name] = product
+    ifcopenshell.api.spatial.assign_container(model, relating_structure=site, products=list(products.values()))
+    schedule = ifcopenshell.api.sequence.add_work_schedule(model, name="Construction")
+    tasks = {}
+    for k, (name, _start, _finish, elements) in enumerate(IFC_TASKS):
+        task = ifcopenshell.api.sequence.add_task(model, work_schedule=schedule, name=name, identification=f"T{k + 1}")
+        for element in elements:
+            ifcopenshell.api.sequence.assign_product(model, relating_product=products[element], related_object=task)
+        tasks[name] = task
+    for pred, succ, kind, lag in IFC_SEQUENCES:
+        rel = ifcopenshell.api.sequence.assign_sequence(
+            model, relating_process=tasks[pred], related_process=tasks[succ], sequence_type=kind
+        )
+        if lag:
+            ifcopenshell.api.sequence.assign_lag_time(model, rel_sequence=rel, lag_value=lag, duration_type="WORKTIME")
+    # Times last, set directly: the API's sequence edits cascade dates to successors.
+    for name, start, finish, _elements in IFC_TASKS:
+        time = ifcopenshell.api.sequence.add_task_time(model, task=tasks[name])
+        time.ScheduleStart, time.ScheduleFinish = f"{start}T08:00:00", f"{finish}T17:00:00"
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    model.write(str(path))
+    return Path(path)
+
+
+def make_ifc_project(root: Path) -> Path:
+    """The tiny bridge with its design as an IFC model in feet (``write_tiny_ifc``) and no CSVs: the plan and
+    precedence come from the model's work schedule, and its map conversion puts it in the scans' CRS."""
+    make_project(root)
+    for path in (root / "design").iterdir():
+        path.unlink()
+    for name in ("schedule.csv", "precedence.csv", "control_points.csv"):
+        (root / name).unlink()
+    write_tiny_ifc(root / "design" / "tiny-bridge.ifc")
+    (root / "project.toml").write_text(
+        'name = "tiny-bridge-ifc"\nunits = "m"\n[registration]\ncoarse = "none"\n[sampling]\nspacing = 0.06\n'
+    )
+    return root

@@ -165,6 +165,7 @@ def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
         conversion=source[0],
         target_crs=source[1],
         to_world=to_world,
+        project_global_id=next((p.GlobalId for p in model.by_type("IfcProject")), ""),
     )
     return IfcDesign(tuple(elements), source, model, element_of, tuple(warnings))
 

@@ -154,14 +154,16 @@ def registration_from(stored: StoredAsset) -> Registration:
 
 
 def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
-    """One row per element: name, source file and its sha256 (``file_of(path) -> (rel, sha256)``), the mesh
-    (flattened vertices and faces, metres relative to the design origin), counts, surface area, z range."""
+    """One row per element: name, IFC GlobalId (null for meshes), source file and its sha256 (``file_of(path) ->
+    (rel, sha256)``), the mesh (flattened vertices and faces, metres relative to the design origin), counts,
+    surface area, z range."""
     import trimesh
 
     rows = {
         k: []
         for k in (
             "element",
+            "global_id",
             "file",
             "sha256",
             "vertices",
@@ -176,6 +178,7 @@ def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
     for e in project.elements:
         rel, sha = file_of(e.source)
         rows["element"].append(e.name)
+        rows["global_id"].append(e.global_id)
         rows["file"].append(rel)
         rows["sha256"].append(sha)
         rows["vertices"].append(np.asarray(e.vertices, dtype=np.float64).ravel())
@@ -187,25 +190,30 @@ def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
         rows["z_max_m"].append(float(e.vertices[:, 2].max()))
     table = pa.table(
         {
-            **{k: rows[k] for k in ("element", "file", "sha256")},
+            "element": rows["element"],
+            "global_id": pa.array(rows["global_id"], pa.string()),
+            **{k: rows[k] for k in ("file", "sha256")},
             "vertices": pa.array(rows["vertices"], pa.list_(pa.float64())),
             "faces": pa.array(rows["faces"], pa.list_(pa.int64())),
             **{k: rows[k] for k in ("n_vertices", "n_triangles", "surface_area_m2", "z_min_m", "z_max_m")},
         }
     )
-    return table, {"design_origin": _matrix(project.design_origin), "frame": "design"}
+    source = project.design_source.describe() if project.design_source is not None else ""
+    return table, {"design_origin": _matrix(project.design_origin), "frame": "design", "design_source": source}
 
 
 def design_elements_from(stored: StoredAsset, lake_root: Path) -> tuple[ElementMesh, ...]:
     t = stored.table.to_pydict()
     out = []
-    for name, rel, v, f in zip(t["element"], t["file"], t["vertices"], t["faces"]):
+    global_ids = t.get("global_id") or [None] * len(t["element"])
+    for name, gid, rel, v, f in zip(t["element"], global_ids, t["file"], t["vertices"], t["faces"]):
         out.append(
             ElementMesh(
                 name,
                 np.asarray(v, dtype=np.float64).reshape(-1, 3),
                 np.asarray(f, dtype=np.int64).reshape(-1, 3),
                 lake_root / rel,
+                gid,
             )
         )
     return tuple(out)

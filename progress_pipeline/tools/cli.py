@@ -29,12 +29,15 @@ def _dates(args) -> list[str] | None:
     return [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
 
 
-def export(result, directory: Path) -> None:
+def export(result, directory: Path, project=None) -> None:
     from ..io.tables import write_csv_atomic
 
     directory.mkdir(parents=True, exist_ok=True)
     poc = result.poc.copy()
     poc["detected"] = poc["detected"].map({True: "true", False: "false"})
+    global_ids = {e.name: e.global_id for e in project.elements if e.global_id} if project is not None else {}
+    if global_ids:  # an IFC design: each element's GlobalId right after the contract columns
+        poc.insert(len(EXPORT_POC_COLUMNS), "global_id", poc["element"].map(global_ids))
     write_csv_atomic(poc, directory / "poc.csv")
     registration = result.registration
     write_csv_atomic(
@@ -43,6 +46,36 @@ def export(result, directory: Path) -> None:
         ],
         directory / "registration.csv",
     )
+    if project is not None:
+        export_for_owners(result, project, directory)
+
+
+def export_for_owners(result, project, directory: Path) -> list[str]:
+    """What owners' tools read back: progress.ifc and issues.bcf for an IFC design, schedule_update.csv for a
+    task schedule (IFC work schedule, P6, MS Project). Returns the file names written."""
+    from ..io.tables import write_csv_atomic
+    from ..report.bcf import write_issues_bcf
+    from ..report.ifc_progress import write_progress_ifc
+    from ..report.schedule_update import schedule_update
+
+    written = []
+    if project.design_source is not None and project.design_source.kind == "ifc":
+        write_progress_ifc(result.poc, project, directory / "progress.ifc")
+        write_issues_bcf(result.poc, project, directory / "issues.bcf")
+        written += ["progress.ifc", "issues.bcf"]
+    if project.tasks:
+        write_csv_atomic(schedule_update(result.poc, project), directory / "schedule_update.csv")
+        written.append("schedule_update.csv")
+    return written
+
+
+def print_inputs(project, out=None) -> None:
+    """On stderr: where an IFC design was placed, and one line per input that could not be used."""
+    out = out or sys.stderr
+    if project.design_source is not None and project.design_source.kind == "ifc":
+        print(f"progress-pipeline: {project.design_source.describe()}", file=out)
+    for line in project.warnings:
+        print(f"progress-pipeline: warning: {line}", file=out)
 
 
 def print_result(result, out=sys.stdout) -> None:
@@ -59,11 +92,12 @@ def cmd_run(args) -> int:
 
     lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
+    print_inputs(project)
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
         result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar)
     print_result(result)
     if args.export:
-        export(result, Path(args.export))
+        export(result, Path(args.export), project)
         if not args.no_report:
             export_report(result, project, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
@@ -179,7 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="compute POC tables for a project folder")
     run.add_argument("project_dir")
     run.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
-    run.add_argument("--export", help="write poc.csv and registration.csv here")
+    run.add_argument(
+        "--export",
+        help="write poc.csv and registration.csv here (and progress.ifc, issues.bcf, schedule_update.csv for an IFC design or a task schedule)",
+    )
     run.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
     run.add_argument(
         "--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds"

@@ -24,6 +24,7 @@ from ..io.meshes import write_stl
 from ..io.scans import write_las
 from .bridge import ELEMENT_NAMES, BridgeLayout, control_points_design, design_elements, get_layout
 from .georef import Drift, Georef, apply, apply_relative, random_drift
+from .ifc_model import write_bridge_ifc
 from .lidar import (
     CATEGORY_CODES,
     RayScene,
@@ -168,13 +169,13 @@ def _project_name(layout: BridgeLayout) -> str:
     return "truax-creek-demo" if layout.name == "truax" else f"{layout.name}-demo"
 
 
-def _project_toml(name: str) -> str:
+def _project_toml(name: str, coarse: str = "control-points") -> str:
     return (
         f'name = "{name}"\n'
         'units = "m"\n'
         "\n"
         "[registration]\n"
-        'coarse = "control-points"\n'
+        f'coarse = "{coarse}"\n'
         "\n"
         "[thresholds]\n"
         "match = 0.07\n"
@@ -221,6 +222,28 @@ def _prepare_dest(dest: Path, overwrite: bool) -> None:
     dest.mkdir(parents=True, exist_ok=True)
 
 
+DESIGNS = ("stl", "ifc")
+
+
+def _write_stl_design(dest: Path, L: BridgeLayout, G: np.ndarray, seed: int) -> None:
+    """One STL per element, schedule.csv (Table 5.4), precedence.csv and surveyed control points."""
+    for element, (v, f) in design_elements(L).items():
+        write_stl(dest / "design" / f"{element}.stl", v, f)
+
+    sched = schedule_table()
+    sched["date"] = [d.isoformat() for d in sched["date"]]
+    sched["planned_poc"] = sched["planned_poc"].astype(int)
+    _atomic_text(dest / "schedule.csv", _csv(sched))
+    _atomic_text(dest / "precedence.csv", _csv(pd.DataFrame(precedence_pairs(), columns=["predecessor", "successor"])))
+
+    cp_design = control_points_design(L)
+    cp_scan = apply(G, cp_design) + _stream(seed, None, 4).normal(0.0, CONTROL_NOISE, cp_design.shape)
+    cp = pd.DataFrame(
+        np.hstack([cp_design, cp_scan]), columns=["design_x", "design_y", "design_z", "scan_x", "scan_y", "scan_z"]
+    )
+    _atomic_text(dest / "control_points.csv", cp.to_csv(index=False, lineterminator="\n", float_format="%.4f"))
+
+
 def generate_demo_project(
     dest: Path,
     preset: str = "test",
@@ -234,6 +257,7 @@ def generate_demo_project(
     points_per_epoch: int | None = None,
     overwrite: bool = False,
     scanner: ScannerConfig | None = None,
+    design: str = "stl",
 ) -> Path:
     """Write a demo project folder at ``dest`` and return its path.
 
@@ -247,6 +271,9 @@ def generate_demo_project(
     bearing           direction of the bridge axis in the scan CRS, degrees from grid north (default 17)
     dates             subset of the nine scan dates (ISO strings or dates); default all nine
     points_per_epoch  overrides the preset's point count
+    design            "stl": one STL per element plus schedule.csv, precedence.csv, control_points.csv (the SPEC
+                      contract); "ifc": one IFC 4.3 model (design/<project>.ifc: tessellated elements, a map
+                      conversion to the scans' CRS, the plan as a work schedule) and nothing else, coarse = none
     """
     dest = Path(dest)
     L = get_layout(layout)
@@ -264,25 +291,16 @@ def generate_demo_project(
     G = georef.matrix()
     scan_origin = np.round(np.asarray(georef.origin) / SCAN_ORIGIN_ROUND) * SCAN_ORIGIN_ROUND
 
+    if design not in DESIGNS:
+        raise ValueError(f"unknown design format {design!r}; expected one of {', '.join(DESIGNS)}")
     _prepare_dest(dest, overwrite)
-    name = _project_name(L)
-    _atomic_text(dest / "project.toml", _project_toml(name))
+    name = _project_name(L) + ("-ifc" if design == "ifc" else "")  # its own landing folder in a shared lake
+    _atomic_text(dest / "project.toml", _project_toml(name, "none" if design == "ifc" else "control-points"))
 
-    for element, (v, f) in design_elements(L).items():
-        write_stl(dest / "design" / f"{element}.stl", v, f)
-
-    sched = schedule_table()
-    sched["date"] = [d.isoformat() for d in sched["date"]]
-    sched["planned_poc"] = sched["planned_poc"].astype(int)
-    _atomic_text(dest / "schedule.csv", _csv(sched))
-    _atomic_text(dest / "precedence.csv", _csv(pd.DataFrame(precedence_pairs(), columns=["predecessor", "successor"])))
-
-    cp_design = control_points_design(L)
-    cp_scan = apply(G, cp_design) + _stream(seed, None, 4).normal(0.0, CONTROL_NOISE, cp_design.shape)
-    cp = pd.DataFrame(
-        np.hstack([cp_design, cp_scan]), columns=["design_x", "design_y", "design_z", "scan_x", "scan_y", "scan_z"]
-    )
-    _atomic_text(dest / "control_points.csv", cp.to_csv(index=False, lineterminator="\n", float_format="%.4f"))
+    if design == "ifc":  # the design, its georeference, the plan and the precedence all in one model
+        write_bridge_ifc(dest / "design" / f"{name}.ifc", L, georef, name)
+    else:
+        _write_stl_design(dest, L, G, seed)
 
     drift_rows, traj_rows, pass_meta = [], [], []
     for d in chosen:
@@ -352,6 +370,7 @@ def generate_demo_project(
 
     scenario = {
         "project": name,
+        "design": design,
         "layout": asdict(L),
         "preset": preset,
         "seed": int(seed),

@@ -176,7 +176,7 @@ def cmd_demo(args) -> int:
     from .evaluation import run_demo
 
     dates = _dates(args)
-    return run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates)
+    return run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates, design=args.design)
 
 
 def cmd_evaluate(args) -> int:
@@ -237,6 +237,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")
     demo.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
     demo.add_argument("--dates", help="comma-separated subset of the nine scan dates (a quicker look)")
+    demo.add_argument(
+        "--design",
+        default="stl",
+        choices=("stl", "ifc"),
+        help="stl: STL meshes + CSVs (default); ifc: the bridge as one IFC 4.3 model with its work schedule",
+    )
     demo.set_defaults(func=cmd_demo)
     ev = sub.add_parser("evaluate", help="score both methods against the simulator's ground truth (docs/accuracy.md)")
     ev.add_argument(

@@ -29,6 +29,10 @@ def true_transforms(project: Project) -> dict[str, np.ndarray]:
     drift = pd.read_csv(project.root / "truth" / "drift.csv", dtype={"date": str})
     to_world = np.eye(4)
     to_world[:3, 3] = project.design_origin
+    if project.design_source is not None and project.design_source.kind == "ifc":
+        # an IFC design is placed in the CRS by its map conversion: undo it to reach the simulator's design frame
+        scenario = json.loads((project.root / "truth" / "scenario.json").read_text())
+        to_world = np.linalg.inv(np.asarray(scenario["georef"]["design_to_scan"], dtype=np.float64)) @ to_world
     out = {}
     for _, row in drift.iterrows():
         scan = np.array([[row[f"scan_{i}{j}"] for j in range(4)] for i in range(4)], dtype=float)
@@ -121,15 +125,22 @@ def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
     return f"{base}-{preset}{suffix}"
 
 
-def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
-    return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
+def demo_folder(lake: Path, preset: str, dates: list[str] | None = None, design: str = "stl") -> Path:
+    base = "truax-creek" if design == "stl" else f"truax-creek-{design}"
+    return Path(lake) / "demo" / _scenario_name(base, preset, dates)
 
 
 def run_demo(
-    lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None
+    lake: Path,
+    preset: str = "test",
+    method: str | None = None,
+    out=None,
+    dates: list[str] | None = None,
+    design: str = "stl",
 ) -> int:
     """``progress-pipeline demo``: generate (or reuse) the demo project under the lake, run it like
-    ``progress-pipeline run`` does, print it against truth and the plan."""
+    ``progress-pipeline run`` does, print it against truth and the plan. ``design = "ifc"``: the project holds
+    the bridge as one IFC model (plan, precedence and georeference inside it) instead of STLs and CSVs."""
     import sys
 
     from ..orchestration.runner import run_in_lake
@@ -140,11 +151,14 @@ def run_demo(
         from ..errors import InputError
 
         raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
-    folder = demo_folder(lake, preset, dates)
+    folder = demo_folder(lake, preset, dates, design)
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
-        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates)
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design)
         print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    from .cli import print_inputs
+
+    print_inputs(load_project(folder))
     started = time.perf_counter()
     result = run_in_lake(folder, Path(lake), method=method)
     print_demo(result, folder, out)

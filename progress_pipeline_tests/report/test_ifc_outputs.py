@@ -1,0 +1,135 @@
+"""End to end from an IFC model in feet with a map conversion and a work schedule of several tasks per element
+(written with ifcopenshell.api, extruded solids; builders.write_tiny_ifc): ``run --export`` gives poc.csv with
+GlobalIds, progress.ifc (re-opened and validated), issues.bcf (read back with bcf-client) and
+schedule_update.csv."""
+
+from __future__ import annotations
+
+import pytest
+
+from progress_pipeline.io.project import load_project
+from progress_pipeline.report.ifc_progress import PSET
+from progress_pipeline.tools.cli import main
+from progress_pipeline_tests.builders import make_ifc_project, read_csv
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = make_ifc_project(tmp_path_factory.mktemp("project") / "tiny-ifc")
+    out = tmp_path_factory.mktemp("export")
+    assert main(["run", str(root), "--export", str(out), "--method", "spr811", "--no-report"]) == 0
+    return root, out, load_project(root)
+
+
+def test_poc_from_the_ifc_alone_with_global_ids(exported):
+    _, out, project = exported
+    rows = read_csv(out / "poc.csv")
+    assert list(rows[0])[:8] == [
+        "element",
+        "scan_date",
+        "poc",
+        "poc_raw",
+        "planned_poc",
+        "difference",
+        "detected",
+        "global_id",
+    ]
+    by = {(r["element"], r["scan_date"]): r for r in rows}
+    gids = {e.name: e.global_id for e in project.elements}
+    assert all(r["global_id"] == gids[r["element"]] for r in rows)
+    # the tiny bridge's known state: abutments and half the deck, then all but the parapet
+    assert abs(float(by["Deck", "2018-07-01"]["poc"]) - 50) <= 5 and float(by["Deck", "2018-07-15"]["poc"]) >= 95
+    assert float(by["Abutment_S", "2018-07-01"]["poc"]) >= 95 and float(by["Parapet_W", "2018-07-15"]["poc"]) == 0
+    # planned from the work schedule: the deck's first 5 of 10 task-days by 07-01, the parapet due by 07-15
+    assert float(by["Deck", "2018-07-01"]["planned_poc"]) == 50.0
+    assert float(by["Parapet_W", "2018-07-15"]["planned_poc"]) == 100.0
+    registration = read_csv(out / "registration.csv")
+    assert all(float(r["rmse_m"]) < 0.05 for r in registration)  # coarse = none: the map conversion placed it
+
+
+def test_progress_ifc_reopens_validates_and_carries_the_progress(exported):
+    import ifcopenshell
+    import ifcopenshell.util.element
+    import ifcopenshell.validate
+
+    _, out, _ = exported
+    model = ifcopenshell.open(str(out / "progress.ifc"))
+    log = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(model, log, express_rules=True)
+    assert log.statements == []
+    poc = {(r["element"], r["scan_date"]): r for r in read_csv(out / "poc.csv")}
+    for product in model.by_type("IfcElement"):
+        props = ifcopenshell.util.element.get_pset(product, PSET)
+        assert props["POC 2018-07-01"] == pytest.approx(float(poc[product.Name, "2018-07-01"]["poc"]))
+        assert props["ScanDate"] == "2018-07-15" and props["Status"]
+        assert props["PlannedPOC"] == pytest.approx(float(poc[product.Name, "2018-07-15"]["planned_poc"]))
+    times = {t.Name: t.TaskTime for t in model.by_type("IfcTask")}
+    assert times["Deck stage 1"].ActualStart == "2018-07-01T00:00:00"  # the deck's first half seen on 07-01
+    assert times["Deck stage 1"].ActualFinish == "2018-07-01T00:00:00" and times["Deck stage 1"].Completion == 1.0
+    assert times["Deck stage 2"].ActualStart == "2018-07-15T00:00:00" and times["Deck stage 2"].Completion == 1.0
+    assert times["Parapet"].ActualStart is None and times["Parapet"].Completion is None  # not started
+
+
+def test_issues_bcf_reads_back_with_a_topic_for_the_element_off_plan(exported):
+    from bcf.v2.bcfxml import BcfXml
+
+    _, out, project = exported
+    bcf = BcfXml.load(out / "issues.bcf")
+    assert bcf.version.version_id == "2.1"
+    (topic,) = bcf.topics.values()  # only the parapet: planned 100 %, not built
+    parapet = next(e for e in project.elements if e.name == "Parapet_W")
+    assert topic.topic.title.startswith("Parapet_W behind plan by 100 points")
+    assert topic.topic.creation_author and str(topic.topic.creation_date).startswith("2018-07-15")
+    assert topic.header.file[0].filename == "tiny-bridge.ifc"
+    (viewpoint,) = topic.viewpoints.values()
+    info = viewpoint.visualization_info
+    assert [c.ifc_guid for c in info.components.selection.component] == [parapet.global_id]
+    # the camera looks at the parapet's centre in the model's engineering coordinates (metres)
+    camera = info.perspective_camera
+    point = [camera.camera_view_point.x, camera.camera_view_point.y, camera.camera_view_point.z]
+    direction = [camera.camera_direction.x, camera.camera_direction.y, camera.camera_direction.z]
+    centre = [10.0, 9.75, 5.0]
+    t = (centre[0] - point[0]) / direction[0]
+    assert [p + t * d for p, d in zip(point, direction)] == pytest.approx(centre, abs=1e-6)
+
+
+def test_schedule_update_per_task(exported):
+    _, out, _ = exported
+    rows = {r["task_id"]: r for r in read_csv(out / "schedule_update.csv")}
+    assert list(next(iter(rows.values())))[:5] == [
+        "task_id",
+        "name",
+        "actual_start",
+        "actual_finish",
+        "percent_complete",
+    ]
+    assert rows["T5"]["name"] == "Deck stage 1" and rows["T5"]["actual_finish"] == "2018-07-01"
+    assert rows["T6"]["actual_start"] == "2018-07-15" and float(rows["T6"]["percent_complete"]) == 100.0
+    assert rows["T7"]["actual_start"] == "" and float(rows["T7"]["percent_complete"]) == 0.0
+    assert {r["as_of"] for r in rows.values()} == {"2018-07-15"}
+
+
+def test_task_completion_spreads_an_element_over_its_tasks_in_plan_order():
+    import datetime as dt
+
+    import pandas as pd
+
+    from progress_pipeline.model import Task
+    from progress_pipeline.report.schedule_update import task_completion
+
+    D = dt.date.fromisoformat
+    tasks = (
+        Task("S1", "stage 1", D("2018-06-01"), D("2018-06-03"), ("Deck",)),  # 3 of 10 days: 30 %
+        Task("S2", "stage 2", D("2018-06-10"), D("2018-06-16"), ("Deck",)),
+    )
+    poc = pd.DataFrame(
+        {
+            "element": ["Deck"] * 3,
+            "scan_date": ["2018-06-05", "2018-06-12", "2018-06-20"],
+            "poc": [15.0, float("nan"), 65.0],
+        }
+    )
+    done = task_completion(poc, tasks)
+    assert done.loc["2018-06-05"].tolist() == pytest.approx([0.5, 0.0])
+    assert done.loc["2018-06-12"].tolist() == pytest.approx([0.5, 0.0])  # unknown: the last known value
+    assert done.loc["2018-06-20"].tolist() == pytest.approx([1.0, 0.5])

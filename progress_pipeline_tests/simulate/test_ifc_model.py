@@ -1,0 +1,68 @@
+"""The demo bridge as an IFC 4.3 model: valid, the same meshes as the STLs once placed, Table 5.4 on every scan
+date from its work schedule, the demo's precedence from its sequences; ``design="ifc"`` folders load alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from progress_pipeline.io.ifc import read_ifc_design
+from progress_pipeline.io.project import load_project
+from progress_pipeline.io.schedules import element_precedence, planned_schedule, read_ifc_schedule
+from progress_pipeline.method.planning import planned_poc
+from progress_pipeline.simulate import generate_demo_project
+from progress_pipeline.simulate.bridge import design_elements, get_layout
+from progress_pipeline.simulate.georef import Georef, apply
+from progress_pipeline.simulate.ifc_model import write_bridge_ifc
+from progress_pipeline.simulate.timeline import DATES, PLANNED, PRECEDENCE
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    return write_bridge_ifc(tmp_path_factory.mktemp("ifc") / "bridge.ifc", get_layout("truax"), Georef(), "demo")
+
+
+def test_the_model_is_valid_ifc_4_3_with_a_bridge(model_path):
+    import ifcopenshell
+    import ifcopenshell.validate
+
+    model = ifcopenshell.open(str(model_path))
+    log = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(model, log)
+    assert log.statements == []
+    assert model.schema_identifier == "IFC4X3_ADD2"
+    assert len(model.by_type("IfcBridge")) == 1 and len(model.by_type("IfcBridgePart")) == 3
+    assert all(len(p.Representation.Representations[0].Items[0].CoordIndex) > 0 for p in model.by_type("IfcElement"))
+    assert len(model.by_type("IfcTriangulatedFaceSet")) == 12
+
+
+def test_placed_elements_are_the_stl_meshes_in_the_scans_crs(model_path):
+    design = read_ifc_design(model_path, coarse="none")
+    G = Georef().matrix()
+    meshes = design_elements("truax")
+    assert sorted(e.name for e in design.elements) == sorted(meshes)
+    for e in design.elements:
+        v, _ = meshes[e.name]
+        expected = np.unique(np.round(apply(G, v), 5), axis=0)
+        got = np.unique(np.round(e.vertices, 5), axis=0)
+        np.testing.assert_allclose(got, expected, atol=2e-5)
+
+
+def test_work_schedule_gives_table_5_4_and_sequences_give_the_precedence(model_path):
+    design = read_ifc_design(model_path, coarse="none")
+    schedule = read_ifc_schedule(design.model, model_path, design.element_of)
+    plan = planned_schedule(schedule.tasks)
+    for element, values in PLANNED.items():
+        assert [planned_poc(plan, element, d) for d in DATES] == [float(v) for v in values], element
+    pairs, warnings = element_precedence(schedule)
+    assert set(pairs) == set(PRECEDENCE) and len(pairs) == len(PRECEDENCE) and warnings == []
+
+
+def test_ifc_demo_folder_has_the_model_and_no_csv(tmp_path):
+    root = generate_demo_project(tmp_path / "demo-ifc", dates=["2018-07-24"], points_per_epoch=20_000, design="ifc")
+    assert sorted(p.name for p in root.iterdir()) == ["design", "project.toml", "scans", "truth"]
+    assert [p.name for p in (root / "design").iterdir()] == ["truax-creek-demo-ifc.ifc"]
+    project = load_project(root)
+    assert project.config.registration.coarse == "none" and project.warnings == ()
+    assert planned_poc(project.schedule, "Deck", "2018-07-24") == 100.0
+    assert set(project.precedence) == set(PRECEDENCE)

@@ -16,13 +16,13 @@ from progress_pipeline_tests.builders import make_ifc_project, read_csv
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     root = make_ifc_project(tmp_path_factory.mktemp("project") / "tiny-ifc")
-    out = tmp_path_factory.mktemp("export")
-    assert main(["run", str(root), "--export", str(out), "--method", "spr811", "--no-report"]) == 0
-    return root, out, load_project(root)
+    out, lake = tmp_path_factory.mktemp("export"), tmp_path_factory.mktemp("lake")
+    assert main(["run", str(root), "--lake", str(lake), "--export", str(out), "--method", "spr811", "--no-report"]) == 0
+    return root, out, load_project(root), lake
 
 
 def test_poc_from_the_ifc_alone_with_global_ids(exported):
-    _, out, project = exported
+    _, out, project, _ = exported
     rows = read_csv(out / "poc.csv")
     assert list(rows[0])[:8] == [
         "element",
@@ -47,12 +47,27 @@ def test_poc_from_the_ifc_alone_with_global_ids(exported):
     assert all(float(r["rmse_m"]) < 0.05 for r in registration)  # coarse = none: the map conversion placed it
 
 
+def test_lake_design_elements_carry_the_ifc_hash_and_global_ids(exported):
+    import hashlib
+
+    from progress_pipeline.io.lake import Lake
+
+    root, _, project, lake_root = exported
+    lake = Lake(lake_root)
+    stored = lake.read_asset(lake.asset_rel("tiny-bridge-ifc", "design_elements"))
+    table = stored.table.to_pydict()
+    assert dict(zip(table["element"], table["global_id"])) == {e.name: e.global_id for e in project.elements}
+    digest = hashlib.sha256((root / "design" / "tiny-bridge.ifc").read_bytes()).hexdigest()
+    assert set(table["sha256"]) == {digest} and set(table["file"]) == {"landing/tiny-bridge-ifc/design/tiny-bridge.ifc"}
+    assert "IfcMapConversion to EPSG:2992" in stored.data["design_source"]
+
+
 def test_progress_ifc_reopens_validates_and_carries_the_progress(exported):
     import ifcopenshell
     import ifcopenshell.util.element
     import ifcopenshell.validate
 
-    _, out, _ = exported
+    _, out, _, _ = exported
     model = ifcopenshell.open(str(out / "progress.ifc"))
     log = ifcopenshell.validate.json_logger()
     ifcopenshell.validate.validate(model, log, express_rules=True)
@@ -73,7 +88,7 @@ def test_progress_ifc_reopens_validates_and_carries_the_progress(exported):
 def test_issues_bcf_reads_back_with_a_topic_for_the_element_off_plan(exported):
     from bcf.v2.bcfxml import BcfXml
 
-    _, out, project = exported
+    _, out, project, _ = exported
     bcf = BcfXml.load(out / "issues.bcf")
     assert bcf.version.version_id == "2.1"
     (topic,) = bcf.topics.values()  # only the parapet: planned 100 %, not built
@@ -94,7 +109,7 @@ def test_issues_bcf_reads_back_with_a_topic_for_the_element_off_plan(exported):
 
 
 def test_schedule_update_per_task(exported):
-    _, out, _ = exported
+    _, out, _, _ = exported
     rows = {r["task_id"]: r for r in read_csv(out / "schedule_update.csv")}
     assert list(next(iter(rows.values())))[:5] == [
         "task_id",

@@ -199,7 +199,12 @@ def design_elements_table(project: Project, file_of) -> tuple[pa.Table, dict]:
         }
     )
     source = project.design_source.describe() if project.design_source is not None else ""
-    return table, {"design_origin": _matrix(project.design_origin), "frame": "design", "design_source": source}
+    return table, {
+        "design_origin": _matrix(project.design_origin),
+        "frame": "design",
+        "design_source": source,  # where an IFC model was placed (its map conversion)
+        "warnings": list(project.warnings),  # inputs that could not be used, one line each
+    }
 
 
 def design_elements_from(stored: StoredAsset, lake_root: Path) -> tuple[ElementMesh, ...]:

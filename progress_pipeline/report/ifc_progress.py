@@ -9,6 +9,7 @@ task of the model's work schedule its IfcTaskTime ``ActualStart``, ``ActualFinis
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import pandas as pd
@@ -62,17 +63,39 @@ def write_progress_ifc(poc: pd.DataFrame, project: Project, path: Path) -> Path:
     model = ifcopenshell.open(str(source.path))
     by_global_id = {e.global_id: e.name for e in project.elements if e.global_id}
     properties = element_properties(poc)
-    for global_id, name in by_global_id.items():
-        if name not in properties:
-            continue
-        product = model.by_guid(global_id)
-        pset = ifcopenshell.api.pset.add_pset(model, product=product, name=PSET)
-        ifcopenshell.api.pset.edit_pset(model, pset=pset, properties=properties[name])
+    with _owner_history(model):
+        for global_id, name in by_global_id.items():
+            if name not in properties:
+                continue
+            product = model.by_guid(global_id)
+            pset = ifcopenshell.api.pset.add_pset(model, product=product, name=PSET)
+            ifcopenshell.api.pset.edit_pset(model, pset=pset, properties=properties[name])
     _write_task_times(model, poc, project)
     path = Path(path)
     with atomic_output(path) as out:
         out.write(model.to_string().encode("utf-8"))
     return path
+
+
+@contextlib.contextmanager
+def _owner_history(model):
+    """IFC2X3 requires an owner history on every new rooted entity: the API asks its settings for a user and
+    an application; answer with this writer (restored afterwards: the settings are module globals)."""
+    import ifcopenshell.api.owner.settings as owner
+
+    if model.schema != "IFC2X3":
+        yield
+        return
+    person = model.createIfcPerson(None, "progress_pipeline", None, None, None, None, None, None)
+    organization = model.createIfcOrganization(None, "progress_pipeline", None, None, None)
+    user = model.createIfcPersonAndOrganization(person, organization, None)
+    application = model.createIfcApplication(organization, "0", "progress_pipeline", "progress_pipeline")
+    saved = owner.get_user, owner.get_application
+    owner.get_user, owner.get_application = (lambda f: user), (lambda f: application)
+    try:
+        yield
+    finally:
+        owner.get_user, owner.get_application = saved
 
 
 def _write_task_times(model, poc: pd.DataFrame, project: Project) -> None:

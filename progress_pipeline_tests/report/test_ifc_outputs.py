@@ -148,3 +148,85 @@ def test_task_completion_spreads_an_element_over_its_tasks_in_plan_order():
     assert done.loc["2018-06-05"].tolist() == pytest.approx([0.5, 0.0])
     assert done.loc["2018-06-12"].tolist() == pytest.approx([0.5, 0.0])  # unknown: the last known value
     assert done.loc["2018-06-20"].tolist() == pytest.approx([1.0, 0.5])
+
+
+def test_ifc2x3_model_is_read_and_gets_its_progress_property_set(tmp_path):
+    # IFC2X3 (owner history on every rooted entity, the writer supplies its own): a 2 x 1 x 3 m extruded pier
+    import ifcopenshell
+    import ifcopenshell.guid
+    import ifcopenshell.util.element
+    import ifcopenshell.validate
+    import numpy as np
+    import pandas as pd
+
+    from progress_pipeline.config import ProjectConfig
+    from progress_pipeline.io.ifc import read_ifc_design
+    from progress_pipeline.model import Project
+    from progress_pipeline.report.ifc_progress import write_progress_ifc
+
+    m = ifcopenshell.file(schema="IFC2X3")
+    person = m.createIfcPerson(None, "author", None, None, None, None, None, None)
+    org = m.createIfcOrganization(None, "owner", None, None, None)
+    history = m.createIfcOwnerHistory(
+        m.createIfcPersonAndOrganization(person, org, None),
+        m.createIfcApplication(org, "1", "test", "test"),
+        None,
+        "ADDED",
+        None,
+        None,
+        None,
+        0,
+    )
+    origin = m.createIfcAxis2Placement3D(m.createIfcCartesianPoint((0.0, 0.0, 0.0)), None, None)
+    context = m.createIfcGeometricRepresentationContext(None, "Model", 3, 1e-5, origin, None)
+    units = m.createIfcUnitAssignment([m.createIfcSIUnit(None, "LENGTHUNIT", "MILLI", "METRE")])
+    m.createIfcProject(ifcopenshell.guid.new(), history, "p", None, None, None, None, [context], units)
+    profile = m.createIfcRectangleProfileDef(
+        "AREA", None, m.createIfcAxis2Placement2D(m.createIfcCartesianPoint((0.0, 0.0)), None), 2000.0, 1000.0
+    )
+    solid = m.createIfcExtrudedAreaSolid(profile, origin, m.createIfcDirection((0.0, 0.0, 1.0)), 3000.0)
+    shape = m.createIfcShapeRepresentation(context, "Body", "SweptSolid", [solid])
+    m.createIfcColumn(
+        ifcopenshell.guid.new(),
+        history,
+        "Pier",
+        None,
+        None,
+        m.createIfcLocalPlacement(None, origin),
+        m.createIfcProductDefinitionShape(None, None, [shape]),
+        None,
+    )
+    path = tmp_path / "pier.ifc"
+    m.write(str(path))
+    design = read_ifc_design(path)
+    (pier,) = design.elements
+    np.testing.assert_allclose(np.ptp(pier.vertices, axis=0), [2.0, 1.0, 3.0], atol=1e-9)
+    poc = pd.DataFrame(
+        {
+            "element": ["Pier"],
+            "scan_date": ["2018-07-01"],
+            "poc": [40.0],
+            "planned_poc": [50.0],
+            "difference": [-10.0],
+            "detected": [True],
+        }
+    )
+    project = Project(
+        tmp_path,
+        ProjectConfig(name="x"),
+        design.elements,
+        pd.DataFrame(),
+        (),
+        None,
+        (),
+        np.zeros(3),
+        np.zeros(3),
+        design_source=design.source,
+    )
+    out = write_progress_ifc(poc, project, tmp_path / "progress.ifc")
+    reopened = ifcopenshell.open(str(out))
+    log = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(reopened, log)
+    assert log.statements == []
+    props = ifcopenshell.util.element.get_pset(reopened.by_type("IfcColumn")[0], PSET)
+    assert props["POC"] == 40.0 and props["Status"] == "in-progress"

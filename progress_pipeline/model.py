@@ -51,7 +51,8 @@ class DesignSource:
     length_unit_m: float = 1.0  # one file length unit in metres
     conversion: str = "none"  # IfcMapConversion | IfcMapConversionScaled | IfcRigidOperation | none
     target_crs: str = ""
-    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # engineering metres -> CRS metres
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # rigid: engineering metres -> CRS metres
+    scale: tuple[float, float, float] = (1.0, 1.0, 1.0)  # the conversion's scale, applied to the vertices
     schedule: str = ""  # the task schedule the plan came from: "" (schedule.csv), ifc, xer, mspdi
     project_global_id: str = ""  # the IfcProject's GlobalId (BCF topics name the model by it)
 
@@ -63,11 +64,11 @@ class DesignSource:
             where = "no map conversion (engineering coordinates used as they are)"
         else:
             e, n, h = self.to_world[:3, 3]
-            scale = float(np.linalg.norm(self.to_world[:3, 0]))
+            scale = " ".join(f"{v:.9g}" for v in sorted(set(self.scale)))
             angle = float(np.degrees(np.arctan2(self.to_world[1, 0], self.to_world[0, 0])))
             where = (
                 f"{self.conversion} to {self.target_crs or 'an unnamed CRS'}: origin at E {e:.3f} N {n:.3f} "
-                f"H {h:.3f} m, x axis {angle:.6f} deg from east, scale {scale:.9g}"
+                f"H {h:.3f} m, x axis {angle:.6f} deg from east, scale {scale}"
             )
         return f"design: {self.path.name} ({self.schema}, length unit {self.length_unit_m:g} m); {where}"
 
@@ -109,6 +110,8 @@ class Project:
     files: dict[str, Path] = field(default_factory=dict)  # role -> path, for lineage
     tasks: tuple[Task, ...] = ()  # the task schedule the plan came from (none with schedule.csv)
     design_source: DesignSource | None = None
+    # design frame -> scan frame (both local origins) from the design's map conversion; coarse = "none" uses it
+    crs_transform: np.ndarray | None = None
     warnings: tuple[str, ...] = ()  # one line each: what of the inputs could not be used (the CLI prints them)
 
     @property

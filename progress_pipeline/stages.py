@@ -55,11 +55,12 @@ def build_virtual_cloud(project: Project) -> VirtualCloud:
 
 
 def coarse_registration(project: Project, virtual: VirtualCloud | None = None) -> coarse_step.CoarseRegistration:
-    """Step 2: design -> scan frame from control points, identity when both share a CRS, or found from the
+    """Step 2: design -> scan frame from control points, identity when both share a CRS (an IFC model's map
+    conversion when it has one), or found from the
     project's scans pooled over its dates (auto; ``virtual`` is built when not given)."""
     mode = project.config.registration.coarse
     if mode == "none":
-        return coarse_step.identity()
+        return coarse_step.identity(project.crs_transform)
     if mode == "control-points":
         cp = project.control_points
         return coarse_step.absolute_orientation(cp.design, cp.scan)

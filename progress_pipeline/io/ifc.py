@@ -3,10 +3,11 @@
 Elements are the physical products with a body representation: IfcElement and its subclasses (walls, slabs,
 beams, columns, footings, piles, bearings, railings, courses, proxies, ...), not spatial structure, openings and
 other feature elements, virtual elements or terrain. Each is tessellated in the model's engineering coordinates,
-converted to metres from the file's length unit, then placed in the projected CRS by the model's
-IfcMapConversion (IFC4+; IfcMapConversionScaled in IFC4.3, the ePSet_MapConversion convention in IFC2X3) or an
-IfcRigidOperation to a projected CRS, so that a georeferenced model and scans in that CRS need no coarse
-registration (``coarse = "none"``).
+converted to metres from the file's length unit. The elements stay in the model's own (engineering) axes, so the
+method sees the design as the designer drew it; the model's IfcMapConversion (IFC4+; IfcMapConversionScaled in
+IFC4.3, the ePSet_MapConversion convention in IFC2X3) or IfcRigidOperation to a projected CRS is returned as the
+rigid engineering -> CRS transform (its scale factors, if any, applied to the vertices), which ``coarse = "none"``
+uses as the coarse registration: a georeferenced model and scans in that CRS need no control points.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ _UNSAFE = re.compile(r"[\x00-\x1f\x7f/\\]")
 
 @dataclass(frozen=True)
 class IfcDesign:
-    """The elements of an IFC model in metres of the projected CRS (not origin-subtracted), how they were placed,
-    and what could not be used (one line each)."""
+    """The elements of an IFC model in metres, engineering axes (not origin-subtracted); ``source.to_world``
+    places them in the projected CRS; what could not be used (one line each)."""
 
     elements: tuple[ElementMesh, ...]
     source: DesignSource
@@ -94,7 +95,7 @@ def open_ifc(path: Path):
 
 
 def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
-    """Every element with a body, tessellated, in metres of the model's projected CRS."""
+    """Every element with a body, tessellated, in metres of the model's engineering axes (map scale applied)."""
     import ifcopenshell.geom
     import ifcopenshell.util.unit
 
@@ -132,7 +133,7 @@ def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
             if not iterator.next():
                 break
 
-    to_world, source = _placement(model, path, coarse, warnings)
+    to_world, scale, source = _placement(model, path, coarse, warnings)
     names = element_names(products)
     elements, element_of, failed = [], {}, []
     for p in products:
@@ -140,8 +141,7 @@ def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
         if not len(faces) or not np.all(np.isfinite(verts)) or _area(verts, faces) <= 0:
             failed.append(names[p.id()])
             continue
-        world = verts @ to_world[:3, :3].T + to_world[:3, 3]
-        merged = trimesh.Trimesh(vertices=world, faces=faces, process=True, validate=False)
+        merged = trimesh.Trimesh(vertices=verts * scale, faces=faces, process=True, validate=False)
         elements.append(
             ElementMesh(
                 name=names[p.id()],
@@ -165,6 +165,7 @@ def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
         conversion=source[0],
         target_crs=source[1],
         to_world=to_world,
+        scale=tuple(float(v) for v in scale),
         project_global_id=next((p.GlobalId for p in model.by_type("IfcProject")), ""),
     )
     return IfcDesign(tuple(elements), source, model, element_of, tuple(warnings))
@@ -175,9 +176,9 @@ def _area(verts: np.ndarray, faces: np.ndarray) -> float:
     return float(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum())
 
 
-def _placement(model, path: Path, coarse: str, warnings: list[str]) -> tuple[np.ndarray, tuple[str, str]]:
-    """The 4x4 engineering metres -> projected-CRS metres of the model's coordinate operation, and (its kind, the
-    target CRS name). Without one, identity. A rigid operation to a geographic CRS (degrees) cannot place the
+def _placement(model, path: Path, coarse: str, warnings: list[str]) -> tuple[np.ndarray, np.ndarray, tuple[str, str]]:
+    """The model's coordinate operation as (rigid 4x4 engineering -> projected-CRS metres, the (3,) scale along
+    the engineering axes applied before it, (its kind, the target CRS name)). Without one, identity. A rigid operation to a geographic CRS (degrees) cannot place the
     model in the scans' CRS: a warning, or an error when ``coarse = "none"`` relies on it."""
     import ifcopenshell.util.geolocation as geo
     import ifcopenshell.util.unit as units
@@ -199,10 +200,10 @@ def _placement(model, path: Path, coarse: str, warnings: list[str]) -> tuple[np.
         if coarse == "none":
             raise InputError(path, problem + '; use registration.coarse = "control-points" or "auto"')
         warnings.append(f"{path}: {problem}; the model's engineering coordinates are used")
-        return np.eye(4), ("none", "")
+        return np.eye(4), np.ones(3), ("none", "")
     helmert = geo.get_helmert_transformation_parameters(model)
     if helmert is None:
-        return np.eye(4), ("none", "")
+        return np.eye(4), np.ones(3), ("none", "")
     project_unit = float(units.calculate_unit_scale(model))  # file length unit -> metres
     map_unit = project_unit  # the CRS's MapUnit; absent, the project's length unit
     if crs is not None and getattr(crs, "MapUnit", None) is not None:
@@ -210,16 +211,13 @@ def _placement(model, path: Path, coarse: str, warnings: list[str]) -> tuple[np.
     theta = math.atan2(helmert.xao, helmert.xaa)
     c, s = math.cos(theta), math.sin(theta)
     k = map_unit * helmert.scale / project_unit  # engineering metres -> CRS metres
+    scale = k * np.array([helmert.factor_x, helmert.factor_y, helmert.factor_z], dtype=np.float64)
     T = np.eye(4)
-    T[:3, :3] = (
-        k
-        * np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        @ np.diag([helmert.factor_x, helmert.factor_y, helmert.factor_z])
-    )
+    T[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     T[:3, 3] = map_unit * np.array([helmert.e, helmert.n, helmert.h], dtype=np.float64)
-    if not np.all(np.isfinite(T)) or abs(np.linalg.det(T[:3, :3])) < 1e-12:
-        raise InputError(path, "its map conversion is degenerate (zero or non-finite scale or axis)")
+    if not (np.all(np.isfinite(T)) and np.all(np.isfinite(scale)) and np.all(scale > 0)):
+        raise InputError(path, "its map conversion is degenerate (zero, negative or non-finite scale)")
     kind = operation.is_a() if operation is not None else "ePSet_MapConversion"
     if model.schema == "IFC2X3":
         crs_name = ""
-    return T, (kind, crs_name)
+    return T, scale, (kind, crs_name)

@@ -37,7 +37,8 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
 
     Coordinates are metres relative to two local origins (design and scan frames), so that state-plane
     magnitudes never meet float32 downstream: design_origin is the floor of the design's minimum corner;
-    scan_origin is the design origin (coarse = none, shared CRS), the rounded mean of the scan-side
+    scan_origin is the design origin (coarse = none, shared CRS; for an IFC model with a map conversion, the
+    rounded CRS position of the design origin, the conversion becoming the coarse transform), the rounded mean of the scan-side
     control points (control-points), or the rounded centre of the first scan file's box (auto).
     """
     root = Path(root)
@@ -112,7 +113,14 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
 
     epochs = list_epochs(root / SCANS_DIR)
 
-    if coarse == "none":
+    crs_transform = None
+    if coarse == "none" and design_source.conversion != "none":
+        # the model's map conversion places it in the scans' CRS: scan origin near the placed design origin
+        to_world = design_source.to_world
+        scan_origin = np.round(to_world[:3, :3] @ design_origin + to_world[:3, 3])
+        crs_transform = to_world.copy()
+        crs_transform[:3, 3] = to_world[:3, :3] @ design_origin + to_world[:3, 3] - scan_origin
+    elif coarse == "none":
         scan_origin = design_origin.copy()
     elif coarse == "control-points":
         scan_origin = np.round(control.scan.mean(axis=0))
@@ -139,6 +147,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
         files=files,
         tasks=() if tasks is None else tasks.tasks,
         design_source=design_source,
+        crs_transform=crs_transform,
         warnings=tuple(warnings),
     )
 

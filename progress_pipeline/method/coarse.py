@@ -67,6 +67,9 @@ def absolute_orientation(design: np.ndarray, scan: np.ndarray) -> CoarseRegistra
     return CoarseRegistration(transform=transform, residuals=residuals)
 
 
-def identity() -> CoarseRegistration:
-    """Design and scans already share a CRS (coarse = "none")."""
-    return CoarseRegistration(transform=np.eye(4), residuals=np.zeros(0))
+def identity(transform: np.ndarray | None = None) -> CoarseRegistration:
+    """Design and scans already share a CRS (coarse = "none"): the identity, or the design model's own
+    georeference (an IFC map conversion) when it has one."""
+    return CoarseRegistration(
+        transform=np.eye(4) if transform is None else np.asarray(transform, float), residuals=np.zeros(0)
+    )

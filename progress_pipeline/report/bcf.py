@@ -72,7 +72,6 @@ def write_issues_bcf(poc: pd.DataFrame, project: Project, path: Path, threshold:
     if source is None or source.kind != "ifc":
         raise InputError(path, "issues.bcf needs an IFC design model (its elements' GlobalIds)")
     by_name = {e.name: e for e in project.elements}
-    to_engineering = np.linalg.inv(source.to_world)
     ifc_project = source.project_global_id or None
     bcf = BcfXml.create_new(project.config.name)
     topics = 0
@@ -111,8 +110,7 @@ def write_issues_bcf(poc: pd.DataFrame, project: Project, path: Path, threshold:
             ),
             topic=topic,
         )
-        centre_world = element.vertices.mean(axis=0) + project.design_origin
-        centre = to_engineering[:3, :3] @ centre_world + to_engineering[:3, 3]
+        centre = (element.vertices.mean(axis=0) + project.design_origin) / np.asarray(source.scale)
         view = mdl.VisualizationInfo(
             guid=str(uuid.uuid5(_NAMESPACE, key + "/viewpoint")),
             components=build_components(element.global_id),

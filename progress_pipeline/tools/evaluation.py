@@ -29,10 +29,6 @@ def true_transforms(project: Project) -> dict[str, np.ndarray]:
     drift = pd.read_csv(project.root / "truth" / "drift.csv", dtype={"date": str})
     to_world = np.eye(4)
     to_world[:3, 3] = project.design_origin
-    if project.design_source is not None and project.design_source.kind == "ifc":
-        # an IFC design is placed in the CRS by its map conversion: undo it to reach the simulator's design frame
-        scenario = json.loads((project.root / "truth" / "scenario.json").read_text())
-        to_world = np.linalg.inv(np.asarray(scenario["georef"]["design_to_scan"], dtype=np.float64)) @ to_world
     out = {}
     for _, row in drift.iterrows():
         scan = np.array([[row[f"scan_{i}{j}"] for j in range(4)] for i in range(4)], dtype=float)

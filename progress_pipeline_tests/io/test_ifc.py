@@ -15,6 +15,7 @@ from progress_pipeline.errors import InputError
 from progress_pipeline.io.ifc import read_ifc_design
 from progress_pipeline.io.project import load_project
 from progress_pipeline.method.transforms import apply
+from progress_pipeline.stages import coarse_registration
 from progress_pipeline_tests.builders import ELEMENTS, FOOT, GEOREF, make_ifc_project, make_project, write_tiny_ifc
 from progress_pipeline_tests.conftest import IFC_FIXTURES
 
@@ -132,7 +133,7 @@ def test_map_conversion_places_the_sample_cube_at_its_eastings_and_northings(tmp
     R = np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
     corners = np.array([[x, y, z] for x in (-0.5, 2.5) for y in (-2.0, 2.0) for z in (0.0, 1.5)])
     expected = corners @ R.T + [430000.0, 135000.0, 475.0]
-    got = np.unique(np.round(cube.vertices, 6), axis=0)
+    got = np.unique(np.round(apply(design.source.to_world, cube.vertices), 6), axis=0)  # the model's axes, placed
     np.testing.assert_allclose(np.sort(got, axis=0), np.sort(expected, axis=0), atol=1e-6)
     assert design.source.conversion == "IfcMapConversion" and design.source.target_crs == "EPSG:3794"
     assert "E 430000.000 N 135000.000 H 475.000" in design.source.describe()
@@ -142,12 +143,14 @@ def test_map_conversion_places_the_sample_cube_at_its_eastings_and_northings(tmp
 def test_model_in_feet_lands_where_the_scans_crs_has_it(tmp_path):
     # written with ifcopenshell.api in feet, a map conversion to metres with Scale 0.3048
     design = read_ifc_design(write_tiny_ifc(tmp_path / "tiny.ifc"), coarse="none")
-    assert design.source.length_unit_m == pytest.approx(FOOT)
+    assert design.source.length_unit_m == pytest.approx(FOOT) and design.source.scale == (1.0, 1.0, 1.0)
     for e in design.elements:
         lo, hi = ELEMENTS[e.name]
         box = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-        got = np.unique(np.round(e.vertices, 6), axis=0)
-        np.testing.assert_allclose(np.sort(got, axis=0), np.sort(apply(GEOREF, box), axis=0), atol=1e-6)
+        got = np.unique(np.round(e.vertices, 9), axis=0)
+        np.testing.assert_allclose(np.sort(got, axis=0), np.sort(box, axis=0), atol=1e-9)  # metres, own axes
+        placed = np.unique(np.round(apply(design.source.to_world, e.vertices), 6), axis=0)
+        np.testing.assert_allclose(np.sort(placed, axis=0), np.sort(apply(GEOREF, box), axis=0), atol=1e-6)
 
 
 def test_repeated_names_get_their_global_ids(tmp_path):
@@ -202,10 +205,15 @@ def test_project_folder_with_an_ifc_design(tmp_path):
     assert project.design_source.kind == "ifc" and project.design_source.schedule == "ifc"
     assert project.files["design/tiny-bridge.ifc"] == root / "design" / "tiny-bridge.ifc"
     assert all(e.global_id for e in project.elements) and len(project.elements) == 4
-    # coarse = none: scan origin = design origin = the floor of the placed model's lowest corner
-    np.testing.assert_array_equal(project.scan_origin, project.design_origin)
-    low = np.min([apply(GEOREF, np.array([lo, hi])).min(axis=0) for lo, hi in ELEMENTS.values()], axis=0)
-    np.testing.assert_array_equal(project.design_origin, np.floor(low))
+    # coarse = none with a map conversion: the design keeps its axes (origin at its lowest corner, 0 here), the
+    # scan origin is that corner placed in the CRS, and the conversion is the coarse transform between them
+    np.testing.assert_array_equal(project.design_origin, [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(project.scan_origin, np.round(GEOREF[:3, 3]))
+    coarse = coarse_registration(project)
+    corner = np.array([[20.0, 10.0, 5.5]])
+    np.testing.assert_allclose(
+        apply(coarse.transform, corner - project.design_origin) + project.scan_origin, apply(GEOREF, corner), atol=1e-6
+    )
 
 
 def test_design_folder_holds_one_model_or_meshes(tmp_path):

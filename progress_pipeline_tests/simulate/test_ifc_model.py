@@ -12,7 +12,7 @@ from progress_pipeline.io.schedules import element_precedence, planned_schedule,
 from progress_pipeline.method.planning import planned_poc
 from progress_pipeline.simulate import generate_demo_project
 from progress_pipeline.simulate.bridge import design_elements, get_layout
-from progress_pipeline.simulate.georef import Georef, apply
+from progress_pipeline.simulate.georef import Georef
 from progress_pipeline.simulate.ifc_model import write_bridge_ifc
 from progress_pipeline.simulate.timeline import DATES, PLANNED, PRECEDENCE
 
@@ -36,16 +36,16 @@ def test_the_model_is_valid_ifc_4_3_with_a_bridge(model_path):
     assert len(model.by_type("IfcTriangulatedFaceSet")) == 12
 
 
-def test_placed_elements_are_the_stl_meshes_in_the_scans_crs(model_path):
+def test_elements_are_the_stl_meshes_and_the_map_conversion_is_the_georeference(model_path):
     design = read_ifc_design(model_path, coarse="none")
-    G = Georef().matrix()
     meshes = design_elements("truax")
     assert sorted(e.name for e in design.elements) == sorted(meshes)
     for e in design.elements:
         v, _ = meshes[e.name]
-        expected = np.unique(np.round(apply(G, v), 5), axis=0)
-        got = np.unique(np.round(e.vertices, 5), axis=0)
-        np.testing.assert_allclose(got, expected, atol=2e-5)
+        np.testing.assert_allclose(
+            np.unique(np.round(e.vertices, 9), axis=0), np.unique(np.round(v, 9), axis=0), atol=1e-9
+        )
+    np.testing.assert_allclose(design.source.to_world, Georef().matrix(), atol=1e-9)
 
 
 def test_work_schedule_gives_table_5_4_and_sequences_give_the_precedence(model_path):

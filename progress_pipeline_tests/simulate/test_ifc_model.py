@@ -66,3 +66,8 @@ def test_ifc_demo_folder_has_the_model_and_no_csv(tmp_path):
     assert project.config.registration.coarse == "none" and project.warnings == ()
     assert planned_poc(project.schedule, "Deck", "2018-07-24") == 100.0
     assert set(project.precedence) == set(PRECEDENCE)
+
+
+def test_same_arguments_write_the_same_bytes(model_path, tmp_path):
+    again = write_bridge_ifc(tmp_path / "bridge.ifc", get_layout("truax"), Georef(), "demo")
+    assert again.read_bytes() == model_path.read_bytes()

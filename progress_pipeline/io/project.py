@@ -53,7 +53,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
             raise InputError(
                 "--coarse", f"unknown coarse registration '{coarse}'; choose one of {', '.join(COARSE_MODES)}"
             )
-        cfg = replace(cfg, registration=replace(cfg.registration, coarse=coarse))
+        cfg = cfg.replace(registration={"coarse": coarse})
     scale = cfg.unit_scale
     files: dict[str, Path] = {"project.toml": toml_path}
 

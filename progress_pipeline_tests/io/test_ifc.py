@@ -209,7 +209,9 @@ def test_project_folder_with_an_ifc_design(tmp_path):
     # scan origin is that corner placed in the CRS, and the conversion is the coarse transform between them
     np.testing.assert_array_equal(project.design_origin, [0.0, 0.0, 0.0])
     np.testing.assert_array_equal(project.scan_origin, np.round(GEOREF[:3, 3]))
-    coarse = coarse_registration(project)
+    coarse = coarse_registration(
+        project.config, None, project.epochs, project.scan_origin, None, root / "scans", project.crs_transform
+    )
     corner = np.array([[20.0, 10.0, 5.5]])
     np.testing.assert_allclose(
         apply(coarse.transform, corner - project.design_origin) + project.scan_origin, apply(GEOREF, corner), atol=1e-6

@@ -605,9 +605,9 @@ def test_schedule_table_of_project_toml_is_validated(tmp_path):
     with pytest.raises(ConfigError, match="unknown key 'schedule.element_column'"):
         load_project(root)
     (root / "project.toml").write_text(
-        (root / "project.toml").read_text().replace("element_column = 3", 'element_field = ""')
+        (root / "project.toml").read_text().replace("element_column = 3", 'element_field = " Element"')
     )
-    with pytest.raises(ConfigError, match="schedule.element_field must be the name"):
+    with pytest.raises(ConfigError, match="schedule.element_field must be a name without leading or trailing spaces"):
         load_project(root)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 import pydantic
 
-from ..config import ProjectConfig, Section
+from ..config import NAME_PATTERN, ProjectConfig, Section
 from ..errors import ConfigError, InputError
 from ..model import ControlPoints
 from ._atomic import atomic_output
@@ -61,7 +61,9 @@ def _expected(info) -> str:
         low = f"> {b['gt']}" if "gt" in b else f">= {b.get('ge', 0)}"
         return f"must be an integer {low}" + (f" and <= {b['le']}" if "le" in b else "")
     if kind is str:
-        return "must match [a-z0-9-]+ (lower-case letters, digits, '-'; not starting or ending with '-')"
+        if any(getattr(m, "pattern", None) == NAME_PATTERN for m in info.metadata):
+            return "must match [a-z0-9-]+ (lower-case letters, digits, '-'; not starting or ending with '-')"
+        return "must be a name without leading or trailing spaces"
     if typing.get_origin(kind) is tuple:
         return "must be a list of positive numbers"
     if "le" in b:

@@ -201,18 +201,38 @@ def project_assets(project: str) -> ProjectAssets:
             config = pipeline_settings.apply(proj.config)
             virtual = stages.virtual_cloud(proj.elements, config) if config.registration.coarse == "auto" else None
             coarse = stages.coarse_registration(
-                config, proj.control_points, proj.epochs, proj.scan_origin, virtual, landing / "scans"
+                config,
+                proj.control_points,
+                proj.epochs,
+                proj.scan_origin,
+                virtual,
+                landing / "scans",
+                proj.crs_transform,
             )
         sources = _sources(lake.lake, proj.files.values())
+        by_file = {path: lake.lake.hash_source(path) for path in {e.source for e in proj.elements}}  # one IFC: once
         design = codec.DesignElements(
             proj.elements,
             proj.design_origin,
-            tuple(lake.lake.hash_source(e.source) for e in proj.elements),
+            tuple(by_file[e.source] for e in proj.elements),
             sources,
+            design_source=proj.design_source.describe() if proj.design_source.kind == "ifc" else "",
+            warnings=proj.warnings,
         )
-        names = pd.DataFrame({"element": design.names, "file": [f for f, _ in design.files]})
+        names = pd.DataFrame(
+            {
+                "element": design.names,
+                "global_id": [e.global_id or "" for e in design.elements],
+                "file": [f for f, _ in design.files],
+            }
+        )
+        extra = {"design_source": design.design_source} if design.design_source else {}
+        if design.warnings:
+            extra["input_warnings"] = dg.MetadataValue.md("\n".join(f"- {w}" for w in design.warnings))
         yield dg.Output(
-            design, "design_elements", metadata={"elements": table_metadata(names), "element_count": len(names)}
+            design,
+            "design_elements",
+            metadata={"elements": table_metadata(names), "element_count": len(names), **extra},
         )
         sched = proj.schedule.assign(date=proj.schedule["date"].astype(str))
         yield dg.Output(

@@ -155,6 +155,16 @@ class AutoRegistrationConfig(Section):
     trajectory_points: int = Field(1_000_000, gt=0, description="a date's drive is recovered from at most this many")
 
 
+class ScheduleConfig(Section):
+    """How tasks of a P6 / MS Project schedule name the design element they produce (io/schedules.py)."""
+
+    element_field: str = Field(
+        "",
+        pattern=r"^(\S.*\S|\S)?$",
+        description="activity code / user-defined field (P6) or custom field alias or name (MS Project) holding each task's element",
+    )
+
+
 class ProjectConfig(Section):
     name: str = Field(pattern=NAME_PATTERN, max_length=63, description="[a-z0-9-]+, used in partition names, paths")
     units: Units = Field("m", description="unit of every coordinate in design/, scans/, control_points.csv")
@@ -165,6 +175,7 @@ class ProjectConfig(Section):
     scanner: ScannerModel = ScannerModel()
     coverage: CoverageConfig = CoverageConfig()
     auto_registration: AutoRegistrationConfig = AutoRegistrationConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
 
     @property
     def unit_scale(self) -> float:

@@ -45,12 +45,14 @@ def coarse_registration(
     scan_origin: np.ndarray,
     virtual: VirtualCloud,
     scans_dir: Path | str,
+    crs_transform: np.ndarray | None = None,
 ) -> CoarseRegistration:
-    """Step 2: design -> scan frame from control points, identity when both share a CRS, or found from the
-    project's scans pooled over its dates (auto)."""
+    """Step 2: design -> scan frame from control points, identity when both share a CRS (``crs_transform``, the
+    design's own georeference, when it has one: an IFC map conversion), or found from the project's scans pooled
+    over its dates (auto)."""
     mode = config.registration.coarse
     if mode == "none":
-        return coarse_step.identity()
+        return coarse_step.identity(crs_transform)
     if mode == "control-points":
         return coarse_step.absolute_orientation(control_points.design, control_points.scan)
     if not epochs:

@@ -36,6 +36,8 @@ class DesignElements:
     design_origin: np.ndarray
     files: tuple[tuple[str, str], ...]  # (lake path, sha256) per element, same order
     sources: dict = dataclasses.field(default_factory=dict)
+    design_source: str = ""  # one line: the IFC model read and the map conversion applied (empty for meshes)
+    warnings: tuple[str, ...] = ()  # what of the inputs could not be used, one line each
 
     @property
     def names(self) -> list[str]:
@@ -247,10 +249,11 @@ def _decode_registration(table: pa.Table, d: dict) -> DateRegistration:
 def _encode_design(value: DesignElements):
     import trimesh
 
-    columns = {k: [] for k in ("element", "file", "sha256", "vertices", "faces", "n_vertices", "n_triangles")}
-    columns.update({k: [] for k in ("surface_area_m2", "z_min_m", "z_max_m")})
+    columns = {k: [] for k in ("element", "global_id", "file", "sha256", "vertices", "faces", "n_vertices")}
+    columns.update({k: [] for k in ("n_triangles", "surface_area_m2", "z_min_m", "z_max_m")})
     for e, (rel, sha) in zip(value.elements, value.files):
         columns["element"].append(e.name)
+        columns["global_id"].append(e.global_id)  # the IFC GlobalId (null for meshes)
         columns["file"].append(rel)
         columns["sha256"].append(sha)
         columns["vertices"].append(np.asarray(e.vertices, dtype=np.float64).ravel())
@@ -260,19 +263,34 @@ def _encode_design(value: DesignElements):
         columns["surface_area_m2"].append(float(trimesh.Trimesh(e.vertices, e.faces, process=False).area))
         columns["z_min_m"].append(float(e.vertices[:, 2].min()))
         columns["z_max_m"].append(float(e.vertices[:, 2].max()))
+    columns["global_id"] = pa.array(columns["global_id"], pa.string())
     columns["vertices"] = pa.array(columns["vertices"], pa.list_(pa.float64()))
     columns["faces"] = pa.array(columns["faces"], pa.list_(pa.int64()))
-    return pa.table(columns), {"design_origin": _vec(value.design_origin), "frame": "design"}
+    data = {"design_origin": _vec(value.design_origin), "frame": "design"}
+    data.update(design_source=value.design_source, warnings=list(value.warnings))
+    return pa.table(columns), data
 
 
 def _decode_design(table: pa.Table, data: dict) -> DesignElements:
     t = table.to_pydict()
+    global_ids = t.get("global_id") or [None] * len(t["element"])
     elements = tuple(
-        ElementMesh(name, np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3))
-        for name, v, f in zip(t["element"], t["vertices"], t["faces"])
+        ElementMesh(
+            name,
+            np.asarray(v, dtype=np.float64).reshape(-1, 3),
+            np.asarray(f, dtype=np.int64).reshape(-1, 3),
+            global_id=gid,
+        )
+        for name, gid, v, f in zip(t["element"], global_ids, t["vertices"], t["faces"])
     )
     files = tuple(zip(t["file"], t["sha256"]))
-    return DesignElements(elements, np.asarray(data["design_origin"], dtype=np.float64), files)
+    return DesignElements(
+        elements,
+        np.asarray(data["design_origin"], dtype=np.float64),
+        files,
+        design_source=data.get("design_source", ""),
+        warnings=tuple(data.get("warnings", ())),
+    )
 
 
 def _encode_schedule(value: Schedule):

@@ -1,27 +1,33 @@
 """The data lake (SPEC "Data lake"): landing area, asset files (Parquet with key-value metadata), lineage table.
 
-Layout under the lake root (``$PROGRESS_PIPELINE_LAKE``, default ``./data_lake``)::
+Layout under the lake root (``$PROGRESS_PIPELINE_LAKE``, default ``./data_lake``; a folder, or an S3 prefix
+``s3://BUCKET/PREFIX``)::
 
     landing/<project>/                       project folders as delivered (input contract); never modified here
     assets/<project>/<asset>.parquet         unpartitioned assets
     assets/<project>/<asset>/<date>.parquet  assets partitioned by scan date (ISO date)
     lineage/<time>_<run>_<project>_<asset>[_<date>]_<id>.parquet   one small file = one row per materialization
 
-Every file is written atomically (temp file + os.replace), so nothing stored is ever half-written, and the
-temp names are hidden (".*.tmp"), which pyarrow's dataset reader skips: ``pd.read_parquet(<lake>/lineage)``
-always reads complete rows. No Dagster in here: the orchestration layer reaches this class only through
-its ``LakeResource``, so another backend (object storage) can replace the local folder later.
+Every path operation goes through one filesystem layer (``storage.Storage``: fsspec's local file system or
+s3fs), so a local and an S3 lake run the same code, with the same paths, hashes, provenance and lineage.
+Every file is written atomically (locally temp file + os.replace, the temp names hidden (".*.tmp"), which
+pyarrow's dataset reader skips; on S3 one PUT), so nothing stored is ever half-written:
+``pd.read_parquet(<lake>/lineage)`` always reads complete rows. Files that readers need on disk (scans,
+meshes, the report's folder) are the lake's own locally and a cache's copy from S3 (``Lake.fetch_landing``,
+``Lake.epochs``, ``Lake.report_folder``). No Dagster in here: the orchestration layer reaches this class only
+through its ``LakeResource``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
-import filecmp
 import hashlib
 import json
 import os
 import re
 import uuid
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,9 +38,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InputError, PipelineError
-from ._atomic import atomic_output
-from ._links import link_or_clone
-from .scans import is_ignored
+from ..model import ScanEpoch
+from .scans import group_epochs, is_ignored
+from .storage import Stat, Storage, is_url
 
 LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
 DEFAULT_LAKE = "data_lake"
@@ -89,9 +95,11 @@ class MissingInLake(PipelineError):
     """An asset file the step needs has not been materialized (yet) in the lake."""
 
 
-def default_lake_root(given: str | Path | None = None) -> Path:
-    """``given`` if set, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
-    return Path(given or os.environ.get(LAKE_ENV) or DEFAULT_LAKE)
+def default_lake_root(given: str | Path | None = None) -> str | Path:
+    """``given`` if set, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``: a folder (Path) or an
+    ``s3://BUCKET/PREFIX`` URL (kept as the string)."""
+    location = given or os.environ.get(LAKE_ENV) or DEFAULT_LAKE
+    return str(location) if is_url(location) else Path(location)
 
 
 def sha256_file(path: Path) -> str:
@@ -161,28 +169,35 @@ class Provenance:
 
 
 class Lake:
-    """The lake on a local folder. Paths are owned here; callers name assets, projects and partitions."""
+    """The lake on a local folder or an S3 prefix. Paths are owned here; callers name assets, projects and
+    partitions. ``location`` is the folder or URL; ``root`` the local folder holding its files' bytes (the lake
+    itself, or for S3 the cache: what ``landing_dir``, ``scans_dir`` and ``report_dir`` are under)."""
 
     def __init__(self, root: Path | str):
-        self.root = Path(root)
+        self.storage = Storage(root)
+        self.location = self.storage.url
+        self.root = self.storage.local_root
 
     # ------------------------------------------------------------------------------------------ paths
 
     def abspath(self, rel: str) -> Path:
-        return self.root / rel
+        """Where ``rel``'s bytes are on disk (for S3: in the cache, once fetched)."""
+        return self.storage.local_path(rel)
+
+    def uri(self, rel: str) -> str:
+        """``rel`` as a person finds it: a local path, or s3://bucket/prefix/rel."""
+        return self.storage.uri(rel)
 
     def relpath(self, path: Path) -> str:
-        path = Path(path)
-        try:
-            return path.resolve().relative_to(self.root.resolve()).as_posix()
-        except ValueError:
-            return str(path)
+        rel = self.storage.rel_of(Path(path))
+        return rel if rel is not None else str(path)
 
     def landing_dir(self, project: str) -> Path:
         return self.root / LANDING / project
 
     def report_dir(self, project: str) -> Path:
-        """Where the progress report (pictures, HTML pages) of a project is written: <lake>/reports/<project>/."""
+        """Where the progress report (pictures, HTML pages) of a project is: <lake>/reports/<project>/ (for S3 its
+        cache copy; write through ``report_folder``)."""
         return self.root / REPORTS / project
 
     def scans_dir(self, project: str) -> Path:
@@ -201,56 +216,97 @@ class Lake:
 
     def landing_projects(self) -> list[str]:
         """Folders of landing/ that look like projects: a valid name and a project.toml."""
-        base = self.root / LANDING
-        if not base.is_dir():
-            return []
-        return sorted(
-            p.name for p in base.iterdir() if p.is_dir() and _NAME_RE.match(p.name) and (p / "project.toml").is_file()
-        )
+        return [
+            name
+            for name in self.storage.list_dirs(LANDING)
+            if _NAME_RE.match(name) and self.storage.exists(f"{LANDING}/{name}/project.toml")
+        ]
+
+    def project_files(self, project: str) -> dict[str, Stat]:
+        """The input-contract files of a landing project but its scans (project.toml, design/, the CSVs and
+        schedules): rel within the project -> Stat."""
+        base = f"{LANDING}/{project}"
+        out = {name: st for name, st in self.storage.list(base).items() if name in PROJECT_FILES}
+        for folder in PROJECT_DIRS:
+            if folder != "scans":
+                listed = self.storage.list(f"{base}/{folder}")
+                out.update({f"{folder}/{n}": st for n, st in listed.items() if not is_ignored(Path(n))})
+        return dict(sorted(out.items()))
+
+    def scan_files(self, project: str) -> dict[str, Stat]:
+        """landing/<project>/scans/: file name -> Stat (hidden and unfinished uploads included; callers
+        decide what they look at)."""
+        return self.storage.list(f"{LANDING}/{project}/scans")
+
+    def fetch_landing(self, project: str) -> Path:
+        """``landing_dir(project)`` with the project's files but the scans on disk (for S3: fetched into the
+        cache, each once per version); its path."""
+        for rel in self.project_files(project):
+            self.storage.fetch(f"{LANDING}/{project}/{rel}")
+        return self.landing_dir(project)
+
+    def epochs(self, project: str, dates: Iterable[str] | None = None, fetch: bool = True) -> tuple[ScanEpoch, ...]:
+        """The project's scans grouped by date (``io.scans.list_epochs``'s rules), with their local paths; only
+        ``dates`` when given (ISO); their files fetched to disk when ``fetch``."""
+        base = f"{LANDING}/{project}/scans"
+        folder = self.scans_dir(project)
+        entries = [(folder / name, False) for name in self.storage.list(base)]
+        entries += [(folder / name, True) for name in self.storage.list_dirs(base)]
+        if not entries and "scans" not in self.storage.list_dirs(f"{LANDING}/{project}"):
+            raise InputError(folder, "no scan files: folder not found")
+        epochs = group_epochs(sorted(entries), folder)
+        if dates is not None:
+            wanted = set(dates)
+            epochs = tuple(e for e in epochs if e.key in wanted)
+        if fetch:
+            for epoch in epochs:
+                for path in epoch.files:
+                    self.storage.fetch(self.relpath(path))
+        return epochs
 
     def hash_source(self, path: Path) -> tuple[str, str]:
-        """(rel, sha256) of a landing file, for lineage."""
+        """(rel, sha256) of a landing file on disk, for lineage."""
         return self.relpath(path), sha256_file(path)
+
+    def sha256(self, rel: str) -> str:
+        """sha256 of a lake file's bytes (from S3: of the cache's copy)."""
+        return sha256_file(self.storage.fetch(rel))
 
     def register_project(self, source: Path, name: str) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
         Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
-        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified: a file already in
-        the landing copy with the same name and the same bytes is skipped; one with different bytes is refused
-        (InputError naming it) before anything lands. Files only in the landing copy (e.g. scans uploaded there
-        directly) stay: landing only grows.
+        a reflink or a copy (``_links.link_or_clone``), or an upload to S3. Landing files are never modified: a
+        file already in the landing copy with the same name and the same bytes is skipped; one with different
+        bytes is refused (InputError naming it) before anything lands. Files only in the landing copy (e.g.
+        scans uploaded there directly) stay: landing only grows.
         """
         source = Path(source)
-        dest_root = self.landing_dir(name)
-        pairs: list[tuple[Path, Path]] = []
+        base = f"{LANDING}/{name}"
+        pairs: list[tuple[Path, str]] = []
         for rel in contract_files(source):
-            src, dest = source / rel, dest_root / rel
-            if dest.exists():
-                if not dest.is_file() or not _same_content(src, dest):
+            src, dest = source / rel, f"{base}/{rel}"
+            if self.storage.exists(dest) or self.storage.list_dirs(dest):
+                if not self.storage.same_content(src, dest):
                     raise InputError(
                         src,
-                        f"differs from {dest}, already in the lake's landing area; landing files are never modified"
-                        " (give the new file another name, or use another project name or --lake)",
+                        f"differs from {self.uri(dest)}, already in the lake's landing area; landing files are never"
+                        " modified (give the new file another name, or use another project name or --lake)",
                     )
                 continue
-            pairs.append((src, dest))
-        added = []
-        for src, dest in pairs:
-            link_or_clone(src, dest)
-            added.append(dest.relative_to(dest_root).as_posix())
-        return added
+            pairs.append((src, rel))
+        for src, rel in pairs:
+            self.storage.put_file(src, f"{base}/{rel}", link=True)
+        return [rel for _, rel in pairs]
 
     # ----------------------------------------------------------------------------------------- assets
 
     def has_asset(self, rel: str) -> bool:
-        return self.abspath(rel).is_file()
+        return self.storage.exists(rel)
 
     def asset_partitions(self, project: str, asset: str) -> list[str]:
-        folder = self.root / ASSETS / project / asset
-        if not folder.is_dir():
-            return []
-        return sorted(p.stem for p in folder.glob("*.parquet") if not p.name.startswith("."))
+        listed = self.storage.list(f"{ASSETS}/{project}/{asset}")
+        return sorted(n.removesuffix(".parquet") for n in listed if n.endswith(".parquet") and not n.startswith("."))
 
     def write_asset(self, rel: str, table: pa.Table, provenance: dict, data: dict | None = None) -> Written:
         meta = dict(table.schema.metadata or {})
@@ -270,25 +326,22 @@ class Lake:
         )
         buf = sink.getvalue()
         digest = hashlib.sha256(memoryview(buf)).hexdigest()
-        with atomic_output(self.abspath(rel)) as f:
-            f.write(memoryview(buf))
+        self.storage.write_bytes(rel, memoryview(buf))
         return Written(rel, digest, table.num_rows)
 
     def file_key(self, rel: str) -> tuple:
-        """What identifies a file's current content without reading it (path, size, mtime, inode): a file
-        rewritten (atomically, by rename) gets a new inode."""
-        try:
-            st = self.abspath(rel).stat()
-        except FileNotFoundError:
-            raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
-        return (str(self.abspath(rel)), st.st_size, st.st_mtime_ns, st.st_ino)
+        """What identifies a file's current content without reading it (where, size, mtime, and inode or
+        ETag): a file rewritten (atomically, by rename or PUT) gets a new key."""
+        stat = self.storage.stat(rel)
+        if stat is None:
+            raise MissingInLake(rel, "not in the lake yet (materialize that asset first)")
+        return (self.uri(rel), stat.size, stat.mtime_ns, stat.token)
 
     def read_asset(self, rel: str, sha256: str | None = None) -> StoredAsset:
         """An asset file, its table and key-value metadata; ``sha256`` when the caller already knows it (it
         wrote the file), else computed from the bytes read."""
-        path = self.abspath(rel)
         try:
-            raw = path.read_bytes()
+            raw = self.storage.read_bytes(rel)
         except FileNotFoundError:
             raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
         table = pq.read_table(pa.BufferReader(raw))
@@ -297,10 +350,20 @@ class Lake:
         data = json.loads(meta.get(DATA_KEY, b"{}"))
         return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
 
+    # ---------------------------------------------------------------------------------------- reports
+
+    @contextlib.contextmanager
+    def report_folder(self, project: str, *, pull: bool = True) -> Iterator[Path]:
+        """``report_dir(project)`` to read and write the report in: on S3 its files are pulled into the cache
+        first (``pull``: the render cache, the pictures the pages embed, the files the listing hashes; each
+        downloaded once per version) and every file written is pushed back when the block ends without error."""
+        with self.storage.local_folder(f"{REPORTS}/{project}", pull=pull) as folder:
+            yield folder
+
     # ---------------------------------------------------------------------------------------- lineage
 
-    def append_lineage(self, row: dict) -> Path:
-        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten)."""
+    def append_lineage(self, row: dict) -> str:
+        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten); its rel."""
         row = dict(row)
         when = row.setdefault("materialized_at", dt.datetime.now(dt.timezone.utc))
         for name in LINEAGE_SCHEMA.names:
@@ -310,16 +373,16 @@ class Lake:
         name = f"{when:%Y%m%dT%H%M%S%f}Z_{(row.get('run_id') or 'norun')[:8]}_{row['project']}_{row['asset']}{part}_{uuid.uuid4().hex[:8]}.parquet"
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink)
-        path = self.lineage_dir / name
-        with atomic_output(path) as f:
-            f.write(memoryview(sink.getvalue()))
-        return path
+        rel = f"{LINEAGE}/{name}"
+        self.storage.write_bytes(rel, memoryview(sink.getvalue()))
+        return rel
 
     def read_lineage(self) -> pd.DataFrame:
         """All lineage rows (what ``pd.read_parquet("<lake>/lineage")`` gives), oldest first."""
-        if not self.lineage_dir.is_dir() or not any(self.lineage_dir.glob("*.parquet")):
+        if not any(n.endswith(".parquet") for n in self.storage.list(LINEAGE)):
             return LINEAGE_SCHEMA.empty_table().to_pandas()
-        return pd.read_parquet(self.lineage_dir).sort_values("materialized_at", kind="stable").reset_index(drop=True)
+        table = pq.read_table(self.storage.path(LINEAGE), filesystem=self.storage.fs, schema=LINEAGE_SCHEMA)
+        return table.to_pandas().sort_values("materialized_at", kind="stable").reset_index(drop=True)
 
 
 def contract_files(source: Path) -> list[str]:
@@ -330,9 +393,3 @@ def contract_files(source: Path) -> list[str]:
         if d.is_dir():
             out += [f"{folder}/{p.name}" for p in sorted(d.iterdir()) if p.is_file() and not is_ignored(p)]
     return out
-
-
-def _same_content(a: Path, b: Path) -> bool:
-    if os.path.samefile(a, b):  # the landing file is a hard link to the source
-        return True
-    return filecmp.cmp(a, b, shallow=False)  # reads each once, stops at the first difference

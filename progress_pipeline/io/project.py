@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from ..config import COARSE_MODES
 from ..errors import InputError
-from ..model import ControlPoints, DesignSource, Project
+from ..model import ControlPoints, DesignSource, Project, ScanEpoch
 from . import schedules
 from .ifc import read_ifc_design
 from .meshes import list_design, read_element_mesh
@@ -28,12 +29,16 @@ SCHEDULE_XML = "schedule.xml"
 TASK_ELEMENTS_CSV = "task_elements.csv"
 
 
-def load_project(root: Path, coarse: str | None = None) -> Project:
+def load_project(
+    root: Path, coarse: str | None = None, scans: Callable[[bool], tuple[ScanEpoch, ...]] | None = None
+) -> Project:
     """Read project.toml, design/ (meshes, or one IFC model), the plan (schedule.csv, else a task schedule:
     schedule.xer or schedule.xml tied to elements by task_elements.csv or [schedule] element_field, else the
     IFC's work schedule), precedence.csv (else the task links), control_points.csv; list scans/. What of the
     inputs cannot be used but does not stop the run is listed in Project.warnings, one line each.
     ``coarse`` overrides project.toml's registration.coarse (``evaluate`` compares the modes on one folder).
+    ``scans(fetch)`` lists the scans when they are not simply ``root/scans`` (a lake on object storage:
+    ``Lake.epochs``); ``fetch`` says whether their bytes are read here (coarse = auto reads them all).
 
     Coordinates are metres relative to two local origins (design and scan frames), so that state-plane
     magnitudes never meet float32 downstream: design_origin is the floor of the design's minimum corner;
@@ -44,6 +49,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "project folder not found")
+    list_scans = scans or (lambda fetch: list_epochs(root / SCANS_DIR))
     toml_path = root / PROJECT_TOML
     if not toml_path.is_file():
         raise InputError(toml_path, "file not found (every project needs a project.toml)")
@@ -83,7 +89,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
                 schedule_path,
                 "file not found (the plan is required: schedule.csv, schedule.xer, schedule.xml or an IFC work schedule)",
             )
-        schedule = schedules.planned_schedule(tasks.tasks, _day_before_first_scan(root / SCANS_DIR))
+        schedule = schedules.planned_schedule(tasks.tasks, _day_before_first_scan(list_scans))
         design_source = replace(design_source, schedule=tasks.kind)
         unplanned = sorted(set(names) - set(schedule["element"]))
         if unplanned:
@@ -111,7 +117,7 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
         control = read_control_points(cp_path, scale)
         files["control_points"] = cp_path
 
-    epochs = list_epochs(root / SCANS_DIR)
+    epochs = list_scans(coarse == "auto")
 
     crs_transform = None
     if coarse == "none" and design_source.conversion != "none":
@@ -152,10 +158,10 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
     )
 
 
-def _day_before_first_scan(scans_dir: Path) -> dt.date | None:
+def _day_before_first_scan(list_scans: Callable[[bool], tuple[ScanEpoch, ...]]) -> dt.date | None:
     """So a scan dated before every task reads planned 0 (the scan folder's own errors come later, in order)."""
     try:
-        epochs = list_epochs(scans_dir)
+        epochs = list_scans(False)
     except InputError:
         return None
     return epochs[0].date - dt.timedelta(days=1) if epochs else None

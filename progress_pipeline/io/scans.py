@@ -77,11 +77,18 @@ def list_epochs(scans_dir: Path) -> tuple[ScanEpoch, ...]:
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise InputError(scans_dir, "no scan files: folder not found")
+    return group_epochs(((path, path.is_dir()) for path in sorted(scans_dir.iterdir())), scans_dir)
+
+
+def group_epochs(entries, scans_dir) -> tuple[ScanEpoch, ...]:
+    """``(path, is_folder)`` entries of a scans/ folder (a local one, or a listing of object storage) grouped
+    by date, with the rules of ``list_epochs``; ``scans_dir`` names the folder in errors."""
     by_date: dict[dt.date, list[Path]] = {}
-    for path in sorted(scans_dir.iterdir()):
+    for path, is_folder in entries:
+        path = Path(path)
         if is_ignored(path):
             continue
-        if path.is_dir():
+        if is_folder:
             raise InputError(path, "unexpected folder; scan files must sit directly in scans/")
         if path.suffix.lower() not in SCAN_SUFFIXES:
             raise InputError(path, f"unsupported scan file; expected one of {', '.join(SCAN_SUFFIXES)}")

@@ -30,7 +30,6 @@ from dagster import AssetExecutionContext
 from .. import __version__, stages
 from ..errors import PipelineError
 from ..io.project import load_project
-from ..io.scans import list_epochs
 from ..method import build_method
 from ..report.text import element_date_text
 from . import codec
@@ -191,9 +190,12 @@ def project_assets(project: str) -> ProjectAssets:
         can_subset=False,
     )
     def project_inputs(lake: LakeResource, pipeline_settings: PipelineSettings):
-        landing = lake.lake.landing_dir(project)
+        lk = lake.lake
         with one_line_failures():
-            proj = load_project(landing, coarse=pipeline_settings.coarse or None)
+            landing = lk.fetch_landing(project)  # on disk (from S3: the cache); scans only if registration reads them
+            proj = load_project(
+                landing, coarse=pipeline_settings.coarse or None, scans=lambda fetch: lk.epochs(project, fetch=fetch)
+            )
             if proj.config.name != project:
                 raise PipelineError(
                     proj.files["project.toml"], f"name '{proj.config.name}' differs from its landing folder '{project}'"
@@ -296,7 +298,7 @@ def project_assets(project: str) -> ProjectAssets:
         date = context.partition_key
         scans = lake.lake.scans_dir(project)
         with one_line_failures():
-            epochs = [e for e in list_epochs(scans) if e.key == date]
+            epochs = lake.lake.epochs(project, dates=[date])  # this date's files on disk (from S3: the cache)
             if not epochs:
                 raise PipelineError(scans, f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)")
             settings = registration_settings
@@ -403,11 +405,12 @@ def project_assets(project: str) -> ProjectAssets:
         from ..report import REPORT_DIR, write_date_clouds
 
         settings = registration_settings
-        out = lake.lake.report_dir(project) / REPORT_DIR
-        clouds = write_date_clouds(
-            out, context.partition_key, as_built_cloud.points, virtual_cloud.cloud, registration.registration.transform,
-            settings.config.thresholds.match, settings.scan_origin, settings.config.unit_scale,
-        )  # fmt: skip
+        with lake.lake.report_folder(project, pull=False) as folder:  # only this date's files are written
+            clouds = write_date_clouds(
+                folder / REPORT_DIR, context.partition_key, as_built_cloud.points, virtual_cloud.cloud,
+                registration.registration.transform, settings.config.thresholds.match, settings.scan_origin,
+                settings.config.unit_scale,
+            )  # fmt: skip
         return dg.Output(clouds, metadata={"files": len(clouds.files), "cloud": clouds.files["cloud"]})
 
     # ------------------------------------------------------------------------------------------ roll-ups
@@ -506,21 +509,20 @@ def project_assets(project: str) -> ProjectAssets:
         view = ReportProject(
             settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
         )
-        with one_line_failures():
+        lk = lake.lake
+        with one_line_failures(), lk.report_folder(project) as folder:  # the render cache and pictures so far
             transforms = {d: registration[d].registration.transform for d in registration}
-            files = write_reports(
-                result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+            files = write_reports(result, view, folder, transforms=transforms, date_clouds=dict(labelled_cloud))
+            listing = pd.DataFrame(
+                [
+                    {"name": name, "file": lk.relpath(Path(path)), "sha256": lk.hash_source(Path(path))[1]}
+                    for name, path in sorted(files.items())
+                ]
             )
-        listing = pd.DataFrame(
-            [
-                {"name": name, "file": lake.lake.relpath(Path(path)), "sha256": lake.lake.hash_source(Path(path))[1]}
-                for name, path in sorted(files.items())
-            ]
-        )
         return dg.Output(
             listing,
             metadata={
-                "index": dg.MetadataValue.path(str(files["index"])),
+                "index": dg.MetadataValue.path(lk.uri(lk.relpath(files["index"]))),
                 "files": len(files),
                 "dates": int(result.poc["scan_date"].nunique()),
             },

@@ -40,8 +40,9 @@ def project_jobs(pa: ProjectAssets) -> list:
 
 
 def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_seconds: int = 30) -> dg.Definitions:
-    root = default_lake_root(lake_root).absolute()
-    projects = [project_assets(name) for name in Lake(root).landing_projects()]
+    lake = Lake(default_lake_root(lake_root))
+    root = lake.location  # the folder made absolute, or the s3:// URL
+    projects = [project_assets(name) for name in lake.landing_projects()]
     sensors = [scan_upload_sensor(pa, minimum_interval_seconds=sensor_interval_seconds) for pa in projects]
     if projects:
         sensors.append(rollup_automation_sensor(projects, minimum_interval_seconds=sensor_interval_seconds))

@@ -64,7 +64,7 @@ class _StepInputs:
 class LakeIOManager(dg.ConfigurableIOManager):
     """Asset values in the data lake (Parquet + lineage). ``root`` empty: ``$PROGRESS_PIPELINE_LAKE`` or ./data_lake."""
 
-    root: str = Field(default="", description=f"lake folder; empty: ${LAKE_ENV} or ./data_lake")
+    root: str = Field(default="", description=f"lake folder or s3://BUCKET/PREFIX; empty: ${LAKE_ENV} or ./data_lake")
     _reads: dict = PrivateAttr(default_factory=dict)
     _cache: OrderedDict = PrivateAttr(default_factory=OrderedDict)
     _written: dict = PrivateAttr(default_factory=dict)  # file key -> sha256 of the files this process wrote
@@ -169,7 +169,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         )
         context.add_output_metadata(
             {
-                "path": dg.MetadataValue.path(str(lake.abspath(written.rel))),
+                "path": dg.MetadataValue.path(lake.uri(written.rel)),
                 "sha256": written.sha256,
                 "rows": dg.MetadataValue.int(written.rows),
             }

@@ -12,9 +12,10 @@ from ..io.lake import LAKE_ENV, Lake, default_lake_root
 
 
 class LakeResource(dg.ConfigurableResource):
-    """The data lake. ``root`` empty means ``$PROGRESS_PIPELINE_LAKE`` or ``./data_lake`` (read when used)."""
+    """The data lake (a folder or an S3 prefix). ``root`` empty means ``$PROGRESS_PIPELINE_LAKE`` or
+    ``./data_lake`` (read when used)."""
 
-    root: str = Field(default="", description=f"lake folder; empty: ${LAKE_ENV} or ./data_lake")
+    root: str = Field(default="", description=f"lake folder or s3://BUCKET/PREFIX; empty: ${LAKE_ENV} or ./data_lake")
 
     @property
     def lake(self) -> Lake:

@@ -21,7 +21,6 @@ import numpy as np
 from ..errors import InputError, PipelineError
 from ..io.lake import Lake
 from ..io.project import load_project
-from ..io.scans import list_epochs
 from ..stages import ProjectResult
 from . import codec
 from .assets import REPORT_ASSETS, project_assets
@@ -96,7 +95,7 @@ def register_project_folder(project_dir: Path, lake: Lake, method: str | None = 
 
 def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
     """The resources of an in-process run on ``lake`` (the same as the code location's)."""
-    root = str(lake.root)
+    root = lake.location
     return {
         "io_manager": LakeIOManager(root=root),
         "lake": LakeResource(root=root),
@@ -120,7 +119,7 @@ def materialize_project(
     report's assets (the labelled clouds and pages)."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
-    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    landing_dates = [e.key for e in lake.epochs(project, fetch=False)]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
         if unknown:
@@ -201,7 +200,7 @@ def read_result(lake: Lake, project: str) -> ProjectResult:
 
 def run_in_lake(
     project_dir: Path,
-    lake_root: Path,
+    lake_root: Path | str,
     method: str | None = None,
     on_date=None,
     coarse: str | None = None,

@@ -21,9 +21,10 @@ Upload sensor, watching ``<lake>/landing/<project>/scans/``:
   wait until they exist. When project.toml, design/ or a CSV changes (size/mtime, stable over two ticks),
   the sensor requests the unpartitioned assets again (the dates are then shown stale; backfill to redo them).
 
-Cursor (JSON): ``files`` name -> [size, mtime_ns, stable ticks, sha256 or null] as last seen; ``done`` name ->
-[size, mtime_ns, sha256] as last processed (sha256 null for historical files); ``design`` the fingerprint
-(size/mtime) of the project files.
+Cursor (JSON): ``files`` name -> [size, fingerprint, stable ticks, sha256 or null] as last seen; ``done`` name
+-> [size, fingerprint, sha256] as last processed (sha256 null for historical files); ``design`` the fingerprint
+of the project files. A fingerprint is size, mtime and the storage's token (inode locally; on S3 the ETag), so
+the sensor watches a folder and a bucket's landing prefix alike.
 """
 
 import contextlib
@@ -35,7 +36,7 @@ import dagster as dg
 from dagster import SensorEvaluationContext
 
 from ..errors import InputError
-from ..io.lake import contract_files, sha256_file
+from ..io.lake import LANDING, Lake
 from ..io.scans import SCAN_SUFFIXES, is_ignored, scan_date
 from .assets import ProjectAssets
 from .resources import LakeResource
@@ -48,34 +49,30 @@ TAG_PROJECT = "progress_pipeline/project"
 TAG_TRIGGER = "progress_pipeline/trigger"
 
 
-def _observe_scans(scans: Path) -> tuple[dict[str, tuple[int, int, str]], list[str]]:
-    """name -> (size, mtime_ns, ISO date) of candidate scan files; names that cannot be scans."""
+def _observe_scans(lake: Lake, project: str) -> tuple[dict[str, tuple[int, str, int, str]], list[str]]:
+    """name -> (size, fingerprint, mtime_ns, ISO date) of candidate scan files, listed through the lake's
+    storage (a folder, or the bucket's landing prefix); names that cannot be scans. The fingerprint is size,
+    mtime and the storage's token (inode locally, the ETag on S3): equal on two ticks = the upload is complete."""
     found, odd = {}, []
-    if not scans.is_dir():
-        return found, odd
-    for path in sorted(scans.iterdir()):
-        if is_ignored(path) or not path.is_file():
+    for name, stat in lake.scan_files(project).items():
+        path = Path(name)
+        if is_ignored(path):
             continue
         if path.suffix.lower() not in SCAN_SUFFIXES:
-            odd.append(path.name)
+            odd.append(name)
             continue
         try:
             date = scan_date(path).isoformat()
-            st = path.stat()
-        except (InputError, OSError):
-            odd.append(path.name)
+        except InputError:
+            odd.append(name)
             continue
-        found[path.name] = (st.st_size, st.st_mtime_ns, date)
+        found[name] = (stat.size, f"{stat.size}:{stat.mtime_ns}:{stat.token}", stat.mtime_ns, date)
     return found, odd
 
 
-def _design_fingerprint(landing: Path) -> str:
-    """Size and mtime of the project's non-scan files (project.toml, design/, the CSVs)."""
-    items = []
-    for rel in contract_files(landing):
-        if not rel.startswith("scans/"):
-            st = (landing / rel).stat()
-            items.append((rel, st.st_size, st.st_mtime_ns))
+def _design_fingerprint(lake: Lake, project: str) -> str:
+    """Size, mtime and token of the project's non-scan files (project.toml, design/, the CSVs)."""
+    items = [(rel, st.size, st.mtime_ns, st.token) for rel, st in lake.project_files(project).items()]
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
 
 
@@ -116,8 +113,8 @@ def scan_upload_sensor(
         state = json.loads(context.cursor) if context.cursor else None
         if not state or state.get("v") != CURSOR_VERSION:
             state = None
-        observed, odd = _observe_scans(lk.scans_dir(project))
-        design_fp = _design_fingerprint(lk.landing_dir(project))
+        observed, odd = _observe_scans(lk, project)
+        design_fp = _design_fingerprint(lk, project)
         known = set(context.instance.get_dynamic_partitions(parts.name))
         tags = {TAG_PROJECT: project, TAG_TRIGGER: "upload-sensor"}
         if odd:
@@ -128,8 +125,8 @@ def scan_upload_sensor(
         # ------------------------------------------------------------ first tick: register history, run nothing
         if state is None:
             state = _new_cursor()
-            state["files"] = {n: [s, m, 0, None] for n, (s, m, _) in observed.items()}
-            state["done"] = {n: [s, m, None] for n, (s, m, _) in observed.items()}
+            state["files"] = {n: [s, f, 0, None] for n, (s, f, _, _) in observed.items()}
+            state["done"] = {n: [s, f, None] for n, (s, f, _, _) in observed.items()}
             state["design"] = state["design_done"] = design_fp
             dates = sorted({d for *_, d in observed.values()} - known)
             requests = [parts.build_add_request(dates)] if dates else []
@@ -142,12 +139,12 @@ def scan_upload_sensor(
 
         # ------------------------------------------------------------------------ stability per file
         files: dict[str, list] = {}  # name -> [size, mtime_ns, stable ticks, sha256 of this size/mtime or None]
-        for name, (size, mtime, _) in observed.items():
+        for name, (size, fingerprint, _, _) in observed.items():
             prev = state["files"].get(name)
-            if prev and prev[0] == size and prev[1] == mtime:
-                files[name] = [size, mtime, prev[2] + 1, prev[3]]
+            if prev and prev[0] == size and prev[1] == fingerprint:
+                files[name] = [size, fingerprint, prev[2] + 1, prev[3]]
             else:
-                files[name] = [size, mtime, 0, None]
+                files[name] = [size, fingerprint, 0, None]
         state["files"] = files
         done: dict[str, list] = dict(state["done"])
         vanished_dates = set()  # a pass removed: its date re-runs with the passes left
@@ -185,7 +182,7 @@ def scan_upload_sensor(
                 over_budget += 1
                 continue
             for n in need:
-                files[n][3] = sha256_file(lk.scans_dir(project) / n)
+                files[n][3] = lk.sha256(f"{LANDING}/{project}/scans/{n}")
             hashed_files += len(need)
             hashed_bytes += cost
             if date not in vanished_dates and all(n in done and done[n][2] == files[n][3] for n in touched):
@@ -219,7 +216,7 @@ def scan_upload_sensor(
 
         deferred = 0
         requested_dates = []
-        newest = {d: max(observed[n][1] for n in names) for d, names in by_date.items()}  # mtime, ns
+        newest = {d: max(observed[n][2] for n in names) for d, names in by_date.items()}  # mtime, ns
         for date, hashes in ready:
             if len(runs) >= max_dates_per_tick:
                 deferred += 1
@@ -232,7 +229,7 @@ def scan_upload_sensor(
                 # new date is more evidence to find the design in). One such run per tick: a request stamps
                 # the newest upload seen, so no other date of this tick is newer.
                 selection = design_keys + date_keys
-                state["design_requested"] = max(m for _, m, _ in observed.values())
+                state["design_requested"] = max(m for _, _, m, _ in observed.values())
             else:
                 deferred += 1  # waits until the unpartitioned assets exist
                 continue

@@ -111,7 +111,8 @@ def export_report(project_name: str, directory: Path, lake) -> int:
     from ..io._links import clone_tree
     from ..report import REPORT_DIR
 
-    return clone_tree(lake.report_dir(project_name) / REPORT_DIR, Path(directory) / REPORT_DIR)
+    with lake.report_folder(project_name) as folder:  # from S3: the cache's copy, pulled first
+        return clone_tree(folder / REPORT_DIR, Path(directory) / REPORT_DIR)
 
 
 def cmd_backfill(args) -> int:
@@ -180,26 +181,28 @@ def submit_backfill(args, lake, name: str, dates: list[str] | None) -> int:
     import dagster as dg
 
     from ..errors import InputError
-    from ..io.scans import list_epochs, point_count
+    from ..io.scans import point_count
     from ..orchestration import backfills
     from ..orchestration.assets import project_assets
     from ..orchestration.definitions import build_definitions
 
     if args.method:
         raise InputError("--method", "not with --submit: the daemon's runs use project.toml's method")
-    epochs = {e.key: e for e in list_epochs(lake.scans_dir(name))}
+    epochs = {e.key: e for e in lake.epochs(name, fetch=False)}
     dates = dates or sorted(epochs)
     unknown = [d for d in dates if d not in epochs]
     if unknown:
         raise InputError(lake.scans_dir(name), f"no scan files for {', '.join(unknown)}")
     pa = project_assets(name)
-    graph = build_definitions(lake.root).resolve_asset_graph()
+    graph = build_definitions(lake.location).resolve_asset_graph()
     with dg.DagsterInstance.get() as instance:
         k, how = args.parallel, "--parallel"
         if k is None and (k := backfills.parallel_dates(instance)) is not None:
             how = "this instance's setting"
         if k is None:
-            points = max(sum(point_count(f) for f in epochs[d].files) for d in dates)
+            sizes = {rel: st.size for rel, st in lake.scan_files(name).items()}
+            largest = max(dates, key=lambda d: sum(sizes.get(f.name, 0) for f in epochs[d].files))  # by bytes
+            points = sum(point_count(lake.storage.fetch(lake.relpath(f))) for f in epochs[largest].files)
             k = backfills.default_parallel_dates(points, available_memory(), os.cpu_count() or 1)
             how = (
                 f"{points / 1e6:.1f} M points per date, {backfills.date_run_bytes(points) / 2**30:.1f} GB per date run"

@@ -147,7 +147,9 @@ def run_demo(
         from ..errors import InputError
 
         raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
-    folder = demo_folder(lake, preset, dates, design)
+    from ..io.lake import Lake
+
+    folder = demo_folder(Lake(lake).root, preset, dates, design)  # on disk: the lake folder, or an S3 lake's cache
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
         generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design)
@@ -156,7 +158,7 @@ def run_demo(
 
     print_inputs(load_project(folder))
     started = time.perf_counter()
-    result = run_in_lake(folder, Path(lake), method=method)
+    result = run_in_lake(folder, lake, method=method)
     print_demo(result, folder, out)
     print(f"(pipeline {time.perf_counter() - started:.0f} s; project folder {folder})", file=out)
     return 0

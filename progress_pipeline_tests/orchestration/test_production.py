@@ -1,10 +1,12 @@
 """The production deployment on one machine, with real servers on 127.0.0.1: PostgreSQL (Debian's server) holding
-the Dagster instance of deploy/dagster.yaml, a moto S3 server, and Dagster's own processes as deploy/ runs them
-(a code server, the daemon, the webserver).
+the Dagster instance of deploy/dagster.yaml, a moto S3 server holding the lake (``s3://`` URL, endpoint and
+credentials from the AWS_* variables) and the steps' logs, and Dagster's own processes as deploy/ runs them (a
+code server, the daemon, the webserver).
 
-* ``progress-pipeline run`` with DAGSTER_HOME holding deploy/dagster.yaml records its runs in PostgreSQL and
-  gives the same POC as a run without any instance.
-* The daemon's upload sensor picks up a scan uploaded into the lake's landing area later; the run it starts
+* ``progress-pipeline run`` with DAGSTER_HOME holding deploy/dagster.yaml and an ``s3://`` lake records its runs
+  in PostgreSQL, puts every asset in the bucket, and gives the same POC, provenance and lineage as a run on a
+  local lake without any instance.
+* The daemon's upload sensor picks up a scan uploaded to the bucket's landing prefix later; the run it starts
   shows in the webserver.
 * A backfill handed to the daemon (``backfill --submit``, two dates at once) survives the daemon being killed
   and started again: it completes, every date computed exactly once.
@@ -35,8 +37,9 @@ from progress_pipeline_tests.builders import GEOREF, make_project, scan_points
 REPO = Path(__file__).resolve().parents[2]
 PROJECT, BACKFILLED = "tiny-bridge", "tiny-backfill"
 UPLOADED = "2018-07-22"  # the scan the sensor picks up
+BUCKET, LAKE_URL = "progress-lake", "s3://progress-lake/lake"
 BACKFILL_DATES = ["2018-07-01", "2018-07-15", "2018-07-29"]
-SENSOR_SECONDS = 2
+SENSOR_SECONDS = 5  # ticks of the upload sensor (and the roll-ups' automation): often enough, not a CPU hog
 
 pytestmark = pytest.mark.skipif(
     bool(servers.why_not_postgres() or servers.why_not_s3()),
@@ -103,15 +106,18 @@ def deployment(tmp_path_factory):
     project landed for the backfill, then a code server, the daemon and the webserver on that instance."""
     base = tmp_path_factory.mktemp("production")
     with servers.postgres_server() as pg, servers.s3_server(base) as s3:
-        s3.create_bucket("dagster-logs")
+        s3.create_bucket(BUCKET)
         home = servers.deploy_home(base / "dagster_home", repo=REPO)
-        lake = base / "lake"
+        lake = LAKE_URL
         env = {
             **s3.env,
             "DAGSTER_HOME": str(home),
             "DAGSTER_PG_URL": pg.url,
-            "DAGSTER_COMPUTE_LOGS_BUCKET": "dagster-logs",
-            "PROGRESS_PIPELINE_LAKE": str(lake),
+            "DAGSTER_COMPUTE_LOGS_BUCKET": BUCKET,
+            "PROGRESS_PIPELINE_LAKE": lake,
+            "PROGRESS_PIPELINE_CACHE": str(
+                base / "cache"
+            ),  # the machine's cache of the bucket (shared by its processes)
             "PROGRESS_PIPELINE_SENSOR_INTERVAL": str(SENSOR_SECONDS),
         }
         project = make_project(base / "tiny")
@@ -122,7 +128,8 @@ def deployment(tmp_path_factory):
         toml = other / "project.toml"
         toml.write_text(toml.read_text().replace(f'name = "{PROJECT}"', f'name = "{BACKFILLED}"'))
         _add_date(other, BACKFILL_DATES[-1], seed=29)
-        Lake(lake).register_project(other, BACKFILLED)
+        with _env(env):
+            Lake(lake).register_project(other, BACKFILLED)
 
         process_env = {**os.environ, **env}
         process_env.pop("PYTEST_CURRENT_TEST", None)
@@ -169,15 +176,30 @@ def deployment(tmp_path_factory):
 
 
 @contextlib.contextmanager
-def _instance(deployment):
+def _env(env: dict[str, str]):
     with pytest.MonkeyPatch.context() as mp:
-        for key, value in deployment["env"].items():
+        for key, value in env.items():
             mp.setenv(key, value)
-        with dg.DagsterInstance.get() as instance:
-            yield instance
+        yield
 
 
-def test_cli_run_records_into_postgres_and_gives_the_poc_of_a_run_without_instance(deployment, tmp_path):
+@contextlib.contextmanager
+def _instance(deployment):
+    with _env(deployment["env"]), dg.DagsterInstance.get() as instance:
+        yield instance
+
+
+def _comparable(rows: pd.DataFrame, project: str) -> pd.DataFrame:
+    """Lineage rows without what differs between any two runs (run ids, times, the output bytes that embed them)."""
+    keep = ["asset", "partition", "code_version", "parameters", "input_files", "source_files", "source_hashes"]
+    keep += ["upstream_code_versions", "output_file", "output_rows"]
+    mine = rows[rows["project"] == project][keep].copy()
+    for column in ("input_files", "source_files", "source_hashes", "upstream_code_versions"):
+        mine[column] = mine[column].map(lambda v: tuple(v) if v is not None else ())
+    return mine.sort_values(["asset", "partition"], na_position="first").reset_index(drop=True)
+
+
+def test_cli_run_into_postgres_and_the_bucket_gives_the_poc_provenance_and_lineage_of_a_local_run(deployment, tmp_path):
     rc, _, err = deployment["run"]
     assert rc == 0, err
     with _instance(deployment) as instance:
@@ -186,20 +208,39 @@ def test_cli_run_records_into_postgres_and_gives_the_poc_of_a_run_without_instan
         assert [r.status for r in runs] == [dg.DagsterRunStatus.SUCCESS]
         event = instance.get_latest_materialization_event(dg.AssetKey(["tiny_bridge", "poc_table"]))
         assert event is not None and event.run_id in {r.run_id for r in instance.get_runs()}
-    # the same project without any instance: the same table
+        assert event.asset_materialization.metadata["path"].value.startswith(f"{LAKE_URL}/assets/{PROJECT}/")
+    # every asset of the run is an object in the bucket
+    from progress_pipeline.orchestration.assets import DATE_ASSETS, DESIGN_ASSETS, REPORT_ASSETS, ROLLUP_ASSETS
+
+    with _env(deployment["env"]):
+        s3_lake = Lake(LAKE_URL)
+        stored = set(s3_lake.storage.walk(f"assets/{PROJECT}"))
+        s3_lineage = s3_lake.read_lineage()
+        s3_provenance = s3_lake.read_asset(s3_lake.asset_rel(PROJECT, "raw_poc", "2018-07-15")).provenance
+    wanted = {f"{a}.parquet" for a in DESIGN_ASSETS + ROLLUP_ASSETS if a not in REPORT_ASSETS}
+    wanted |= {f"{a}/{d}.parquet" for a in DATE_ASSETS if a not in REPORT_ASSETS for d in ("2018-07-01", "2018-07-15")}
+    assert wanted <= stored, sorted(wanted - stored)
+    # the same project on a local lake without any instance: the same table, provenance and lineage
+    local = tmp_path / "lake"
     rc, _, err = _cli(
-        ["run", str(deployment["project"]), "--no-report", "--lake", str(tmp_path / "lake"), "--export", str(tmp_path)],
-        {},
+        ["run", str(deployment["project"]), "--no-report", "--lake", str(local), "--export", str(tmp_path)], {}
     )
     assert rc == 0, err
     production = pd.read_csv(deployment["base"] / "export" / "poc.csv")
     plain = pd.read_csv(tmp_path / "poc.csv")
     pd.testing.assert_frame_equal(production, plain)
     assert len(plain) == 8 and set(plain["scan_date"]) == {"2018-07-01", "2018-07-15"}
+    local_lake = Lake(local)
+    pd.testing.assert_frame_equal(_comparable(s3_lineage, PROJECT), _comparable(local_lake.read_lineage(), PROJECT))
+    local_provenance = local_lake.read_asset(local_lake.asset_rel(PROJECT, "raw_poc", "2018-07-15")).provenance
+    for key in ("sources", "code_versions", "parameters", "asset_key", "partition"):  # landing files with hashes
+        assert s3_provenance[key] == local_provenance[key], key
+    assert set(s3_provenance["inputs"]) == set(local_provenance["inputs"])  # lake files (their bytes name the run)
+    assert any(rel.startswith(f"landing/{PROJECT}/scans/2018-07-15_") for rel in s3_provenance["sources"])
 
 
 def test_daemon_sensor_picks_up_an_uploaded_scan_and_the_webserver_shows_its_run(deployment):
-    services, lake = deployment["services"], Lake(deployment["lake"])
+    services = deployment["services"]
     sensor = "tiny_bridge_scan_upload_sensor"
     with _instance(deployment) as instance:
 
@@ -208,13 +249,12 @@ def test_daemon_sensor_picks_up_an_uploaded_scan_and_the_webserver_shows_its_run
             return any(s.name == sensor and s.instigator_data and s.instigator_data.cursor for s in states)
 
         _poll("the upload sensor's first tick", ticked, 120, services=services)
-        # upload: written under a .part name, renamed when complete (what an uploader does)
+        # upload to the bucket's landing prefix (one PUT: the object appears whole)
         upload = deployment["base"] / "upload"
         (upload / "scans").mkdir(parents=True)
         scan = _add_date(upload, UPLOADED, seed=22)
-        partial = lake.scans_dir(PROJECT) / f".{scan.name}.part"
-        partial.write_bytes(scan.read_bytes())
-        partial.rename(lake.scans_dir(PROJECT) / scan.name)
+        with _env(deployment["env"]):
+            Lake(LAKE_URL).storage.put_file(scan, f"landing/{PROJECT}/scans/{scan.name}")
 
         def date_run():
             runs = instance.get_runs(filters=dg.RunsFilter(tags={"dagster/partition": UPLOADED}))
@@ -236,7 +276,8 @@ def test_daemon_sensor_picks_up_an_uploaded_scan_and_the_webserver_shows_its_run
         "{ ... on DefaultPartitionStatuses { materializedPartitions } } } } }",
     )["assetNodeOrError"]["assetPartitionStatuses"]
     assert UPLOADED in status["materializedPartitions"]
-    rows = lake.read_lineage()
+    with _env(deployment["env"]):
+        rows = Lake(LAKE_URL).read_lineage()
     assert set(rows[(rows["project"] == PROJECT) & (rows["asset"] == "raw_poc")]["partition"]) == {
         "2018-07-01",
         "2018-07-15",
@@ -273,7 +314,27 @@ def test_backfill_survives_the_daemon_killed_and_restarted_each_date_computed_on
     assert outcome.dates == dict.fromkeys(BACKFILL_DATES, "SUCCESS")
     assert outcome.runs_per_date == dict.fromkeys(BACKFILL_DATES, 1)
     assert outcome.rollups == "SUCCESS"
-    rows = Lake(deployment["lake"]).read_lineage()
+    with _env(deployment["env"]):
+        rows = Lake(LAKE_URL).read_lineage()
     mine = rows[rows["project"] == BACKFILLED]
     computed = mine[mine["asset"] == "as_built_cloud"]["partition"].value_counts().to_dict()
     assert computed == dict.fromkeys(BACKFILL_DATES, 1)
+
+
+def test_dagster_definitions_validate_with_the_deploy_instance(deployment):
+    """`dagster definitions validate` loads the code location against deploy/dagster.yaml on the live PostgreSQL
+    and the bucket's lake (both projects' assets, sensors and jobs)."""
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [str(Path(sys.executable).with_name("dagster")), "definitions", "validate"]
+        + ["-m", "progress_pipeline.orchestration.definitions", "-a", "defs"],
+        env=deployment["process_env"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert "Validation successful" in result.stdout + result.stderr

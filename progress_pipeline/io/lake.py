@@ -15,6 +15,7 @@ its ``LakeResource``, so another backend (object storage) can replace the local 
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import filecmp
 import hashlib
@@ -210,7 +211,46 @@ class Lake:
 
     def hash_source(self, path: Path) -> tuple[str, str]:
         """(rel, sha256) of a landing file, for lineage."""
-        return self.relpath(path), sha256_file(path)
+        return self.relpath(path), self.sha256(path)
+
+    def sha256(self, path: Path) -> str:
+        """The file's sha256, remembered in the lake (``.cache/sha256.json``) by what identifies its content
+        without reading it: size, mtime, inode and ctime (which only the kernel sets, on any change). A scan
+        is read once to be hashed, not on every run that uses it."""
+        path = Path(path)
+        st = path.stat()
+        key = f"{path.resolve()}"
+        ident = [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
+        cache = self._hash_cache()
+        if cache.get(key, (None,))[:4] == ident:
+            return cache[key][4]
+        digest = sha256_file(path)
+        cache[key] = [*ident, digest]
+        self._save_hash_cache()
+        return digest
+
+    _HASHES = ".cache/sha256.json"
+
+    def _hash_cache(self) -> dict:
+        if getattr(self, "_hashes", None) is None:
+            try:
+                self._hashes = json.loads((self.root / self._HASHES).read_text())
+            except (FileNotFoundError, ValueError):
+                self._hashes = {}
+        return self._hashes
+
+    def _save_hash_cache(self) -> None:
+        # A cache: losing an entry costs one more read, nothing else.
+        with contextlib.suppress(OSError), atomic_output(self.root / self._HASHES) as f:
+            f.write(json.dumps(self._hashes).encode())
+
+    def read_provenance(self, rel: str) -> dict | None:
+        """An asset file's provenance from its Parquet footer alone (None when the file is not there)."""
+        try:
+            meta = pq.read_schema(self.abspath(rel)).metadata or {}
+        except (FileNotFoundError, OSError, pa.ArrowInvalid):
+            return None
+        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
 
     def register_project(self, source: Path, name: str) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.

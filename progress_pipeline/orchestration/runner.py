@@ -24,6 +24,7 @@ from . import codec
 from .assets import REPORT_ASSETS, project_assets
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
+from .reuse import current_dates, inputs_current
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
 
@@ -97,11 +98,14 @@ def materialize_project(
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
     report: bool = True,
+    reuse: bool = False,
 ) -> LakeRun:
     """The project inputs, then one run per scan date, then the roll-ups; ``report=False`` leaves out the
-    report's assets (the labelled clouds and pages)."""
+    report's assets (the labelled clouds and pages). ``reuse``: the project inputs and the dates whose files in
+    the lake are what a new materialization would give (``reuse.py``) are kept, not computed again."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
+    date_assets = [k for k in pa.date_keys if k not in skip]
     landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
@@ -127,14 +131,19 @@ def materialize_project(
             tags=tags,
         )
 
-    inputs = run(pa.design_keys)
-    if not inputs.success:
-        raise RunFailed(None, failure_message(inputs))
+    if not (reuse and inputs_current(lake, project, method, coarse)):
+        inputs = run(pa.design_keys)
+        if not inputs.success:
+            raise RunFailed(None, failure_message(inputs))
+    kept = current_dates(lake, project, dates, [k.path[-1] for k in date_assets]) if reuse else set()
     outcomes = []
     for date in dates:
         if on_date:
             on_date(date)
-        r = run([k for k in pa.date_keys if k not in skip], date)
+        if date in kept:
+            outcomes.append(DateOutcome(date, True, None, "kept"))
+            continue
+        r = run(date_assets, date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
@@ -188,15 +197,19 @@ def run_in_lake(
     on_date=None,
     coarse: str | None = None,
     report: bool = True,
+    reuse: bool = True,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
     (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
-    ``method`` and ``coarse`` override project.toml's for this run."""
+    ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the lake already holds for
+    unchanged inputs and code is kept (``reuse.py``)."""
     lake = Lake(lake_root)
     name = register_project_folder(project_dir, lake, method)
     instance = dg.DagsterInstance.ephemeral()
     try:
-        out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report)
+        out = materialize_project(
+            lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report, reuse=reuse
+        )
     finally:
         instance.dispose()
     if out.failed:

@@ -95,7 +95,9 @@ def cmd_run(args) -> int:
     print_inputs(project)
     report = not args.no_report
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
-        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar, report=report)
+        result = run_in_lake(
+            Path(args.project_dir), lake, method=args.method, on_date=bar, report=report, reuse=not args.recompute
+        )
     print_result(result)
     if args.export:
         export(result, Path(args.export), project)
@@ -217,6 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
     run.add_argument(
         "--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds"
+    )
+    run.add_argument(
+        "--recompute", action="store_true", help="compute every date again (default: keep what is unchanged)"
     )
     run.set_defaults(func=cmd_run)
     backfill = sub.add_parser(

@@ -102,3 +102,33 @@ def test_scan_with_nothing_built_fails_registration_loudly(tmp_path, capsys, met
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "2018-07-01" in err, err
     assert not (out / "poc.csv").exists()
+
+
+def test_a_rerun_keeps_what_is_unchanged_and_computes_a_new_date(tmp_path):
+    """`run` again on the same lake computes nothing it already has (same files, same code); a scan date added
+    to the folder is the only date computed; `--recompute` computes every date again."""
+    import shutil
+
+    from progress_pipeline.io.lake import Lake
+
+    root = make_project(tmp_path / "tiny")
+    later = tmp_path / "later"
+    later.mkdir()
+    for f in sorted((root / "scans").glob("2018-07-15*")):
+        shutil.move(f, later / f.name)  # the second date arrives later
+    lake = Lake(tmp_path / "lake")
+
+    def runs():
+        rows = lake.read_lineage()
+        return rows[rows["asset"] == "raw_poc"]["partition"].tolist()
+
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01"]
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01"]  # nothing computed again
+    for f in later.iterdir():
+        shutil.copy(f, root / "scans" / f.name)
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01", "2018-07-15"]  # only the new date
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report", "--recompute"]) == 0
+    assert sorted(runs()) == ["2018-07-01", "2018-07-01", "2018-07-15", "2018-07-15"]

@@ -1,0 +1,81 @@
+"""Which materializations ``run`` can keep: an asset file whose recorded provenance matches what a new
+materialization would read — the same code version, the same lake files (by sha256), the same landing files —
+is what that materialization would write again (the steps are deterministic), so a rerun of a project with one
+new scan date computes that date and the roll-ups, not every date again.
+
+Dagster tracks staleness in its instance; ``run`` uses an instance of its own per call, so it reads the same
+facts from the lake's provenance, which every asset file carries in its Parquet footer.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from ..io.lake import Lake
+from ..io.project import load_project
+from ..io.scans import list_epochs
+from .assets import CODE_OF, INPUT_ASSETS, code_version
+
+
+def _hashes(lake: Lake):
+    """sha256 of a lake-relative path (a lake asset or a landing file), None when it is not there; each file
+    hashed once per call."""
+    seen: dict[str, str | None] = {}
+
+    def of(rel: str) -> str | None:
+        if rel not in seen:
+            path = lake.abspath(rel)
+            seen[rel] = lake.sha256(path) if path.is_file() else None
+        return seen[rel]
+
+    return of
+
+
+def _matches(lake: Lake, provenance: dict | None, asset: str, hash_of) -> bool:
+    if not provenance or provenance.get("code_version") != code_version(CODE_OF[asset]):
+        return False
+    recorded = {**provenance.get("inputs", {}), **provenance.get("sources", {})}
+    return all(hash_of(rel) == sha for rel, sha in recorded.items())
+
+
+def inputs_current(lake: Lake, project: str, method: str | None, coarse: str | None) -> bool:
+    """Whether the project inputs in the lake are what materializing them now would give: the same landing
+    files (no file added, removed or changed), the same configuration (the run's overrides applied), and —
+    with ``coarse = "auto"``, which searches every scan date — the same scans."""
+    hash_of = _hashes(lake)
+    landing = lake.landing_dir(project)
+    try:
+        proj = load_project(landing, coarse=coarse or None)
+    except Exception:  # an input error: let the materialization report it
+        return False
+    config = proj.config if not method else proj.config.model_copy(update={"method": method})
+    files = {lake.relpath(p) for p in proj.files.values()}
+    if config.registration.coarse == "auto":
+        files |= {lake.relpath(f) for e in proj.epochs for f in e.files}
+    for asset in INPUT_ASSETS:
+        provenance = lake.read_provenance(lake.asset_rel(project, asset))
+        if not _matches(lake, provenance, asset, hash_of) or set(provenance.get("sources", {})) != files:
+            return False
+    settings = lake.read_provenance(lake.asset_rel(project, "registration_settings"))
+    return settings.get("parameters") == config.to_dict()
+
+
+def current_dates(lake: Lake, project: str, dates: Iterable[str], assets: Iterable[str]) -> set[str]:
+    """The dates whose every asset of ``assets`` is in the lake as materializing it now would give: the same
+    code, the same upstream files, and exactly the date's scan files as they are now."""
+    hash_of = _hashes(lake)
+    scans = {e.key: {lake.relpath(f) for f in e.files} for e in list_epochs(lake.scans_dir(project))}
+    current = set()
+    for date in dates:
+        ok = date in scans
+        for asset in assets:
+            if not ok:
+                break
+            provenance = lake.read_provenance(lake.asset_rel(project, asset, date))
+            ok = _matches(lake, provenance, asset, hash_of)
+            if ok:
+                recorded = {s for s in provenance.get("sources", {}) if "/scans/" in s}
+                ok = recorded == scans[date]
+        if ok:
+            current.add(date)
+    return current

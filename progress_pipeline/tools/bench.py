@@ -315,12 +315,57 @@ def child_dagster(spec: dict) -> dict:
     return out
 
 
+def _tree_bytes(path: Path) -> int:
+    """Bytes a folder takes on disk (blocks; a hard link's blocks counted once, where the link is first met)."""
+    seen, total = set(), 0
+    for f in Path(path).rglob("*"):
+        st = f.lstat()
+        if f.is_file() and (st.st_dev, st.st_ino) not in seen:
+            seen.add((st.st_dev, st.st_ino))
+            total += st.st_blocks * 512
+    return total
+
+
+def child_whole(spec: dict) -> dict:
+    """What a user runs: ``progress-pipeline run PROJECT --lake L --export E`` (optionally ``--no-report``) in a
+    subprocess on a fresh lake: its wall and CPU time and peak memory, then what the lake holds beside the
+    scans (assets without landing; the landing area counted apart, hard links or not)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(dir=spec.get("tmp")) as tmp:
+        lake, export = Path(tmp) / "lake", Path(tmp) / "export"
+        cmd = [sys.executable, "-m", "progress_pipeline.tools.cli", "run", spec["project"], "--lake", str(lake)]
+        cmd += ["--export", str(export)] + (["--no-report"] if spec.get("no_report") else [])
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr[-2000:])
+        scans = sum(f.stat().st_size for f in (Path(spec["project"]) / "scans").iterdir())
+        out = {
+            "wall_s": wall,
+            "cpu_s": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+            "maxrss": after.ru_maxrss * 1024,
+            "scans_bytes": scans,
+            "assets_bytes": _tree_bytes(lake / "assets"),
+            "reports_bytes": _tree_bytes(lake / "reports") if (lake / "reports").exists() else 0,
+            "lineage_bytes": _tree_bytes(lake / "lineage"),
+            "landing_new_bytes": _tree_bytes(lake / "landing")
+            if os.stat(spec["project"]).st_dev != os.stat(tmp).st_dev
+            else 0,
+        }
+    return out
+
+
 CHILDREN = {
     "method": child_method,
     "decode": child_decode,
     "open3d": child_open3d,
     "rollup": child_rollup,
     "dagster": child_dagster,
+    "whole": child_whole,
 }
 
 
@@ -456,6 +501,25 @@ def format_tables(results: dict) -> str:
         out.append(
             f"roll-up (rules + plan) over {r['dates']} dates x {r['elements']} elements: {r['seconds_median'] * 1000:.1f} ms median of {results['rollup_repeat']}"
         )
+    if results.get("whole"):
+        lines = [
+            "the whole path a user runs: progress-pipeline run --export (fresh lake; subprocess)",
+            f"{'':34}{'wall s':>9}{'CPU s':>9}{'peak GB':>9}{'stages s':>10}{'the rest':>10}{'lake/scans':>12}",
+        ]
+        for key, w in results["whole"].items():
+            size, variant = key.split("/")
+            stages = sum(results["runs"]["coverage"][size]["stages"][st]["wall_s"] for st in EPOCH_STAGES)
+            stages += results["runs"]["coverage"][size]["stages"]["virtual_cloud"]["wall_s"]
+            ratio = (w["assets_bytes"] + w["lineage_bytes"]) / w["scans_bytes"]
+            lines.append(
+                f"{f'{float(size):g} M, {variant}':34}{w['wall_s']:>9.1f}{w['cpu_s']:>9.1f}{_gb(w['maxrss']):>9}"
+                f"{stages:>10.1f}{w['wall_s'] - stages:>10.1f}{ratio:>12.2f}"
+            )
+        lines.append(
+            "(stages: the default method's virtual cloud + ingest/register/segment/measure from the table above; "
+            "lake/scans: assets + lineage bytes over the scan files' bytes, landing and reports not counted)"
+        )
+        out.append("\n".join(lines))
     if results.get("dagster"):
         d = results["dagster"]
         out.append(
@@ -500,6 +564,11 @@ def main(argv: list[str] | None = None) -> int:
         "--dagster",
         action="store_true",
         help="also time a date partition and the roll-up assets through Dagster (9-date demo, ~1-2 min)",
+    )
+    parser.add_argument(
+        "--whole",
+        action="store_true",
+        help="also time the whole path a user runs (run --export, and --no-report) at each size, default method",
     )
     parser.add_argument("--json", help="write all measurements here")
     parser.add_argument("--markdown", help="write the tables here")
@@ -554,6 +623,14 @@ def main(argv: list[str] | None = None) -> int:
             "repeat": results["rollup_repeat"],
         }
     )
+    if args.whole and "coverage" in methods:
+        results["whole"] = {}
+        for size in sizes:
+            project = workload(workdir, size)
+            for variant, no_report in (("export", False), ("no-report", True)):
+                print(f"[bench] run --export ({variant}) at {size:g} M", file=sys.stderr)
+                spec = {"kind": "whole", "project": str(project), "no_report": no_report, "tmp": str(workdir)}
+                results["whole"][f"{_key(size)}/{variant}"] = run_child(spec)
     if args.dagster:
         print("[bench] Dagster: 9-date demo, one partition, roll-ups", file=sys.stderr)
         results["dagster"] = run_child({"kind": "dagster", "points": 200_000})

@@ -12,7 +12,15 @@ import pytest
 
 from progress_pipeline.config import UNIT_TO_METRES
 from progress_pipeline.errors import InputError
-from progress_pipeline.io.scans import list_epochs, read_epoch, read_scan, scan_bounds, scan_date, write_las
+from progress_pipeline.io.scans import (
+    list_epochs,
+    read_epoch,
+    read_epoch_within,
+    read_scan,
+    scan_bounds,
+    scan_date,
+    write_las,
+)
 from progress_pipeline.model import ScanEpoch
 from progress_pipeline_tests.conftest import FIXTURES, LAS_FIXTURES, requires_fixtures
 
@@ -312,3 +320,22 @@ def test_list_epochs_errors(tmp_path):
     (tmp_path / "scans" / "june.las").write_bytes(b"")
     with pytest.raises(InputError, match="june.las: cannot tell the scan date"):
         list_epochs(tmp_path / "scans")
+
+
+def test_read_epoch_within_equals_read_then_crop(tmp_path):
+    rng = np.random.default_rng(10)
+    origin = np.array([1_234_000.0, 567_000.0, 100.0])
+    files = []
+    for k, suffix in enumerate((".las", ".laz")):
+        points = rng.random((30_000 + 7_000 * k, 3)) * [60, 40, 10]
+        path = tmp_path / f"2018-08-22_pass{k + 1}{suffix}"
+        write_las(path, points, origin, creation_date=dt.date(2018, 8, 22))
+        files.append(path)
+    epoch = ScanEpoch(dt.date(2018, 8, 22), tuple(files))
+    full = read_epoch(epoch, 1.0, origin)
+    low, high = np.array([10.0, 5.0, 2.0]), np.array([50.0, 30.0, 8.0])
+    cropped, read, raw = read_epoch_within(epoch, 1.0, origin, low, high)
+    assert read == len(full)
+    assert np.array_equal(cropped, full[np.all((full >= low) & (full <= high), axis=1)])
+    # the kept points as the files' integers give back the same float64 values, bit for bit (how the lake keeps them)
+    assert raw.xyz.dtype == np.int32 and len(raw.passes) == 2 and np.array_equal(raw.points(), cropped)

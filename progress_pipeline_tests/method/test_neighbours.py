@@ -2,18 +2,14 @@
 
 from __future__ import annotations
 
-import datetime as dt
-
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from progress_pipeline.io.scans import read_epoch, read_epoch_within, write_las
 from progress_pipeline.method.neighbours import NearestTracker, RigidNearest, Tree, morton_order
 from progress_pipeline.method.point_to_plane import estimate_normals
 from progress_pipeline.method.transforms import apply, from_rotation_translation, rotation_angle_deg
-from progress_pipeline.model import ScanEpoch
 
 
 def cloud(n, seed=0, scale=20.0):
@@ -103,22 +99,3 @@ def test_rotation_angle_is_accurate_for_tiny_angles():
             Rotation.from_rotvec(np.radians(deg) * np.array([0.6, 0.0, 0.8])).as_matrix(), np.zeros(3)
         )
         assert rotation_angle_deg(t) == pytest.approx(deg, rel=1e-9)
-
-
-def test_read_epoch_within_equals_read_then_crop(tmp_path):
-    rng = np.random.default_rng(10)
-    origin = np.array([1_234_000.0, 567_000.0, 100.0])
-    files = []
-    for k, suffix in enumerate((".las", ".laz")):
-        points = rng.random((30_000 + 7_000 * k, 3)) * [60, 40, 10]
-        path = tmp_path / f"2018-08-22_pass{k + 1}{suffix}"
-        write_las(path, points, origin, creation_date=dt.date(2018, 8, 22))
-        files.append(path)
-    epoch = ScanEpoch(dt.date(2018, 8, 22), tuple(files))
-    full = read_epoch(epoch, 1.0, origin)
-    low, high = np.array([10.0, 5.0, 2.0]), np.array([50.0, 30.0, 8.0])
-    cropped, read, raw = read_epoch_within(epoch, 1.0, origin, low, high)
-    assert read == len(full)
-    assert np.array_equal(cropped, full[np.all((full >= low) & (full <= high), axis=1)])
-    # the kept points as the files' integers give back the same float64 values, bit for bit (how the lake keeps them)
-    assert raw.xyz.dtype == np.int32 and len(raw.passes) == 2 and np.array_equal(raw.points(), cropped)

@@ -43,14 +43,15 @@ INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_setti
 DESIGN_ASSETS = (*INPUT_ASSETS, "virtual_cloud")  # unpartitioned, upstream of every date
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc", "labelled_cloud")
 REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
-ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
+ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report", "owner_exports")
+OWNER_EXPORTS_DIR = "exports"  # under the project's report folder of the lake
 KINDS = {"parquet"}
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
 # What each asset's result depends on, beyond the core: editing the report or the tools stales nothing else.
 CODE_OF = dict.fromkeys(DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS, _CORE)
-CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = (*_CORE, "report")
+CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = CODE_OF["owner_exports"] = (*_CORE, "report")
 
 
 @functools.cache
@@ -526,6 +527,37 @@ def project_assets(project: str) -> ProjectAssets:
             },
         )
 
+    @dg.asset(
+        **spec(
+            "owner_exports",
+            "What owners' tools read back: progress.ifc (the model with each element's measured progress and "
+            "each task's actual times) and issues.bcf (one topic per element off plan by more than 10 points) for "
+            "an IFC design; schedule_update.csv (actual start, finish, percent complete per task) for a task "
+            "schedule. None for a mesh design with a schedule.csv.",
+            automation_condition=rollup_condition([]),
+        ),
+        ins=ins("poc_table", "design_elements"),
+    )
+    def owner_exports(lake: LakeResource, poc_table, design_elements):
+        from ..report.owners import write_owner_exports
+
+        landing = lake.lake.landing_dir(project)
+        with one_line_failures():
+            proj = load_project(landing)  # the IFC model and the task schedule, as delivered
+            folder = lake.lake.report_dir(project) / OWNER_EXPORTS_DIR
+            files = write_owner_exports(poc_table.table, proj, folder) if len(poc_table.table) else {}
+        listing = pd.DataFrame(
+            [
+                {"name": n, "file": lake.lake.relpath(p), "sha256": lake.lake.hash_source(p)[1]}
+                for n, p in files.items()
+            ],
+            columns=["name", "file", "sha256"],
+        )
+        return dg.Output(
+            dataclasses.replace(codec.Listing(listing), sources=_sources(lake.lake, proj.files.values())),
+            metadata={"files": ", ".join(files) or "none (a mesh design with a schedule.csv)"},
+        )
+
     return ProjectAssets(
         project=project,
         prefix=prefix,
@@ -542,5 +574,6 @@ def project_assets(project: str) -> ProjectAssets:
             poc_table,
             registration_table,
             progress_report,
+            owner_exports,
         ),
     )

@@ -100,6 +100,14 @@ class DatedTable:
 
 
 @dataclasses.dataclass(frozen=True)
+class Listing:
+    """Files an asset wrote outside the asset folder (name, lake path, sha256), and what they derive from."""
+
+    table: pd.DataFrame
+    sources: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
 class DateRegistration:
     registration: Registration
     row: dict  # the date's registration.csv row (report Table 5.3)
@@ -423,4 +431,5 @@ CODECS: dict[str, tuple[Encoder, Decoder]] = {
     "poc_table": (_encode_dated, _decode_dated),
     "registration_table": (_encode_dated, _decode_dated),
     "progress_report": (_encode_frame, _decode_frame),
+    "owner_exports": (lambda v: (frame_table(v.table), {}), lambda t, d: Listing(t.to_pandas())),
 }

@@ -46,27 +46,6 @@ def export(result, directory: Path, project=None) -> None:
         ],
         directory / "registration.csv",
     )
-    if project is not None:
-        export_for_owners(result, project, directory)
-
-
-def export_for_owners(result, project, directory: Path) -> list[str]:
-    """What owners' tools read back: progress.ifc and issues.bcf for an IFC design, schedule_update.csv for a
-    task schedule (IFC work schedule, P6, MS Project). Returns the file names written."""
-    from ..io.tables import write_csv_atomic
-    from ..report.bcf import write_issues_bcf
-    from ..report.ifc_progress import write_progress_ifc
-    from ..report.schedule_update import schedule_update
-
-    written = []
-    if project.design_source is not None and project.design_source.kind == "ifc":
-        write_progress_ifc(result.poc, project, directory / "progress.ifc")
-        write_issues_bcf(result.poc, project, directory / "issues.bcf")
-        written += ["progress.ifc", "issues.bcf"]
-    if project.tasks:
-        write_csv_atomic(schedule_update(result.poc, project), directory / "schedule_update.csv")
-        written.append("schedule_update.csv")
-    return written
 
 
 def print_inputs(project, out=None) -> None:
@@ -101,6 +80,7 @@ def cmd_run(args) -> int:
     print_result(result)
     if args.export:
         export(result, Path(args.export), project)
+        export_owner_files(project.config.name, Path(args.export), Lake(lake))
         if report:
             export_report(project.config.name, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
@@ -114,6 +94,18 @@ def export_report(project_name: str, directory: Path, lake) -> int:
     from ..report import REPORT_DIR
 
     return clone_tree(lake.report_dir(project_name) / REPORT_DIR, Path(directory) / REPORT_DIR)
+
+
+def export_owner_files(project_name: str, directory: Path, lake) -> int:
+    """progress.ifc, issues.bcf and schedule_update.csv, as the run wrote them in the lake, into DIR/."""
+    from ..io._links import clone
+    from ..orchestration.assets import OWNER_EXPORTS_DIR
+
+    folder = lake.report_dir(project_name) / OWNER_EXPORTS_DIR
+    files = sorted(folder.iterdir()) if folder.is_dir() else []
+    for path in files:
+        clone(path, Path(directory) / path.name)
+    return len(files)
 
 
 def cmd_backfill(args) -> int:

@@ -30,7 +30,7 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
     graph = defs.resolve_asset_graph()
     keys = {k.to_user_string() for k in graph.get_all_asset_keys()}
     assert {k.split("/")[0] for k in keys} == {"truax_creek", "bridge_2"}
-    assert len(keys) == 2 * 14  # 14 assets per project
+    assert len(keys) == 2 * 15  # 15 assets per project
     groups = {graph.get(k).group_name for k in graph.get_all_asset_keys()}
     assert groups == {"truax_creek", "bridge_2"}
     names = {graph.get(k).partitions_def.name for k in graph.get_all_asset_keys() if graph.get(k).partitions_def}

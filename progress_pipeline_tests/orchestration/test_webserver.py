@@ -131,7 +131,7 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
             "{ assetNodes { assetKey { path } groupName isPartitioned partitionKeys partitionDefinition { name } } }",
         )["assetNodes"]
         by_key = {"/".join(n["assetKey"]["path"]): n for n in nodes}
-        assert len(by_key) == 14 and {n["groupName"] for n in nodes} == {"tiny_bridge"}
+        assert len(by_key) == 15 and {n["groupName"] for n in nodes} == {"tiny_bridge"}
         raw = by_key["tiny_bridge/raw_poc"]
         assert raw["isPartitioned"] and raw["partitionDefinition"]["name"] == "tiny_bridge_scan_dates"
         assert raw["partitionKeys"] == [GOOD, BAD]

@@ -62,6 +62,26 @@ def test_lake_design_elements_carry_the_ifc_hash_and_global_ids(exported):
     assert "IfcMapConversion to EPSG:2992" in stored.data["design_source"]
 
 
+def test_owner_files_are_a_lake_asset_and_the_export_is_their_copy(exported):
+    """The owner_exports roll-up writes them into the lake (listed with their hashes, lineage names the IFC they
+    came from); run --export clones those files, byte for byte."""
+    import hashlib
+
+    from progress_pipeline.io.lake import Lake
+
+    _, out, _, lake_root = exported
+    lake = Lake(lake_root)
+    stored = lake.read_asset(lake.asset_rel("tiny-bridge-ifc", "owner_exports"))
+    listing = stored.to_pandas().set_index("name")
+    assert set(listing.index) == {"progress.ifc", "issues.bcf", "schedule_update.csv"}
+    for name, row in listing.iterrows():
+        data = (lake.root / row["file"]).read_bytes()
+        assert (
+            hashlib.sha256(data).hexdigest() == row["sha256"] == hashlib.sha256((out / name).read_bytes()).hexdigest()
+        )
+    assert "landing/tiny-bridge-ifc/design/tiny-bridge.ifc" in stored.provenance["sources"]
+
+
 def test_progress_ifc_reopens_validates_and_carries_the_progress(exported):
     import ifcopenshell
     import ifcopenshell.util.element

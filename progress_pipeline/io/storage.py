@@ -173,6 +173,12 @@ class Storage:
             return Path(self.path(rel)).read_bytes()
         return self.fs.cat_file(self.path(rel))
 
+    def open(self, rel: str):
+        """``rel`` open for reading (seekable; on S3 read by range requests as it is read)."""
+        if self.is_local:
+            return open(self.path(rel), "rb")
+        return self.fs.open(self.path(rel), "rb")
+
     def fetch(self, rel: str) -> Path:
         """A local file holding ``rel``'s bytes: the lake's own file, or the cache's copy of this version."""
         path = self.local_path(rel)

@@ -182,7 +182,7 @@ def scan_upload_sensor(
                 over_budget += 1
                 continue
             for n in need:
-                files[n][3] = lk.sha256(f"{LANDING}/{project}/scans/{n}")
+                files[n][3] = lk.sha256_of(f"{LANDING}/{project}/scans/{n}")
             hashed_files += len(need)
             hashed_bytes += cost
             if date not in vanished_dates and all(n in done and done[n][2] == files[n][3] for n in touched):

@@ -6,7 +6,13 @@ from east to west, z up. The origin is the south-east top corner of the deck: th
 
 Staged construction (report section 3.1): the east half carries the northbound lane and was built first;
 "right" elements (Wingwall_NR/SR) are on the east side, "left" ones (NL/SL) on the west, as seen driving
-north. Every element is one closed, coarse triangle mesh, as a Revit/STL export would give.
+north (Table 5.4: NR/SR complete from the first date, NL/SL built with the southbound half). Every element is
+one closed, coarse triangle mesh, as a Revit/STL export would give.
+
+The abutments' backwalls rise to the road grade between the deck ends and the end panels, which start
+behind them: the report's method, which measures only an element's top face (section 5.1.3), read the
+abutments 31-35 % on the first three dates (Table 5.5) with the end panels' east halves already in place
+(36 / 35 %), so the abutments' top face was in the open beside the end panels, not under them.
 """
 
 from __future__ import annotations
@@ -45,7 +51,7 @@ class BridgeLayout:
     skew_deg: float = 0.0  # angle of the abutment lines from the perpendicular to the axis
     deck_thickness: float = 0.90  # precast box beams plus topping
     abutment_seat: float = 1.00  # abutment length under the deck end (bearing seat)
-    abutment_back: float = 0.60  # backwall thickness behind the deck end
+    abutment_back: float = 0.60  # backwall thickness behind the deck end; its top is at the road grade
     abutment_base_z: float = -3.40  # bottom of the abutment (top of footing)
     abutment_overhang: float = 0.30  # abutment extends this far beyond each deck edge
     end_panel_length: float = 6.10  # approach slab (20 ft)
@@ -82,6 +88,19 @@ class BridgeLayout:
 
     def xi(self, x, y) -> np.ndarray:
         return np.asarray(x, dtype=np.float64) - np.asarray(y, dtype=np.float64) * self.tan_skew
+
+    def end_panel_xi(self, north: bool) -> tuple[float, float]:
+        """An end panel's extent along the axis (skew coordinate): from the backwall's back face outward."""
+        if north:
+            near = self.length_m + self.abutment_back
+            return near, near + self.end_panel_length
+        near = -self.abutment_back
+        return near - self.end_panel_length, near
+
+    @property
+    def approach_xi(self) -> tuple[float, float]:
+        """Where the approach roadway meets the far ends of the two end panels."""
+        return self.end_panel_xi(north=False)[0], self.end_panel_xi(north=True)[1]
 
     @property
     def center(self) -> np.ndarray:
@@ -189,23 +208,45 @@ def parapet_height(L: BridgeLayout, name: str) -> float:
     return L.parapet_height + (0.0 if name == "Parapet_E" else L.sidewalk_height)
 
 
+def _abutment_prism(L: BridgeLayout, north: bool, prof_xi_z: list[tuple[float, float]]) -> PrismSolid:
+    """A profile in (xi, z) extruded across the full width plus the overhangs."""
+    y0 = -L.abutment_overhang
+    profile = np.array([[xi + y0 * L.tan_skew, y0, z] for xi, z in prof_xi_z])
+    span = L.width_m + 2 * L.abutment_overhang
+    return PrismSolid(profile, np.array([span * L.tan_skew, span, 0.0]))
+
+
 def _abutment(L: BridgeLayout, north: bool) -> PrismSolid:
-    """L-shaped profile (seat under the deck end, backwall behind it) extruded across the full width."""
+    """L-shaped profile (seat under the deck end, backwall behind it up to the road grade, its top between
+    the deck end and the end panel) extruded across the full width."""
     s = -1.0 if north else 1.0  # towards the span
     x0 = L.length_m if north else 0.0
-    td, tp = L.deck_thickness, L.end_panel_thickness
+    td = L.deck_thickness
     prof_xi_z = [
         (x0 - s * L.abutment_back, L.abutment_base_z),
         (x0 + s * L.abutment_seat, L.abutment_base_z),
         (x0 + s * L.abutment_seat, -td),
         (x0, -td),
-        (x0, -tp),
-        (x0 - s * L.abutment_back, -tp),
+        (x0, 0.0),
+        (x0 - s * L.abutment_back, 0.0),
     ]
-    y0 = -L.abutment_overhang
-    profile = np.array([[xi + y0 * L.tan_skew, y0, z] for xi, z in prof_xi_z])
-    span = L.width_m + 2 * L.abutment_overhang
-    return PrismSolid(profile, np.array([span * L.tan_skew, span, 0.0]))
+    return _abutment_prism(L, north, prof_xi_z)
+
+
+def abutment_stem(layout: str | BridgeLayout, name: str) -> PrismSolid:
+    """The abutment below its bearing seat (the backwall above it left off): the lift formed and cast first."""
+    L = get_layout(layout)
+    north = name == "Abutment_N"
+    s = -1.0 if north else 1.0
+    x0 = L.length_m if north else 0.0
+    td = L.deck_thickness
+    prof_xi_z = [
+        (x0 - s * L.abutment_back, L.abutment_base_z),
+        (x0 + s * L.abutment_seat, L.abutment_base_z),
+        (x0 + s * L.abutment_seat, -td),
+        (x0 - s * L.abutment_back, -td),
+    ]
+    return _abutment_prism(L, north, prof_xi_z)
 
 
 def wingwall_footprint(L: BridgeLayout, name: str) -> np.ndarray:
@@ -266,13 +307,13 @@ def element_solids(layout: str | BridgeLayout) -> dict[str, Solid]:
     """Each element's design solid (for clipping to the as-built state)."""
     L = get_layout(layout)
     W, Lg = L.width_m, L.length_m
-    td, tp, lp = L.deck_thickness, L.end_panel_thickness, L.end_panel_length
+    td, tp = L.deck_thickness, L.end_panel_thickness
     y_sw0, y_sw1 = L.sidewalk_y
     solids: dict[str, Solid] = {
         "Abutment_N": _abutment(L, north=True),
         "Abutment_S": _abutment(L, north=False),
-        "BridgeEndPanel_N": slab(L, (Lg, Lg + lp), (0.0, W), (-tp, 0.0)),
-        "BridgeEndPanel_S": slab(L, (-lp, 0.0), (0.0, W), (-tp, 0.0)),
+        "BridgeEndPanel_N": slab(L, L.end_panel_xi(north=True), (0.0, W), (-tp, 0.0)),
+        "BridgeEndPanel_S": slab(L, L.end_panel_xi(north=False), (0.0, W), (-tp, 0.0)),
         "Deck": slab(L, (0.0, Lg), (0.0, W), (-td, 0.0)),
         "Parapet_E": _parapet(L, east=True),
         "Parapet_W": _parapet(L, east=False),

@@ -86,8 +86,8 @@ def date_trajectories(layout: BridgeLayout, state, n_passes: int, cfg: ScannerCo
     Until the southbound half opens (10/22) every pass uses the northbound lane, the one adjacent to
     the southbound construction."""
     nb, sb = lanes(layout)
-    lp = layout.end_panel_length
-    x0, x1 = -lp - RUN_IN, layout.length_m + lp + RUN_IN
+    a0, a1 = layout.approach_xi
+    x0, x1 = a0 - RUN_IN, a1 + RUN_IN
     z = (layout.acws_thickness if state.acws else 0.0) + cfg.sensor_height
     out = []
     for k in range(n_passes):

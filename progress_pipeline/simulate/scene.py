@@ -15,9 +15,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bridge import ELEMENT_NAMES, BridgeLayout, element_solids, get_layout, parapet_height, slab, wingwall_footprint
+from .bridge import (
+    ELEMENT_NAMES,
+    BridgeLayout,
+    abutment_stem,
+    element_solids,
+    get_layout,
+    parapet_height,
+    slab,
+    wingwall_footprint,
+)
 from .geometry import Mesh, box, formwork_skins, merge_meshes, mesh_volume
-from .timeline import DIRECTION_VECTORS, DIRECTIONS, SiteState
+from .timeline import DIRECTION_VECTORS, DIRECTIONS, FORMED_TO_SEAT, SiteState
 
 CLUTTER_CATEGORIES = ("formwork", "terrain", "fill", "road", "vehicle", "railing")
 FORM_GAP, FORM_THICKNESS = 0.03, 0.02  # form panel faces 3 and 5 cm outside the concrete face
@@ -52,8 +61,8 @@ class Scene:
 
 
 def default_crop(layout: BridgeLayout) -> Crop:
-    lp = layout.end_panel_length
-    return Crop(xi=(-lp - 30.0, layout.length_m + lp + 30.0), y=(-25.0, layout.width_m + 25.0))
+    a0, a1 = layout.approach_xi
+    return Crop(xi=(a0 - 30.0, a1 + 30.0), y=(-25.0, layout.width_m + 25.0))
 
 
 # ------------------------------------------------------------------------------------------ elements
@@ -76,17 +85,21 @@ def built_volume_fraction(layout: BridgeLayout, name: str, fraction: float) -> f
     return mesh_volume(*part.mesh()) / mesh_volume(*element_solids(layout)[name].mesh())
 
 
-def _element_formwork(layout: BridgeLayout, name: str, fraction: float) -> list[Mesh]:
-    solid = element_solids(layout)[name]
+def _element_formwork(layout: BridgeLayout, name: str, fraction: float, reach: float = 1.0) -> list[Mesh]:
+    """Form panels around the part not yet cast, from the built fraction up to ``reach`` along the build
+    direction (a stop-end form closes the far end of a shorter stretch)."""
+    solid = abutment_stem(layout, name) if name in FORMED_TO_SEAT else element_solids(layout)[name]
     direction = DIRECTIONS[name]
     d = np.asarray(DIRECTION_VECTORS[direction], dtype=np.float64)
-    if direction == "lifts" or fraction <= 0:  # wall forms stand full height, set before the first lift
+    if direction == "lifts":  # wall forms stand full height, set before the first lift
         v, f = solid.mesh()
         return formwork_skins(v, f, gap=FORM_GAP, thickness=FORM_THICKNESS)
-    if fraction >= 1:
+    if fraction >= reach:
         return []
-    rest = solid.clip(d, fraction, 1.0)
-    v, f = rest.mesh()
+    formed = solid if fraction <= 0 and reach >= 1 else solid.clip(d, max(fraction, 0.0), reach)
+    v, f = formed.mesh()
+    if fraction <= 0:
+        return formwork_skins(v, f, gap=FORM_GAP, thickness=FORM_THICKNESS)
     t = solid.vertices() @ d
     t_joint = t.min() + fraction * (t.max() - t.min())
     return formwork_skins(v, f, gap=FORM_GAP, thickness=FORM_THICKNESS, exclude_normal=-d, exclude_offset=-t_joint)
@@ -123,6 +136,16 @@ def _quad(layout: BridgeLayout, xi: tuple[float, float], y: tuple[float, float])
     """Plan polygon of a skew-aligned rectangle."""
     corners = [(xi[0], y[0]), (xi[1], y[0]), (xi[1], y[1]), (xi[0], y[1])]
     return np.array([layout.xy(a, b) for a, b in corners])
+
+
+APPROACH_REBUILT = 10.0  # m of the southbound approach roadway rebuilt beyond each end panel (Table 5.1, 6/22)
+SUBGRADE_MARGIN = 1.0  # m of working room graded with the subgrade beyond a west end panel's edge
+
+
+def _rebuilt_approach_xi(layout: BridgeLayout, north: bool) -> tuple[float, float]:
+    """The end panel's footprint and the length of approach roadway rebuilt to meet it (skew coordinate)."""
+    lo, hi = layout.end_panel_xi(north)
+    return (lo, hi + APPROACH_REBUILT) if north else (lo - APPROACH_REBUILT, hi)
 
 
 def _retained_fill(layout: BridgeLayout, north: bool) -> tuple[np.ndarray, list[bool]]:
@@ -172,7 +195,7 @@ def terrain_heights(layout: BridgeLayout, state: SiteState, xy: np.ndarray, seed
     L = layout
     x, y = xy[:, 0], xy[:, 1]
     xi = L.xi(x, y)
-    W, tp, lp = L.width_m, L.end_panel_thickness, L.end_panel_length
+    W, tp = L.width_m, L.end_panel_thickness
     h_nat = _natural_ground(L, xi, x, y, seed)
 
     # approach embankments between the wingwalls, free fill slopes (2H:1V) beyond the wall ends
@@ -193,24 +216,15 @@ def terrain_heights(layout: BridgeLayout, state: SiteState, xy: np.ndarray, seed
     for work in state.earthwork:
         for end in ("S", "N"):
             north = end == "N"
-            if work == "sb_subgrade_cut":
+            if work in ("sb_subgrade_cut", "sb_subgrade"):
+                # the west end-panel footprint, the southbound approach being rebuilt to meet it and a working
+                # margin beside the slab's west edge: cut below the slab's subgrade, then graded to it (the
+                # slab's bottom face)
                 f = state.built[f"BridgeEndPanel_{end}"]
-                xr = (L.length_m + L.abutment_back, L.length_m + lp) if north else (-lp, -L.abutment_back)
-                poly = _quad(L, xr, (f * W + 0.1, W))
-                h = np.minimum(h, -(tp + 0.25) + 1.0 * _polygon_distance(xy, poly))
-            elif work == "sb_panel_gravel":
-                f = state.built[f"BridgeEndPanel_{end}"]
-                xr = (
-                    (L.length_m + L.abutment_back + 0.9, L.length_m + lp - 0.2)
-                    if north
-                    else (-lp + 0.2, -L.abutment_back - 0.9)
-                )
-                poly = _quad(L, xr, (f * W + 0.2, W - 0.2))
-                h = np.maximum(h, -0.05 - 1.0 * _polygon_distance(xy, poly))
-    for work in state.earthwork:
-        for end in ("S", "N"):
-            north = end == "N"
-            if work == "sb_excavation":
+                poly = _quad(L, _rebuilt_approach_xi(L, north), (f * W + 0.1, W + SUBGRADE_MARGIN))
+                level = -(tp + 0.25) if work == "sb_subgrade_cut" else -tp
+                h = np.minimum(h, level + 1.0 * _polygon_distance(xy, poly))
+            elif work == "sb_excavation":
                 y_joint = -oh + ab[end] * (W + 2 * oh)
                 # shored (steep) cuts: 2 m down per metre out
                 xr = (
@@ -222,36 +236,31 @@ def terrain_heights(layout: BridgeLayout, state: SiteState, xy: np.ndarray, seed
                 h = np.minimum(h, L.creek_toe_z + 2.0 * _polygon_distance(xy, pit))
                 wall = wingwall_footprint(L, f"Wingwall_{end}L")
                 h = np.minimum(h, L.creek_toe_z + 2.0 * np.maximum(0.0, _polygon_distance(xy, wall) - 0.8))
-    for work in state.earthwork:
-        if work == "nb_spoil":
-            top = L.wingwall_top_z + 0.4
-            for end in ("S", "N"):
-                wall = wingwall_footprint(L, f"Wingwall_{end}R")
-                mound = top - 1.0 * np.maximum(0.0, _polygon_distance(xy, wall) - 0.4)
-                h = np.where(y <= -0.05, np.maximum(h, mound), h)
     return h, h_nat
 
 
 def terrain_meshes(layout: BridgeLayout, state: SiteState, crop: Crop, seed: int) -> list[SceneMesh]:
     """Ground as two height-field meshes: "terrain" (natural) and "fill" (embankment and earthwork)."""
     L = layout
-    lp, W = L.end_panel_length, L.width_m
+    W = L.width_m
+    a0, a1 = L.approach_xi
     xi_breaks = []
     for v in (
-        -lp,
+        a0,
         -L.abutment_back,
         0.0,
         L.abutment_seat,
         L.length_m - L.abutment_seat,
         L.length_m,
         L.length_m + L.abutment_back,
-        L.length_m + lp,
+        a1,
     ):
         xi_breaks += [v - 0.01, v + 0.01]
     y_breaks = []
     for v in (0.0, W, -L.abutment_overhang, W + L.abutment_overhang):
         y_breaks += [v - 0.01, v + 0.01]
-    xi_ax = _grid_axis(crop.xi[0] - 2, crop.xi[1] + 2, (-lp - 10.0, L.length_m + lp + 10.0), 0.2, 1.0, xi_breaks)
+    core = (a0 - APPROACH_REBUILT - 4.0, a1 + APPROACH_REBUILT + 4.0)
+    xi_ax = _grid_axis(crop.xi[0] - 2, crop.xi[1] + 2, core, 0.2, 1.0, xi_breaks)
     y_ax = _grid_axis(crop.y[0] - 2, crop.y[1] + 2, (-12.0, W + 12.0), 0.2, 1.0, y_breaks)
     XI, Y = np.meshgrid(xi_ax, y_ax, indexing="ij")
     xy = L.xy(XI.ravel(), Y.ravel())
@@ -276,18 +285,30 @@ def terrain_meshes(layout: BridgeLayout, state: SiteState, crop: Crop, seed: int
 
 
 def _road(layout: BridgeLayout, state: SiteState, crop: Crop) -> list[Mesh]:
+    """The approach roadway beyond the end panels (and the wearing surface once paved). While the southbound
+    approach is being rebuilt ("sb_approach_cut"), its west half next to the end panels is not there: only
+    the northbound half, up to the end panel's stage joint, carries traffic."""
     L = layout
-    lp, W, tp = L.end_panel_length, L.width_m, L.end_panel_thickness
+    W, tp = L.width_m, L.end_panel_thickness
+    a0, a1 = L.approach_xi
     top = L.acws_thickness if state.acws else 0.0
-    parts = [
-        slab(L, (crop.xi[0] - 2, -lp), (0.0, W), (-tp, top)),
-        slab(L, (L.length_m + lp, crop.xi[1] + 2), (0.0, W), (-tp, top)),
-    ]
+    if "sb_approach_cut" in state.earthwork:
+        parts = [
+            slab(L, (crop.xi[0] - 2, a0 - APPROACH_REBUILT), (0.0, W), (-tp, top)),
+            slab(L, (a0 - APPROACH_REBUILT, a0), (0.0, state.built["BridgeEndPanel_S"] * W), (-tp, top)),
+            slab(L, (a1, a1 + APPROACH_REBUILT), (0.0, state.built["BridgeEndPanel_N"] * W), (-tp, top)),
+            slab(L, (a1 + APPROACH_REBUILT, crop.xi[1] + 2), (0.0, W), (-tp, top)),
+        ]
+    else:
+        parts = [
+            slab(L, (crop.xi[0] - 2, a0), (0.0, W), (-tp, top)),
+            slab(L, (a1, crop.xi[1] + 2), (0.0, W), (-tp, top)),
+        ]
     if state.acws and top > 0:
         y_sw0, _ = L.sidewalk_y
         parts += [
-            slab(L, (-lp, 0.0), (0.0, W), (0.0, top)),
-            slab(L, (L.length_m, L.length_m + lp), (0.0, W), (0.0, top)),
+            slab(L, (a0, 0.0), (0.0, W), (0.0, top)),  # end panel and backwall top
+            slab(L, (L.length_m, a1), (0.0, W), (0.0, top)),
             slab(L, (0.0, L.length_m), (L.parapet_base, y_sw0), (0.0, top)),
         ]
     return [p.mesh() for p in parts]
@@ -297,10 +318,11 @@ def vehicle_spot(layout: BridgeLayout, spot: str) -> tuple[float, float]:
     """Plan centre (x, y) of the parked pickup."""
     L = layout
     y = L.width_m - 2.3
+    lo, hi = L.end_panel_xi(north=False)
     if spot == "sb_work_zone":  # on the west end-panel site at the south end, in front of Wingwall_SL
-        return tuple(L.xy(-L.end_panel_length / 2 - 0.4, y))
+        return tuple(L.xy((lo + hi) / 2 - 0.4, y))
     if spot == "sb_approach":  # on the southbound lane of the south approach
-        return tuple(L.xy(-L.end_panel_length - 6.0, y))
+        return tuple(L.xy(lo - 6.0, y))
     raise ValueError(f"unknown vehicle spot {spot!r}")
 
 
@@ -311,7 +333,8 @@ def _vehicle(layout: BridgeLayout, state: SiteState, seed: int) -> list[Mesh]:
     cx, cy = vehicle_spot(layout, state.vehicle)
     h_ground, _ = terrain_heights(layout, state, np.array([[cx, cy]]), seed)
     z0 = layout.acws_thickness if state.acws else 0.0
-    if layout.xi(cx, cy) > -layout.end_panel_length and layout.xi(cx, cy) < layout.length_m + layout.end_panel_length:
+    a0, a1 = layout.approach_xi
+    if a0 < layout.xi(cx, cy) < a1:
         z0 = float(h_ground[0])  # parked on the site, not on the road
     lo = np.array([cx - 2.8, cy - 1.0, z0])
     parts = [box(lo + [0.0, 0.0, 0.5], lo + [5.6, 2.0, 1.2]), box(lo + [3.0, 0.05, 1.2], lo + [5.2, 1.95, 1.9])]
@@ -349,7 +372,7 @@ def build_scene(layout: str | BridgeLayout, state: SiteState, seed: int = 811, c
             meshes.append(SceneMesh(name, v, f))
     forms = []
     for name in state.formwork:
-        forms += _element_formwork(L, name, state.built[name])
+        forms += _element_formwork(L, name, state.built[name], state.form_reach.get(name, 1.0))
     clutter = {
         "formwork": forms,
         "road": _road(L, state, crop),

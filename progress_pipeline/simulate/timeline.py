@@ -1,20 +1,24 @@
 """Construction timeline of the demo: the nine scan dates of SPR 811 Table 5.1 and the true state per date.
 
-The true state follows the site notes of Table 5.1 and the as-built values of Table 5.5:
+The true state follows the site notes of Table 5.1 and the as-built values of Table 5.5 - what the report's
+method, which measures only an element's top face, read on the real scans - so that the report's method run
+on the demo reads what it read at Truax Creek, where the report's text allows it:
 
 - staged construction: the east (northbound) half of the abutments, end panels and deck, Parapet_E and the
   east wingwalls (NR, SR) are complete at the first scan; the west (southbound) half is built later, so
-  these elements are built *across the width*, east first;
-- 6/22, 7/06: earthwork for the southbound half (an excavation at the west abutment halves and wingwall
-  sites, the west end-panel subgrade cut) and spoil heaped over the east wingwalls, which are complete but
-  hidden ("complete but occluded from view");
-- 7/13: formwork for both abutments' west halves and for Wingwall_NL/SL; the first lift of Wingwall_SL is
-  cast (built along z); gravel is placed on the west end-panel footprints a few cm below the slabs' design
-  top (the unwanted overlap of the report's Fig. 6.2);
-- 7/24: abutments and wingwalls complete, deck placed; 8/01: end panels complete;
-- 8/14: sidewalk complete, formwork for Parapet_W; 8/22: Parapet_W cast over 60 % of its length (south to
-  north), forms on the rest; 9/04: Parapet_W complete, railing installed; 10/22: wearing surface (ACWS)
-  paved, construction finished, both lanes open.
+  these elements are built *across the width*, east first. The east wingwalls' tops are in the open, their
+  faces hidden by the backfill behind them and facing away from the road ("complete but occluded from
+  view"; read 100 % from the first date);
+- 6/22, 7/06: earthwork for the southbound half: an excavation at the west abutment halves and wingwall
+  sites, the west end-panel footprints cut below subgrade and the southbound half of the approach roadway
+  next to them removed (rebuilt with the end panels);
+- 7/13: formwork for the stems of both abutments' west halves (their backwalls are cast once the beams are
+  set) and for Wingwall_NL/SL; the first lift of Wingwall_SL is cast (built along z); the end-panel
+  footprints graded to the slabs' subgrade (the overlap with their bottom face, Fig. 6.2);
+- 7/24: abutments and wingwalls complete, deck placed; 8/01: end panels complete, approach repaved;
+- 8/14: sidewalk complete, the first Parapet_W forms set; 8/22: Parapet_W cast over 60 % of its length
+  (south to north), forms on the next 12 %; 9/04: Parapet_W complete, railing installed; 10/22: wearing
+  surface (ACWS) paved, construction finished, both lanes open.
 
 The truth is the fraction of each element actually present, measured along the direction it is built.
 """
@@ -117,16 +121,43 @@ FORMWORK: dict[dt.date, tuple[str, ...]] = {
     dt.date(2018, 8, 14): ("Parapet_W",),
     dt.date(2018, 8, 22): ("Parapet_W",),
 }
+# How far along its build direction an element's forms reach on a date (default: to its end). Parapet_W: on
+# 8/14 "formwork for parapet setup" (Table 5.1) had just begun - the report's top-face method read 3 %
+# (Table 5.5), where forms along the whole length would have read as its top, as the wingwalls' forms did on
+# 7/13 (100 / 84 %); by 8/22 "most of the formwork and reinforcement bars had already been set up" (section
+# 5.2): forms beyond the cast 60 % up to 72 %, none yet on the north end (read 70 %).
+FORM_REACH: dict[dt.date, dict[str, float]] = {
+    dt.date(2018, 8, 14): {"Parapet_W": 0.04},
+    dt.date(2018, 8, 22): {"Parapet_W": 0.72},
+}
+# Elements whose forms stand only around their stem, up to the bearing seat: the abutments' west halves on
+# 7/13. The backwall above the seat is formed and cast once the southbound box beams are set (deck placed and
+# abutments complete on 7/24, Table 5.1), as the backwalls of precast-beam bridges are. The report's top-face
+# method read the abutments 35 %, the deck 34 % and the end panels 36 / 35 % on 7/13 as on 7/06 (Table 5.5):
+# whatever forms stood, none stood at the backwalls' top, at grade beside the deck ends and the end panels.
+FORMED_TO_SEAT: tuple[str, ...] = ("Abutment_N", "Abutment_S")
 
 # Earthwork per date (resolved to geometry in scene.py):
 #   sb_excavation    pit at the west abutment halves and the NL/SL wingwall sites
-#   sb_subgrade_cut  west end-panel footprints excavated below subgrade
-#   nb_spoil         spoil heaped over the east wingwalls (NR/SR), hiding them
-#   sb_panel_gravel  gravel on the west end-panel footprints a few cm below the design top (Fig. 6.2)
+#   sb_subgrade_cut  west end-panel footprints, the southbound approach next to them and a working margin
+#                    beside their west edges, cut below the slabs' subgrade
+#   sb_subgrade      the same graded to the subgrade - the slabs' bottom face - until they are cast: the
+#                    "unwanted overlap" of the virtual end panels with the 7/13 scan (Fig. 6.2) is of their
+#                    bottom face; the report's top-face method read them 36 / 35 % on 7/13 and 7/24 as before
+#                    (Table 5.5), so nothing stood at their top level (the shoulder beside them included)
+#   sb_approach_cut  the southbound half of the approach roadway next to the end panels removed, to be rebuilt
+#                    with them ("earthwork in progress for the southbound lane", Table 5.1); it is paved
+#                    again once the end panels are complete (8/01). The report's end panels read 35-36 % on
+#                    the four dates before (Table 5.5): nothing stood at their top beside the west halves.
+# The east wingwalls (NR, SR) are not buried: "complete but occluded from view" (Table 5.1, 6/22) is what the
+# backfill behind them and their outward-facing outer faces do; their tops are in the open, and the report's
+# top-face method read them 100 % on every date (Table 5.5), which no rule could give an unseen element on the
+# first date (none of their successors was above 80 %).
 EARTHWORK: dict[dt.date, tuple[str, ...]] = {
-    dt.date(2018, 6, 22): ("sb_subgrade_cut", "sb_excavation", "nb_spoil"),
-    dt.date(2018, 7, 6): ("sb_subgrade_cut", "sb_excavation", "nb_spoil"),
-    dt.date(2018, 7, 13): ("sb_panel_gravel", "sb_excavation"),
+    dt.date(2018, 6, 22): ("sb_subgrade_cut", "sb_excavation", "sb_approach_cut"),
+    dt.date(2018, 7, 6): ("sb_subgrade_cut", "sb_excavation", "sb_approach_cut"),
+    dt.date(2018, 7, 13): ("sb_subgrade", "sb_excavation", "sb_approach_cut"),
+    dt.date(2018, 7, 24): ("sb_subgrade", "sb_approach_cut"),
 }
 
 # Where the contractor's pickup is parked (None: no vehicle).
@@ -139,12 +170,13 @@ FINISHED = dt.date(2018, 10, 22)  # ACWS paved, both lanes open, construction fi
 
 # Precedence consistent with the construction logic *and* the staged construction: elements of the first
 # stage (Parapet_E, Wingwall_NR/SR) were completed while the full-width abutments and deck were partial, so
-# "abutment -> east wingwall" and "deck -> Parapet_E" would contradict the site and are not listed.
+# "abutment -> east wingwall" and "deck -> Parapet_E" would contradict the site and are not listed. Nor is
+# "abutment -> west wingwall": the west wingwalls were formed and completed with the abutments' west halves
+# (Table 5.1, 7/13 and 7/24), and the report's own table has Wingwall_NL at 100 % and Wingwall_SL at 84 % on
+# 7/13 with both abutments at 35 % (Table 5.5), which its rule 3 (section 4.1.2.3) would have made 100 %.
 PRECEDENCE: tuple[tuple[str, str], ...] = (
     ("Abutment_N", "Deck"),
     ("Abutment_S", "Deck"),
-    ("Abutment_N", "Wingwall_NL"),
-    ("Abutment_S", "Wingwall_SL"),
     ("Abutment_N", "BridgeEndPanel_N"),
     ("Abutment_S", "BridgeEndPanel_S"),
     ("Wingwall_NL", "BridgeEndPanel_N"),
@@ -165,6 +197,7 @@ class SiteState:
     date: dt.date
     built: dict[str, float]  # element -> fraction 0..1 along its direction
     formwork: tuple[str, ...]
+    form_reach: dict[str, float]  # element -> fraction along its direction the forms reach (absent: to the end)
     earthwork: tuple[str, ...]
     railings: tuple[str, ...]  # parapets carrying a railing (not part of the design model)
     acws: bool  # asphalt wearing surface paved over deck and end panels
@@ -203,6 +236,7 @@ def site_state(date: dt.date | str) -> SiteState:
         date=d,
         built=built,
         formwork=FORMWORK.get(d, ()),
+        form_reach=FORM_REACH.get(d, {}),
         earthwork=EARTHWORK.get(d, ()),
         railings=railings,
         acws=d >= FINISHED,

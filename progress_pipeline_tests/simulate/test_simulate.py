@@ -204,17 +204,87 @@ def test_same_seed_gives_identical_files_and_another_seed_differs(project, tmp_p
 # ------------------------------------------------------------------------------------------ occlusion
 
 
-def test_wingwalls_under_spoil_get_no_points_although_built(project):
+def _in_design_frame(root: Path, date: str) -> np.ndarray:
+    """The date's scan points (all passes, file order) mapped back by the simulator's true transform."""
+    p = load_project(root)
+    epoch = next(e for e in p.epochs if e.key == date)
+    drift = pd.read_csv(root / "truth" / "drift.csv").set_index("date").loc[date]
+    S = drift[[f"scan_{i}{j}" for i in range(4) for j in range(4)]].to_numpy(float).reshape(4, 4)
+    return apply(invert(S), read_epoch(epoch, 1.0, np.zeros(3)))
+
+
+def test_first_stage_wingwalls_show_their_tops_not_their_faces(project):
+    """Complete from the first date and "occluded from view" (Table 5.1): backfill behind them, their outer
+    faces turned away from the road - but the report's top-face method read them 100 % on 6/22 (Table 5.5),
+    so their tops are in the open."""
     truth = pd.read_csv(project / "truth" / "truth.csv").set_index(["element", "date"])["true_poc"]
-    before, after = _hits(project, D1), _hits(project, D2)
+    L = get_layout("truax")
+    points, cats = _in_design_frame(project, D1), _hits(project, D1)
     for name in ("Wingwall_NR", "Wingwall_SR"):
-        assert truth[(name, D1)] == 100 and truth[(name, D2)] == 100
-        code = CATEGORY_CODES[name]
-        assert np.count_nonzero(before == code) == 0, name  # buried under spoil on 6/22 (Table 5.1)
-        assert np.count_nonzero(after == code) > 30, name  # visible once the spoil is graded away (7/13)
+        assert truth[(name, D1)] == 100
+        mine = points[cats == CATEGORY_CODES[name]]
+        assert len(mine) > 30, name
+        assert np.mean(mine[:, 2] > L.wingwall_top_z - 0.12) > 0.9, name  # seen from above, on the top face
+    after = _hits(project, D2)
     # on 7/13 the first lift of Wingwall_SL stands inside its formwork: built, unseen; the forms are seen
     assert truth[("Wingwall_SL", D2)] > 0 and np.count_nonzero(after == CATEGORY_CODES["Wingwall_SL"]) == 0
     assert np.count_nonzero(after == CATEGORY_CODES["formwork"]) > 1000
+
+
+def test_abutment_tops_are_seen_at_grade_beside_the_end_panels(project):
+    """The report's method read the abutments' built east halves 31-35 % on the first dates (Table 5.5) from
+    their top face alone: the backwalls' tops lie at the road grade between the deck ends and the end panels."""
+    L = get_layout("truax")
+    points, cats = _in_design_frame(project, D1), _hits(project, D1)
+    for name in ("Abutment_N", "Abutment_S"):
+        mine = points[cats == CATEGORY_CODES[name]]
+        top = mine[np.abs(mine[:, 2]) < 0.1]
+        assert len(top) > 50, name
+        assert top[:, 1].max() < 0.36 * L.width_m  # only the east half (the stage joint at 33-35 %)
+
+
+def test_nothing_stands_at_the_unbuilt_end_panels_top_level(project):
+    """Table 5.5 reads the end panels 36 / 35 % on every date before they were cast, with the top-face method:
+    nothing was at their top level beside their west halves - the southbound approach was being rebuilt, and
+    the footprints were cut below (6/22) or graded to (7/13) the slabs' bottom face (the overlap of Fig. 6.2)."""
+    L = get_layout("truax")
+    truth = pd.read_csv(project / "truth" / "truth.csv").set_index(["element", "date"])["true_poc"]
+    clutter = [CATEGORY_CODES[c] for c in ("road", "fill", "terrain", "formwork", "railing")]
+    for date in (D1, D2):
+        points, cats = _in_design_frame(project, date), _hits(project, date)
+        xi = L.xi(points[:, 0], points[:, 1])
+        for north, name in ((False, "BridgeEndPanel_S"), (True, "BridgeEndPanel_N")):
+            lo, hi = L.end_panel_xi(north)
+            joint = truth[(name, date)] / 100 * L.width_m
+            beside = (xi > lo - 0.3) & (xi < hi + 0.3) & (points[:, 1] > joint + 0.3) & (points[:, 1] < L.width_m + 0.3)
+            at_top = beside & (points[:, 2] > -0.12) & np.isin(cats, clutter)
+            assert np.count_nonzero(beside) > 200, (date, name)
+            assert np.count_nonzero(at_top) < 0.01 * np.count_nonzero(beside), (date, name)
+
+
+def test_stage_two_abutment_forms_stop_at_the_bearing_seat(project):
+    """On 7/13 the abutments' west halves are formed to the bearing seat; their backwalls are formed and cast
+    after the beams are set (7/24), so no forms stand at the grade, beside the deck ends and end panels."""
+    L = get_layout("truax")
+    points, cats = _in_design_frame(project, D2), _hits(project, D2)
+    forms = points[cats == CATEGORY_CODES["formwork"]]
+    xi, y = L.xi(forms[:, 0], forms[:, 1]), forms[:, 1]
+    south = (xi > -L.abutment_back - 0.1) & (xi < L.abutment_seat + 0.1)
+    north = (xi > L.length_m - L.abutment_seat - 0.1) & (xi < L.length_m + L.abutment_back + 0.1)
+    near_abutments = (south | north) & (y < L.width_m)  # not the wingwalls' forms beyond the deck edge
+    assert np.count_nonzero(near_abutments) > 50
+    assert forms[near_abutments, 2].max() < -L.deck_thickness + 0.15
+
+
+def test_parapet_forms_follow_the_report(tmp_path):
+    """8/14: the first Parapet_W forms (read 3 % by the report); 8/22: forms beyond the cast 60 % on the next
+    stretch only (read 70 %)."""
+    L = get_layout("truax")
+    for date, reach in (("2018-08-14", 0.04), ("2018-08-22", 0.72)):
+        scene = build_scene(L, site_state(date))
+        forms = next(m for m in scene.meshes if m.category == "formwork")
+        assert forms.vertices[:, 0].max() < reach * L.length_m + 0.2, date
+    assert site_state("2018-08-22").built["Parapet_W"] == pytest.approx(0.6)
 
 
 def test_parked_vehicle_hides_the_wingwall_behind_it():

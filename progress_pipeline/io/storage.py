@@ -75,8 +75,18 @@ class Storage:
             bucket_prefix = location[len(S3_SCHEME) :].strip("/")
             if not bucket_prefix:
                 raise InputError(location, "no bucket in the lake URL (expected s3://BUCKET/PREFIX)")
-            # botocore reads AWS_ENDPOINT_URL, AWS_REGION and the credentials from the environment
-            self.fs = s3fs.S3FileSystem(use_listings_cache=False)
+            # The standard AWS variables, handed over explicitly (None: botocore's own chain, profiles and
+            # roles included) so that fsspec's cache of file-system instances keys on them: a process whose
+            # environment names another endpoint or account gets another client, not the first one made.
+            env = os.environ.get
+            self.fs = s3fs.S3FileSystem(
+                use_listings_cache=False,
+                endpoint_url=env("AWS_ENDPOINT_URL") or None,
+                key=env("AWS_ACCESS_KEY_ID") or None,
+                secret=env("AWS_SECRET_ACCESS_KEY") or None,
+                token=env("AWS_SESSION_TOKEN") or None,
+                client_kwargs={"region_name": env("AWS_REGION") or env("AWS_DEFAULT_REGION") or None},
+            )
             self.root = bucket_prefix
             self.url = S3_SCHEME + bucket_prefix
             endpoint = os.environ.get("AWS_ENDPOINT_URL", "aws")

@@ -127,3 +127,20 @@ def test_same_content_on_a_multipart_object_compares_the_bytes(s3_env, tmp_path)
     other = tmp_path / "other.laz"
     other.write_bytes(big.read_bytes()[:-1] + b"\0")
     assert not storage.same_content(other, "landing/p/scans/big.laz")
+
+
+def test_a_second_s3_server_in_the_same_process_is_reached_not_the_first(s3, tmp_path_factory, monkeypatch):
+    """fsspec keeps one client per set of constructor arguments: the AWS_* environment must be among them, or a
+    process that changes endpoint (tests, a tool pointing at another store) keeps talking to the first one."""
+    for key, value in s3.env.items():
+        monkeypatch.setenv(key, value)
+    Storage("s3://lake/first").write_bytes("a.txt", b"first server")
+    with servers.s3_server(tmp_path_factory.mktemp("moto2")) as other:
+        other.create_bucket("lake")
+        monkeypatch.setenv("AWS_ENDPOINT_URL", other.endpoint)
+        second = Storage("s3://lake/first")
+        assert second.stat("a.txt") is None  # the other server's bucket is empty
+        second.write_bytes("a.txt", b"second server")
+        assert second.read_bytes("a.txt") == b"second server"
+    monkeypatch.setenv("AWS_ENDPOINT_URL", s3.endpoint)
+    assert Storage("s3://lake/first").read_bytes("a.txt") == b"first server"

@@ -2,7 +2,17 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
+
+# Control characters (a newline in a file name, a tab, an escape sequence) would split or garble the one line.
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every control character escaped as Python would write it (``\\n``, ``\\x1b``): a file
+    named ``a\\nb.las`` can never split an error over two lines, and the name stays recognisable."""
+    return _CONTROL.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
 
 
 class PipelineError(Exception):
@@ -14,7 +24,7 @@ class PipelineError(Exception):
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        return f"{self.where}: {self.problem}" if self.where else self.problem
+        return one_line(f"{self.where}: {self.problem}" if self.where else self.problem)
 
 
 class InputError(PipelineError):
@@ -27,3 +37,12 @@ class ConfigError(InputError):
 
 class RegistrationError(PipelineError):
     """A scan date could not be registered to the design trustworthily; that date yields no POC."""
+
+
+class LakeError(PipelineError):
+    """The data lake cannot do what was asked: a file cannot be written (disk full), a project is busy, a
+    partition key is not a date."""
+
+
+class LakeBusy(LakeError):
+    """Another run holds the project's lock in this lake."""

@@ -57,6 +57,7 @@ class Project:
     design_origin: np.ndarray  # (3,) float64, project units*scale = metres, subtracted from design coordinates
     scan_origin: np.ndarray  # (3,) float64, metres, subtracted from scan coordinates
     files: dict[str, Path] = field(default_factory=dict)  # role -> path, for lineage
+    warnings: tuple[str, ...] = ()  # one line each: accepted, but worth a look (printed by the CLI)
 
     @property
     def element_names(self) -> list[str]:

@@ -5,7 +5,14 @@ Layout under the lake root (``$PROGRESS_PIPELINE_LAKE``, default ``./data_lake``
     landing/<project>/                       project folders as delivered (input contract); never modified here
     assets/<project>/<asset>.parquet         unpartitioned assets
     assets/<project>/<asset>/<date>.parquet  assets partitioned by scan date (ISO date)
+    archive/<project>/<asset>[/<date>]/<sha256>.parquet   every version of the result assets (history): a hard
+                                             link to the current file, which keeps its bytes once replaced
     lineage/<time>_<run>_<project>_<asset>[_<date>]_<id>.parquet   one small file = one row per materialization
+    lineage/_<project>.head                  the newest lineage file of the project and its sha256: each
+                                             lineage file names its predecessor's hash (a chain), so an edit
+                                             to any of them is found (``verify``)
+    landing/<project>/withdrawn/<time>/      scans taken out of scans/ by ``withdraw`` (kept, in lineage)
+    locks/<project>.lock                     who writes the project now (``io/locks.py``)
 
 Every file is written atomically (temp file + os.replace), so nothing stored is ever half-written, and the
 temp names are hidden (".*.tmp"), which pyarrow's dataset reader skips: ``pd.read_parquet(<lake>/lineage)``
@@ -15,6 +22,7 @@ its ``LakeResource``, so another backend (object storage) can replace the local 
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import filecmp
 import hashlib
@@ -32,8 +40,9 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import InputError, PipelineError
-from ._atomic import atomic_output
+from ..errors import InputError, LakeError, PipelineError
+from ._atomic import atomic_output, reap_stale_temps
+from .locks import LocalLock, ProjectLock, holding
 from .scans import is_ignored
 
 LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
@@ -42,16 +51,25 @@ LANDING = "landing"
 ASSETS = "assets"
 REPORTS = "reports"
 LINEAGE = "lineage"
+ARCHIVE = "archive"
+LOCKS = "locks"
+WITHDRAWN = "withdrawn"  # landing/<project>/withdrawn/<time>/<file>
+WITHDRAWN_ASSET = "withdrawn"  # the lineage rows of withdrawals
 
 # Parquet key-value metadata: provenance (what produced the file) and stage data (what a reader needs).
 PROVENANCE_KEY = b"progress_pipeline.provenance"
 DATA_KEY = b"progress_pipeline.data"
+PREVIOUS_KEY = b"progress_pipeline.previous"  # a lineage file's predecessor(s) in its project's chain
 
 # The input contract of a project folder: only these are registered into the landing area.
 PROJECT_FILES = ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv")
 PROJECT_DIRS = ("design", "scans")
 
 _NAME_RE = re.compile(r"^[a-z0-9-]+$")
+LINEAGE_LOCK_WAIT_S = 300.0  # a writer waits this long for another's lineage append (each holds it < 1 s)
+_ASSET_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+_PARTITION_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
+_LINEAGE_NAME_RE = re.compile(r"^\d{8}T\d{12}Z_[^_]*_(?P<project>[a-z0-9-]+)_(?P<rest>.+)_[0-9a-f]{8}\.parquet$")
 _CHUNK = 1 << 22
 
 LINEAGE_SCHEMA = pa.schema(
@@ -72,6 +90,7 @@ LINEAGE_SCHEMA = pa.schema(
         ("output_hash", pa.string()),
         ("output_rows", pa.int64()),
         ("materialized_at", pa.timestamp("us", tz="UTC")),
+        ("version_file", pa.string()),  # where this version of the output stays once replaced (archive/), or null
     ]
 )
 
@@ -83,6 +102,24 @@ class MissingInLake(PipelineError):
 def default_lake_root(given: str | Path | None = None) -> Path:
     """``given`` if set, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``."""
     return Path(given or os.environ.get(LAKE_ENV) or DEFAULT_LAKE)
+
+
+def check_name(project: str) -> str:
+    if not isinstance(project, str) or not _NAME_RE.match(project):
+        raise LakeError(repr(project), "not a project name ([a-z0-9-]+)")
+    return project
+
+
+def check_partition(partition: str) -> str:
+    """A partition key is a scan date (YYYY-MM-DD), checked before any path is built from it: a key such as
+    ``../../x`` (which a Dagster UI user can add) never reaches the file system."""
+    try:
+        if not isinstance(partition, str) or not _PARTITION_RE.match(partition):
+            raise ValueError
+        dt.date.fromisoformat(partition)
+    except ValueError:
+        raise LakeError(repr(partition), "not a scan date partition (YYYY-MM-DD)") from None
+    return partition
 
 
 def sha256_file(path: Path) -> str:
@@ -180,13 +217,41 @@ class Lake:
         return self.landing_dir(project) / "scans"
 
     def asset_rel(self, project: str, asset: str, partition: str | None = None) -> str:
+        check_name(project)
+        if not _ASSET_RE.match(asset):
+            raise LakeError(repr(asset), "not an asset name")
         if partition is None:
             return f"{ASSETS}/{project}/{asset}.parquet"
-        return f"{ASSETS}/{project}/{asset}/{partition}.parquet"
+        return f"{ASSETS}/{project}/{asset}/{check_partition(partition)}.parquet"
+
+    def version_rel(self, project: str, asset: str, partition: str | None, sha256: str) -> str:
+        """Where a version of an asset file is kept (content-addressed): ``archive/<project>/<asset>[/<date>]/``."""
+        folder = self.asset_rel(project, asset, partition).removeprefix(f"{ASSETS}/").removesuffix(".parquet")
+        return f"{ARCHIVE}/{folder}/{sha256}.parquet"
 
     @property
     def lineage_dir(self) -> Path:
         return self.root / LINEAGE
+
+    # ------------------------------------------------------------------------------------------ locks
+
+    def lock(self, project: str) -> ProjectLock:
+        """The project's lock (``io/locks.py``): ``with holding(lake.lock(p)):`` around a whole-project write."""
+        return LocalLock(self.root / LOCKS / f"{check_name(project)}.lock", f"project {project} in lake {self.root}")
+
+    def _lineage_lock(self, project: str) -> ProjectLock:
+        return LocalLock(self.root / LOCKS / f"{project}.lineage.lock", f"lineage of {project} in lake {self.root}")
+
+    def verify(self, project: str | None = None) -> list:
+        """Every file of the lake (of one project) re-hashed against its lineage: the mismatches
+        (``io/verify.py``; ``progress-pipeline verify`` prints them)."""
+        from .verify import verify
+
+        return verify(self, project)
+
+    def reap_stale_temps(self) -> list[Path]:
+        """Remove temp files left by writers that were killed (``_atomic.reap_stale_temps``)."""
+        return [p for d in (LANDING, ASSETS, ARCHIVE, REPORTS, LINEAGE) for p in reap_stale_temps(self.root / d)]
 
     # ---------------------------------------------------------------------------------------- landing
 
@@ -209,27 +274,48 @@ class Lake:
         Landing files are never modified: a file already in the landing copy with the same name and the
         same bytes is skipped; one with different bytes is refused (InputError naming it) before anything
         is copied. Files only in the landing copy (e.g. scans uploaded there directly) stay: landing only grows.
+        A scan withdrawn from the lake (``withdraw``) is not registered again while it has the same bytes.
+        The copy is all or nothing: when one file cannot be written (a full disk), the files this call added
+        are removed again and the error is one line.
         """
         source = Path(source)
         dest_root = self.landing_dir(name)
+        withdrawn = set(self.withdrawals(name).values())
         pairs: list[tuple[Path, Path]] = []
         for rel in contract_files(source):
             src, dest = source / rel, dest_root / rel
             if dest.exists():
                 if not dest.is_file() or not _same_content(src, dest):
+                    fix = (
+                        f"to replace it: progress-pipeline withdraw {name} {Path(rel).name} --lake {self.root}, then"
+                        " run again; or give the new file another name"
+                        if rel.startswith("scans/")
+                        else "give the new file another name, or use another project name or --lake"
+                    )
                     raise InputError(
                         src,
                         f"differs from {dest}, already in the lake's landing area; landing files are never modified"
-                        " (give the new file another name, or use another project name or --lake)",
+                        f" ({fix})",
                     )
                 continue
+            if rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
+                continue
             pairs.append((src, dest))
-        added = []
-        for src, dest in pairs:
-            with open(src, "rb") as fin, atomic_output(dest) as fout:
-                shutil.copyfileobj(fin, fout, _CHUNK)
-            added.append(dest.relative_to(dest_root).as_posix())
-        return added
+        added: list[Path] = []
+        try:
+            for src, dest in pairs:
+                with open(src, "rb") as fin, atomic_output(dest) as fout:
+                    shutil.copyfileobj(fin, fout, _CHUNK)
+                added.append(dest)
+        except OSError as err:
+            for dest in added:
+                with contextlib.suppress(FileNotFoundError):
+                    dest.unlink()
+            raise LakeError(
+                src,
+                f"cannot copy it into the lake's landing area {dest_root}: {err.strerror or err}; nothing was added",
+            ) from None
+        return [dest.relative_to(dest_root).as_posix() for dest in added]
 
     # ----------------------------------------------------------------------------------------- assets
 
@@ -278,29 +364,255 @@ class Lake:
         data = json.loads(meta.get(DATA_KEY, b"{}"))
         return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
 
+    def asset_provenance(self, rel: str) -> dict | None:
+        """The provenance of an asset file from its footer alone (None when there is no such file)."""
+        try:
+            meta = pq.read_schema(self.abspath(rel)).metadata or {}
+        except FileNotFoundError:
+            return None
+        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+
+    def record_asset(
+        self, rel: str, table: pa.Table, provenance: dict, data: dict | None, row: dict, *, keep_version: bool
+    ) -> Written:
+        """Write an asset file and append its lineage row as one step, under the project's lineage lock, so the
+        newest row naming a file always describes the file there. With ``keep_version`` this version is also
+        kept under archive/ (a hard link: no space while it is the current file) and the row names it."""
+        project = row["project"]
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            written = self.write_asset(rel, table, provenance, data)
+            version = None
+            if keep_version:
+                version = self.version_rel(project, row["asset"], row.get("partition"), written.sha256)
+                _link_or_copy(self.abspath(rel), self.abspath(version))
+            self.append_lineage(
+                {
+                    **row,
+                    "output_file": written.rel,
+                    "output_hash": written.sha256,
+                    "output_rows": written.rows,
+                    "version_file": version,
+                }
+            )
+        return written
+
+    def retire(self, project: str, partition: str, why: str, assets: list[str] | None = None) -> list[str]:
+        """Take a date's asset files out of assets/ (all of them, or ``assets``) into the archive, with a lineage
+        row each (output hash null: no current file; ``version_file``: where it went). What a replaced or
+        withdrawn scan produced stays retrievable; nothing derived from it counts as current any more."""
+        check_partition(partition)
+        base = self.root / ASSETS / check_name(project)
+        names = (
+            assets
+            if assets is not None
+            else sorted(p.name for p in base.iterdir() if p.is_dir())
+            if base.is_dir()
+            else []
+        )
+        retired = []
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            for asset in names:
+                rel = self.asset_rel(project, asset, partition)
+                path = self.abspath(rel)
+                if not path.is_file():
+                    continue
+                sha = sha256_file(path)
+                version = self.version_rel(project, asset, partition, sha)
+                self.append_lineage(
+                    {
+                        "asset_key": f"{project}/{asset}",
+                        "project": project,
+                        "asset": asset,
+                        "partition": partition,
+                        "parameters": to_json({"retired": why, "sha256": sha}),
+                        "output_file": rel,
+                        "output_hash": None,
+                        "version_file": version,
+                    }
+                )
+                if self.abspath(version).is_file():
+                    path.unlink()
+                else:
+                    self.abspath(version).parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(path, self.abspath(version))
+                retired.append(rel)
+        return retired
+
+    def withdraw(self, project: str, target: str, reason: str = "") -> list[str]:
+        """Take scans out of landing/<project>/scans/: one file (its name) or every pass of a date (YYYY-MM-DD).
+        They move to landing/<project>/withdrawn/<time>/ (kept, never deleted), a lineage row records each
+        (from where, to where, sha256, why), and the date's asset files are retired (``retire``). The upload
+        sensor then sees the date's passes change (or vanish) and ``run`` no longer finds them; the same bytes
+        are not registered again from a project folder. Returns the withdrawn files' new lake paths."""
+        from .scans import scan_date, scan_listing
+
+        scans = self.scans_dir(check_name(project))
+        name = Path(target).name
+        if _PARTITION_RE.match(target):
+            listing = scan_listing(scans)
+            files = [f for e in listing.epochs if e.key == target for f in e.files]
+            files += [Path(p.where) for p in listing.problems_of(target)]
+        else:
+            files = [scans / name] if (scans / name).is_file() or (scans / name).is_symlink() else []
+        if not files:
+            raise InputError(scans / name, "no such scan file or scan date in the lake's landing area")
+        stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+        moved = []
+        with holding(self.lock(project)):
+            dates = set()
+            for f in files:
+                sha = sha256_file(f) if f.exists() else None
+                dest = self.landing_dir(project) / WITHDRAWN / stamp / f.name
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                old_rel = self.relpath(f) if f.exists() else f"{LANDING}/{project}/scans/{f.name}"
+                try:
+                    date = scan_date(f).isoformat()
+                except InputError:
+                    date = None
+                os.rename(f, dest)
+                self.append_lineage(
+                    {
+                        "asset_key": f"{project}/{WITHDRAWN_ASSET}",
+                        "project": project,
+                        "asset": WITHDRAWN_ASSET,
+                        "partition": date,
+                        "parameters": to_json({"reason": reason, "target": target}),
+                        "source_files": [old_rel],
+                        "source_hashes": [sha],
+                        "output_file": f"{LANDING}/{project}/{WITHDRAWN}/{stamp}/{f.name}",
+                        "output_hash": sha,
+                    }
+                )
+                moved.append(f"{LANDING}/{project}/{WITHDRAWN}/{stamp}/{f.name}")
+                if date:
+                    dates.add(date)
+            for date in sorted(dates):
+                self.retire(project, date, f"scan withdrawn: {', '.join(f.name for f in files)}")
+        return moved
+
+    def withdrawals(self, project: str) -> dict[str, str]:
+        """Withdrawn scans of a project: their lake path under withdrawn/ -> sha256."""
+        rows = self.read_lineage(project, assets=[WITHDRAWN_ASSET])
+        return {r.output_file: r.output_hash for r in rows.itertuples() if r.output_hash}
+
+    def history(self, project: str, asset: str, partition: str | None = None) -> pd.DataFrame:
+        """Every version of an asset file, oldest first: run, when, the landing files it derives from, the
+        version's own file (``version_file``; ``read_asset`` reads it) and its sha256 (null: retired)."""
+        rows = self.read_lineage(project, assets=[asset])
+        if partition is not None:
+            rows = rows[rows["partition"] == partition]
+        return rows.reset_index(drop=True)
+
     # ---------------------------------------------------------------------------------------- lineage
 
+    def lineage_files(self, project: str | None = None, assets: list[str] | None = None) -> list[Path]:
+        """The lineage files (of one project, of some assets), in the order they were written."""
+        if not self.lineage_dir.is_dir():
+            return []
+        out = []
+        for name in sorted(os.listdir(self.lineage_dir)):
+            m = _LINEAGE_NAME_RE.match(name)
+            if not m or (project is not None and m["project"] != project):
+                continue
+            if assets is not None and not any(
+                m["rest"] == a or (m["rest"].startswith(f"{a}_") and _PARTITION_RE.match(m["rest"][len(a) + 1 :]))
+                for a in assets
+            ):
+                continue
+            out.append(self.lineage_dir / name)
+        return out
+
+    def _rows_for(self, rel: str) -> list[Path]:
+        """The lineage files of the asset file ``rel`` (assets/<project>/<asset>[/<date>].parquet), oldest first."""
+        parts = rel.removeprefix(f"{ASSETS}/").removesuffix(".parquet").split("/")
+        if len(parts) not in (2, 3):
+            return []
+        project, asset, partition = parts[0], parts[1], parts[2] if len(parts) == 3 else None
+        rest = f"{asset}_{partition}" if partition else asset
+        return [p for p in self.lineage_files(project, [asset]) if _LINEAGE_NAME_RE.match(p.name)["rest"] == rest]
+
+    def recorded_hash(self, rel: str) -> str | None:
+        """The sha256 the newest lineage row of an asset file records (None: no row, or retired)."""
+        files = self._rows_for(rel)
+        if not files:
+            return None
+        row = pq.read_table(files[-1], schema=LINEAGE_SCHEMA).to_pylist()[0]
+        return row["output_hash"] if row["output_file"] == rel else None
+
+    def run_wrote(self, run_id: str, project: str, asset: str) -> bool:
+        """Whether run ``run_id`` has written (a lineage row of) the unpartitioned asset."""
+        rel = self.asset_rel(project, asset)
+        return any(p.name.split("_")[1] == run_id[:8] for p in self._rows_for(rel))
+
+    def head_path(self, project: str) -> Path:
+        return self.lineage_dir / f"_{check_name(project)}.head"
+
+    def read_head(self, project: str) -> dict | None:
+        try:
+            return json.loads(self.head_path(project).read_text())
+        except FileNotFoundError:
+            return None
+
     def append_lineage(self, row: dict) -> Path:
-        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten)."""
+        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten).
+
+        Rows of a project form a chain: the file's key-value metadata names its predecessor and that file's
+        sha256 (the first chained file names every earlier one), and ``lineage/_<project>.head`` the newest
+        file and its sha256. So an edit to any lineage file, or its removal, is found by ``verify``."""
         row = dict(row)
-        when = row.setdefault("materialized_at", dt.datetime.now(dt.timezone.utc))
-        for name in LINEAGE_SCHEMA.names:
-            row.setdefault(name, None)
-        table = pa.Table.from_pylist([row], schema=LINEAGE_SCHEMA)
-        part = f"_{row['partition']}" if row.get("partition") else ""
-        name = f"{when:%Y%m%dT%H%M%S%f}Z_{(row.get('run_id') or 'norun')[:8]}_{row['project']}_{row['asset']}{part}_{uuid.uuid4().hex[:8]}.parquet"
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        path = self.lineage_dir / name
-        with atomic_output(path) as f:
-            f.write(memoryview(sink.getvalue()))
+        project = check_name(row["project"])
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            when = row.get("materialized_at") or dt.datetime.now(dt.timezone.utc)
+            row["materialized_at"] = when
+            for name in LINEAGE_SCHEMA.names:
+                row.setdefault(name, None)
+            head = self.read_head(project)
+            previous = head or {"files": {p.name: sha256_file(p) for p in self.lineage_files(project)}}
+            table = pa.Table.from_pylist([row], schema=LINEAGE_SCHEMA)
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}), PREVIOUS_KEY: to_json(previous)})
+            part = f"_{row['partition']}" if row.get("partition") else ""
+            name = f"{when:%Y%m%dT%H%M%S%f}Z_{(row.get('run_id') or 'norun')[:8]}_{project}_{row['asset']}{part}_{uuid.uuid4().hex[:8]}.parquet"
+            sink = pa.BufferOutputStream()
+            pq.write_table(table, sink)
+            buf = sink.getvalue()
+            path = self.lineage_dir / name
+            with atomic_output(path) as f:
+                f.write(memoryview(buf))
+            head = head_record(name, hashlib.sha256(memoryview(buf)).hexdigest())
+            with atomic_output(self.head_path(project)) as f:
+                f.write(json.dumps(head).encode())
         return path
 
-    def read_lineage(self) -> pd.DataFrame:
-        """All lineage rows (what ``pd.read_parquet("<lake>/lineage")`` gives), oldest first."""
-        if not self.lineage_dir.is_dir() or not any(self.lineage_dir.glob("*.parquet")):
+    def read_lineage(self, project: str | None = None, assets: list[str] | None = None) -> pd.DataFrame:
+        """All lineage rows (what ``pd.read_parquet("<lake>/lineage")`` gives), oldest first; of one project
+        and some assets only, when given (read from those files alone)."""
+        files = self.lineage_files(project, assets)
+        if not files:
             return LINEAGE_SCHEMA.empty_table().to_pandas()
-        return pd.read_parquet(self.lineage_dir).sort_values("materialized_at", kind="stable").reset_index(drop=True)
+        if project is None and assets is None:
+            table = pq.read_table(self.lineage_dir, schema=LINEAGE_SCHEMA)
+        else:
+            table = pa.concat_tables([pq.read_table(f, schema=LINEAGE_SCHEMA) for f in files])
+        return table.to_pandas().sort_values("materialized_at", kind="stable").reset_index(drop=True)
+
+
+def head_record(name: str, sha256: str) -> dict:
+    """A lineage head: the newest file, its sha256, and a checksum of both (an edit to the head shows as such)."""
+    return {"file": name, "sha256": sha256, "check": hashlib.sha256(f"{name}:{sha256}".encode()).hexdigest()[:16]}
+
+
+def _link_or_copy(src: Path, dest: Path) -> None:
+    """``dest`` as a hard link to ``src`` (a copy where the file system has none); kept if already there."""
+    if dest.is_file():
+        return
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dest)
+    except FileExistsError:
+        pass
+    except OSError:
+        with open(src, "rb") as fin, atomic_output(dest) as fout:
+            shutil.copyfileobj(fin, fout, _CHUNK)
 
 
 def contract_files(source: Path) -> list[str]:

@@ -10,7 +10,7 @@ from ..config import COARSE_MODES
 from ..errors import InputError
 from ..model import ControlPoints, ElementMesh, Project
 from .meshes import list_design, read_element_mesh
-from .scans import list_epochs, scan_bounds
+from .scans import scan_bounds, scan_listing
 from .tables import read_control_points, read_precedence, read_project_toml, read_schedule
 
 PROJECT_TOML = "project.toml"
@@ -75,7 +75,16 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
         control = read_control_points(cp_path, scale)
         files["control_points"] = cp_path
 
-    epochs = list_epochs(root / SCANS_DIR)
+    listing = scan_listing(root / SCANS_DIR)
+    epochs = listing.checked(root / SCANS_DIR)
+    warnings = listing.warnings()
+    unscheduled = [n for n in names if n not in set(schedule["element"])]
+    if unscheduled:
+        warnings.append(
+            f"{schedule_path}: no rows for {', '.join(unscheduled)} (in {DESIGN_DIR}/): their planned POC stays empty"
+        )
+    if control is not None:
+        _check_control_point_columns(control, meshes)
 
     if coarse == "none":
         scan_origin = design_origin.copy()
@@ -102,4 +111,26 @@ def load_project(root: Path, coarse: str | None = None) -> Project:
         design_origin=design_origin,
         scan_origin=scan_origin,
         files=files,
+        warnings=tuple(warnings),
     )
+
+
+def _check_control_point_columns(control: ControlPoints, meshes) -> None:
+    """Scan and design columns swapped: the scan_* points lie on the design and the design_* points far from it
+    (design and scan frames apart, as they are when control points are needed). Said before the scans are read,
+    which would otherwise blame them ("none of its points lies within 3 m of the design")."""
+    lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
+    hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
+    margin = max(10.0, float(np.linalg.norm(hi - lo)))  # metres: a pick is on the design, give or take its size
+
+    def distance(points: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0.0), axis=1)
+
+    design_side, scan_side = distance(control.design), distance(control.scan)
+    if (design_side > margin).all() and (scan_side <= margin).all():
+        raise InputError(
+            control.source,
+            f"the design_* and scan_* columns look swapped: the scan_* points lie on the design (within "
+            f"{scan_side.max():.1f} m of its box) and the design_* points {design_side.min():.0f} m or more away from "
+            "it; design_x,design_y,design_z are picked on the design, scan_x,scan_y,scan_z in the scans",
+        )

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import datetime as dt
 import itertools
+import os
 import re
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import laspy
@@ -71,23 +73,68 @@ def scan_date(path: Path) -> dt.date:
         raise InputError(path, _BAD_NAME) from None
 
 
-def list_epochs(scans_dir: Path) -> tuple[ScanEpoch, ...]:
-    """Scan files of ``scans_dir`` grouped by date (passes of one epoch), sorted by date then name."""
+@dataclass(frozen=True)
+class ScanListing:
+    """What a scans/ folder holds: the epochs; names that are not scans (``ignored``: never read, warned
+    about); and ``problems``: entries that look like scans but cannot be taken as one (a broken symbolic
+    link, a folder, a scan suffix without a date)."""
+
+    epochs: tuple[ScanEpoch, ...]
+    ignored: tuple[tuple[Path, str], ...] = ()
+    problems: tuple[InputError, ...] = ()
+
+    def warnings(self) -> list[str]:
+        return [str(InputError(path, f"{why}; ignored")) for path, why in self.ignored]
+
+    def checked(self, scans_dir: Path) -> tuple[ScanEpoch, ...]:
+        """The epochs, or the first problem (or 'no scan files') as an error: a project folder's strict view."""
+        if self.problems:
+            raise self.problems[0]
+        if not self.epochs:
+            raise InputError(scans_dir, f"no scan files ({'|'.join(SCAN_SUFFIXES)})")
+        return self.epochs
+
+    def problems_of(self, date: str) -> list[InputError]:
+        """The problems of entries named for ``date`` (ISO)."""
+        return [p for p in self.problems if Path(p.where or "").name.startswith(date)]
+
+
+def scan_listing(scans_dir: Path) -> ScanListing:
+    """Scan files of ``scans_dir`` grouped by date (passes of one epoch), sorted by date then name, with what
+    else the folder holds. The upload sensor and the assets read landing folders through this, alike."""
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise InputError(scans_dir, "no scan files: folder not found")
     by_date: dict[dt.date, list[Path]] = {}
+    ignored: list[tuple[Path, str]] = []
+    problems: list[InputError] = []
     for path in sorted(scans_dir.iterdir()):
         if is_ignored(path):
             continue
+        if path.is_symlink() and not path.exists():
+            problems.append(InputError(path, f"broken symbolic link: its target {os.readlink(path)} does not exist"))
+            continue
         if path.is_dir():
-            raise InputError(path, "unexpected folder; scan files must sit directly in scans/")
+            problems.append(InputError(path, "unexpected folder; scan files must sit directly in scans/"))
+            continue
         if path.suffix.lower() not in SCAN_SUFFIXES:
-            raise InputError(path, f"unsupported scan file; expected one of {', '.join(SCAN_SUFFIXES)}")
-        by_date.setdefault(scan_date(path), []).append(path)
-    if not by_date:
-        raise InputError(scans_dir, f"no scan files ({'|'.join(SCAN_SUFFIXES)})")
-    return tuple(ScanEpoch(date, tuple(sorted(files, key=lambda p: p.name))) for date, files in sorted(by_date.items()))
+            ignored.append((path, f"not a scan file (scans are {'|'.join(SCAN_SUFFIXES)})"))
+            continue
+        try:
+            by_date.setdefault(scan_date(path), []).append(path)
+        except InputError as err:
+            problems.append(err)
+    epochs = tuple(
+        ScanEpoch(date, tuple(sorted(files, key=lambda p: p.name))) for date, files in sorted(by_date.items())
+    )
+    return ScanListing(epochs, tuple(ignored), tuple(problems))
+
+
+def list_epochs(scans_dir: Path) -> tuple[ScanEpoch, ...]:
+    """Scan files of ``scans_dir`` grouped by date (passes of one epoch), sorted by date then name. Names
+    that are not scans (README.md) are left out (``scan_listing`` says which); an entry that looks like a
+    scan but cannot be one (a broken link, a folder, no date) is an error, as is a folder without scans."""
+    return scan_listing(scans_dir).checked(scans_dir)
 
 
 # ---------------------------------------------------------------------------------------------- reading
@@ -133,6 +180,92 @@ def _check_las_header(path: Path) -> None:
         evlr_start, n_evlrs = struct.unpack_from("<QI", head, 235)
         if n_evlrs and evlr_start + 60 * n_evlrs > size:  # every EVLR header is 60 bytes
             raise InputError(path, f"corrupt LAS header: {n_evlrs} EVLRs from byte {evlr_start} of {size}")
+    if head[104] & 0xC0:  # the point format's compression bits: LAZ
+        legacy_count = struct.unpack_from("<I", head, 107)[0]
+        count = struct.unpack_from("<Q", head, 247)[0] if minor >= 4 and len(head) >= 255 else 0
+        _check_laz_chunk_table(path, size, header_size, point_offset, n_vlrs, count or legacy_count)
+
+
+_LASZIP_VLR = (b"laszip encoded", 22204)
+_VARIABLE_CHUNKS = 0xFFFFFFFF  # laszip's chunk size for chunks of varying point counts (COPC)
+_MIN_CHUNK_BYTES = 20  # a chunk starts with one raw point record, 20 bytes or more
+
+
+def _check_laz_chunk_table(
+    path: Path, size: int, header_size: int, point_offset: int, n_vlrs: int, n_points: int
+) -> None:
+    """Validate a LAZ file's chunk table (its count, offsets and sizes against the file) before any decoder
+    sees it: lazrs trusts the 4-byte chunk count and reserves memory for that many entries, so one changed
+    count (2^31 chunks: a 34 GB allocation) aborts the whole process instead of failing the file."""
+
+    def corrupt(problem: str) -> InputError:
+        return InputError(path, f"corrupt LAZ file: {problem}")
+
+    with open(path, "rb") as f:
+        f.seek(header_size)
+        vlr = None
+        for _ in range(n_vlrs):
+            head = f.read(54)
+            if len(head) < 54:
+                raise corrupt("its VLRs run past the point data")
+            user_id, (record_id, length) = head[2:18].rstrip(b"\0"), struct.unpack_from("<HH", head, 18)
+            if (user_id, record_id) == _LASZIP_VLR:
+                vlr = f.read(length)
+            else:
+                f.seek(length, os.SEEK_CUR)
+        if vlr is None or len(vlr) < 34:
+            raise corrupt("compressed points but no laszip VLR describing them")
+        compressor, chunk_size = struct.unpack_from("<H", vlr, 0)[0], struct.unpack_from("<I", vlr, 12)[0]
+        if compressor not in (2, 3):  # pointwise (1) has no chunk table; lazrs reads chunked files only
+            raise corrupt(f"unsupported laszip compressor {compressor}")
+        f.seek(point_offset)
+        (table_at,) = struct.unpack("<q", f.read(8) or b"\0" * 8)
+        if table_at == -1:  # written by a streaming writer: the offset is in the file's last 8 bytes
+            f.seek(size - 8)
+            (table_at,) = struct.unpack("<q", f.read(8))
+        if not point_offset + 8 <= table_at <= size - 8:
+            raise corrupt(f"chunk table at byte {table_at}, outside the point data (bytes {point_offset}-{size})")
+        f.seek(table_at)
+        version, chunks = struct.unpack("<II", f.read(8))
+        data_bytes = table_at - point_offset - 8
+        if chunk_size == _VARIABLE_CHUNKS:
+            if not 1 <= chunks <= min(n_points, data_bytes // _MIN_CHUNK_BYTES):
+                raise corrupt(f"chunk table of {chunks} chunks for {n_points} points in {data_bytes} bytes")
+        else:
+            needed = -(-n_points // chunk_size) if chunk_size else -1
+            if chunk_size == 0 or not needed <= chunks <= needed + 1 or chunks * _MIN_CHUNK_BYTES > data_bytes:
+                raise corrupt(
+                    f"chunk table of {chunks} chunks; {n_points} points in chunks of {chunk_size} need {needed}"
+                )
+        if version != 0:
+            raise corrupt(f"chunk table version {version}")
+        f.seek(table_at)
+        try:
+            import lazrs
+
+            entries = lazrs.read_chunk_table_only(f, lazrs.LazVlr(vlr))
+        except Exception as err:
+            raise corrupt(f"unreadable chunk table: {_one_line(err)}") from None
+    points, sizes = [int(e[0]) for e in entries], [int(e[1]) for e in entries]  # u64 each: Python ints
+    if len(sizes) != chunks or min(sizes, default=0) <= 0 or sum(sizes) != data_bytes:
+        raise corrupt(f"chunk sizes add up to {sum(sizes)} bytes, the point data holds {data_bytes}")
+    if chunk_size == _VARIABLE_CHUNKS and (min(points) <= 0 or sum(points) != n_points):
+        raise corrupt(f"chunks hold {sum(points)} points, the header says {n_points}")
+
+
+def _check_allocation(path: Path, n_points: int) -> None:
+    """Bound what one file may allocate: its points as float64 must fit in this machine's memory."""
+    need = 24 * n_points
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # not on this platform: numpy's MemoryError is the bound
+        return
+    if need > memory:
+        raise InputError(
+            path,
+            f"corrupt header or scan too large: {n_points} points need {need / 2**30:.1f} GiB, this machine "
+            f"has {memory / 2**30:.1f} GiB",
+        )
 
 
 def _open_las(path: Path) -> laspy.LasReader:
@@ -182,6 +315,7 @@ def _read_las_into(
         # metres = (X * sx + (ox - origin / scale)) * scale keeps sub-mm at 10^7.
         shift = offsets - np.asarray(origin, dtype=np.float64) / scale
         if out is None:
+            _check_allocation(path, n)
             try:
                 out = np.empty((n, 3), dtype=np.float64)
             except (MemoryError, ValueError):
@@ -356,6 +490,8 @@ def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tupl
         else:
             parts[path] = read_scan(path, scale, origin)
     total = sum(p if isinstance(p, int) else len(p) for p in parts.values())
+    check_distinct_passes(parts, scale, origin)
+    _check_allocation(files[0], total)
     try:
         out = np.empty((total, 3), dtype=np.float64)  # pages beyond what cropping keeps are never touched
     except (MemoryError, ValueError):
@@ -377,6 +513,62 @@ def _read_epoch(epoch: ScanEpoch, scale: float, origin: np.ndarray, box) -> tupl
             out[i : i + len(part)] = part
             i += len(part)
     return (out if i == total else out[:i]), total
+
+
+SAME_PASS_SAMPLE = 2048  # leading points compared when two passes of a date have the same count and bounds
+
+
+def _pass_signature(path: Path, part: np.ndarray | int, scale: float, origin: np.ndarray):
+    """(bounds or None, leading points), metres relative to ``origin``, of one pass; LAS from its header
+    and first points only; ASCII from its parsed points."""
+    if isinstance(part, np.ndarray):
+        return (part.min(axis=0), part.max(axis=0)), part[:SAME_PASS_SAMPLE]
+    with _open_las(path) as reader:
+        h = reader.header
+        lo, hi = np.asarray(h.mins, dtype=np.float64), np.asarray(h.maxs, dtype=np.float64)
+        bounds = (lo * scale - origin, hi * scale - origin) if np.all(lo < hi) else None
+        scales, offsets = _header_transform(path, h)
+        try:
+            chunk = next(iter(reader.chunk_iterator(SAME_PASS_SAMPLE)))
+        except Exception as err:
+            raise InputError(path, f"corrupt or truncated LAS/LAZ data: {_one_line(err)}") from None
+        xyz = np.column_stack([chunk.array[c].astype(np.float64) for c in "XYZ"]) * scales + offsets
+    return bounds, xyz * scale - origin
+
+
+def check_distinct_passes(parts: dict, scale: float, origin: np.ndarray) -> None:
+    """Refuse a date whose passes include the same points twice (a .las and a .laz of one pass): the doubled
+    density would pass for better coverage. Two passes are the same when their point counts match, their
+    bounds and their leading points agree within 2 mm (or a file's coordinate resolution, if coarser).
+    ``parts``: path -> LAS point count (header) or the parsed ASCII points."""
+    counts: dict[int, list[Path]] = {}
+    for path, part in parts.items():
+        counts.setdefault(part if isinstance(part, int) else len(part), []).append(path)
+    for n, paths in counts.items():
+        if len(paths) < 2 or n == 0:
+            continue
+        signatures = [(p, _pass_signature(p, parts[p], scale, origin)) for p in paths]
+        for i, (a, (bounds_a, lead_a)) in enumerate(signatures):
+            for b, (bounds_b, lead_b) in signatures[i + 1 :]:
+                tol = max(0.002, *(_resolution(p) * scale for p in (a, b)))
+                apart = bounds_a is not None and bounds_b is not None
+                if apart and not all(np.allclose(x, y, rtol=0, atol=tol) for x, y in zip(bounds_a, bounds_b)):
+                    continue
+                m = min(len(lead_a), len(lead_b))
+                if np.allclose(lead_a[:m], lead_b[:m], rtol=0, atol=tol):
+                    raise InputError(
+                        b,
+                        f"holds the same points as {a.name} ({n} points, same bounds and coordinates): one pass "
+                        "uploaded twice would count its points double; keep one of them",
+                    )
+
+
+def _resolution(path: Path) -> float:
+    """The coarsest coordinate step of a LAS file (file units; 0 for ASCII)."""
+    if not _is_las(path):
+        return 0.0
+    with _open_las(path) as reader:
+        return float(np.max(np.abs(reader.header.scales)))
 
 
 def scan_bounds(path: Path, scale: float) -> tuple[np.ndarray, np.ndarray]:

@@ -28,8 +28,9 @@ import pandas as pd
 
 from .. import __version__, stages
 from ..errors import PipelineError
+from ..io.lake import LANDING, check_partition, sha256_file, to_json
 from ..io.project import load_project
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from ..method import build_method
 from ..report.text import element_date_text
 from . import codec
@@ -143,6 +144,53 @@ def _sources(lake, paths) -> dict[str, str]:
     return dict(lake.hash_source(Path(p)) for p in paths)
 
 
+def design_key(config, coarse, design_origin, scan_origin, design_files) -> str:
+    """What every date's result depends on besides its scans: the configuration in force (method override
+    included), the coarse transform, both origins and the design files' hashes. Not the schedule or the
+    precedence (only the roll-ups read them), nor the code version (Dagster shows code changes as stale)."""
+    key = {
+        "config": config.to_dict(),
+        "coarse": np.asarray(coarse.transform, dtype=np.float64).ravel(),
+        "origins": [np.asarray(design_origin, dtype=np.float64), np.asarray(scan_origin, dtype=np.float64)],
+        "design": sorted(design_files),
+    }
+    return hashlib.sha256(to_json(key).encode()).hexdigest()[:16]
+
+
+def current_dates(dated: Dated, settings: codec.Settings) -> tuple[list[str], list[str]]:
+    """(dates computed under the current design key, the others): a roll-up never mixes per-date results of
+    an earlier design or configuration with the current one; it lists those dates as stale."""
+    if not settings.design_key:
+        return list(dated), []
+    stale = [d for d in dated if dated.versions.get(d, {}).get("design_key") != settings.design_key]
+    return [d for d in dated if d not in stale], stale
+
+
+def _versions_md(versions: dict) -> dg.MetadataValue:
+    """Which version of each date a roll-up used: file hash, run, design key."""
+    rows = [
+        f"| {d} | `{v['sha256'][:12]}` | `{(v.get('run_id') or '-')[:8]}` | `{v.get('design_key') or '-'}` |"
+        for d, v in versions.items()
+    ]
+    return dg.MetadataValue.md("\n".join(["| date | sha256 | run | design key |", "|---|---|---|---|", *rows]))
+
+
+def retire_if_scans_changed(lake, project: str, date: str, sources: dict[str, str]) -> None:
+    """A date whose scans changed since its outputs were computed (a pass replaced, added or withdrawn) has
+    those outputs retired to the archive before it runs again: if the new run fails, the date is missing
+    from the roll-ups, never shown with the results of scans it no longer has."""
+    scans = f"{LANDING}/{project}/scans/"
+    now = {f: h for f, h in sources.items() if f.startswith(scans)}
+    for asset in DATE_ASSETS:
+        provenance = lake.asset_provenance(lake.asset_rel(project, asset, date))
+        if provenance is None:
+            continue
+        before = {f: h for f, h in provenance.get("sources", {}).items() if f.startswith(scans)}
+        if before != now:
+            lake.retire(project, date, f"scans changed: {', '.join(sorted(Path(f).name for f in now))}", DATE_ASSETS)
+        return
+
+
 def project_assets(project: str) -> ProjectAssets:
     """The asset definitions of one landing project (``project`` is its landing folder name)."""
     prefix = dagster_name(project)
@@ -188,7 +236,7 @@ def project_assets(project: str) -> ProjectAssets:
         },
         can_subset=False,
     )
-    def project_inputs(lake: LakeResource, pipeline_settings: PipelineSettings):
+    def project_inputs(context: dg.AssetExecutionContext, lake: LakeResource, pipeline_settings: PipelineSettings):
         landing = lake.lake.landing_dir(project)
         with one_line_failures():
             proj = load_project(landing, coarse=pipeline_settings.coarse or None)
@@ -209,8 +257,15 @@ def project_assets(project: str) -> ProjectAssets:
             sources,
         )
         names = pd.DataFrame({"element": design.names, "file": [f for f, _ in design.files]})
+        for warning in proj.warnings:
+            context.log.warning(warning)
+        warnings = (
+            {"warnings": dg.MetadataValue.md("\n".join(f"- {w}" for w in proj.warnings))} if proj.warnings else {}
+        )
         yield dg.Output(
-            design, "design_elements", metadata={"elements": table_metadata(names), "element_count": len(names)}
+            design,
+            "design_elements",
+            metadata={"elements": table_metadata(names), "element_count": len(names), **warnings},
         )
         sched = proj.schedule.assign(date=proj.schedule["date"].astype(str))
         yield dg.Output(
@@ -222,9 +277,13 @@ def project_assets(project: str) -> ProjectAssets:
             "precedence",
             metadata={"edges": len(prec), "acyclic": True, "precedence": table_metadata(prec)},
         )
-        settings = codec.Settings(config, coarse, proj.design_origin, proj.scan_origin, proj.control_points, sources)
+        key = design_key(config, coarse, proj.design_origin, proj.scan_origin, design.files)
+        settings = codec.Settings(
+            config, coarse, proj.design_origin, proj.scan_origin, proj.control_points, sources, design_key=key
+        )
         meta = {
             "method": config.method,
+            "design_key": key,
             "coarse": config.registration.coarse,
             "parameters": dg.MetadataValue.json(config.to_dict()),
             "coarse_transform": _matrix_md(coarse.transform),
@@ -274,12 +333,20 @@ def project_assets(project: str) -> ProjectAssets:
         date = context.partition_key
         scans = lake.lake.scans_dir(project)
         with one_line_failures():
-            epochs = [e for e in list_epochs(scans) if e.key == date]
+            check_partition(date)
+            listing = scan_listing(scans)
+            for problem in listing.problems_of(date):
+                raise problem
+            for warning in listing.warnings():
+                context.log.warning(warning)
+            epochs = [e for e in listing.epochs if e.key == date]
             if not epochs:
                 raise PipelineError(scans, f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)")
+        sources = _sources(lake.lake, epochs[0].files)
+        retire_if_scans_changed(lake.lake, project, date, sources)
+        with one_line_failures():
             settings = registration_settings
             scan = stages.ingest(epochs[0], settings.config, settings.scan_origin, virtual_cloud.scan_box)
-        sources = _sources(lake.lake, epochs[0].files)
         files = pd.DataFrame(
             [(Path(rel).name, rel, sha) for rel, sha in sources.items()], columns=["file", "lake_path", "sha256"]
         )
@@ -377,7 +444,7 @@ def project_assets(project: str) -> ProjectAssets:
         },
     )
     def poc_table(raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
-        dates = list(raw_poc)
+        dates, stale = current_dates(raw_poc, registration_settings)
         if dates:
             raw = pd.concat([raw_poc[d] for d in dates], ignore_index=True)
             poc = stages.roll_up(
@@ -385,13 +452,16 @@ def project_assets(project: str) -> ProjectAssets:
             )
         else:
             poc = pd.DataFrame({c: pd.Series([], dtype=object) for c in POC_COLUMNS})
+        versions = {d: raw_poc.versions[d] for d in dates}
         return dg.Output(
-            codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing)),
+            codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing), dates_stale=tuple(stale), versions=versions),
             metadata={
                 **_pictures(poc, design_elements, schedule.table),
                 "dates": len(dates),
                 "dates_included": ", ".join(dates) or "none",
                 "dates_missing": ", ".join(raw_poc.missing) or "none",
+                "dates_stale": ", ".join(stale) or "none",
+                "date_versions": _versions_md(versions),
                 "table_5_5_as_built": _text_md(poc, "poc", "As-built POC (%)  [report Table 5.5]"),
                 "table_5_6_difference": _text_md(
                     poc, "difference", "As-built - as-planned (%)  [Table 5.6]", signed=True
@@ -406,10 +476,11 @@ def project_assets(project: str) -> ProjectAssets:
             "Registration per scan date: points in, matched, RMSE, ICP iterations, transform (report Table 5.3).",
             automation_condition=rollup_condition([key("registration")]),
         ),
-        ins=ins("registration", all_dates=True),
+        ins={**ins("registration", all_dates=True), **ins("registration_settings")},
     )
-    def registration_table(registration: Dated):
-        rows = [registration[d].row for d in registration]
+    def registration_table(registration: Dated, registration_settings):
+        dates, stale = current_dates(registration, registration_settings)
+        rows = [registration[d].row for d in dates]
         empty = {c: pd.Series([], dtype=object) for c in ("scan_date", "points_in", "points_matched", "rmse_m")}
         table = pd.DataFrame(rows) if rows else pd.DataFrame(empty)
         shown = [
@@ -417,11 +488,16 @@ def project_assets(project: str) -> ProjectAssets:
             for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m")
             if c in table.columns
         ]
+        versions = {d: registration.versions[d] for d in dates}
         return dg.Output(
-            codec.DatedTable(table, tuple(registration), tuple(registration.missing)),
+            codec.DatedTable(
+                table, tuple(dates), tuple(registration.missing), dates_stale=tuple(stale), versions=versions
+            ),
             metadata={
-                "dates": len(registration),
+                "dates": len(dates),
                 "dates_missing": ", ".join(registration.missing) or "none",
+                "dates_stale": ", ".join(stale) or "none",
+                "date_versions": _versions_md(versions),
                 "table_5_3": table_metadata(table, shown),
             },
         )
@@ -449,10 +525,19 @@ def project_assets(project: str) -> ProjectAssets:
         )
         with one_line_failures():
             files = write_reports(result, view, lake.lake.report_dir(project))  # no per-date clouds (run --export)
+        # every file under the report folder, named ones first (verify checks each against this listing)
+        report_dir = lake.lake.report_dir(project)
+        named = {Path(path).resolve(): name for name, path in files.items()}
+        others = sorted(p for p in report_dir.rglob("*") if p.is_file() and not p.name.startswith("."))
         listing = pd.DataFrame(
             [
                 {"name": name, "file": lake.lake.relpath(Path(path)), "sha256": lake.lake.hash_source(Path(path))[1]}
                 for name, path in sorted(files.items())
+            ]
+            + [
+                {"name": p.relative_to(report_dir).as_posix(), "file": lake.lake.relpath(p), "sha256": sha256_file(p)}
+                for p in others
+                if p.resolve() not in named
             ]
         )
         return dg.Output(

@@ -64,6 +64,9 @@ class Settings:
     scan_origin: np.ndarray
     control_points: ControlPoints | None
     sources: dict = dataclasses.field(default_factory=dict)
+    # What every date's result depends on besides its scans (configuration, coarse transform, origins, design
+    # files): a date computed under another design key is stale, and the roll-ups leave it out.
+    design_key: str = ""
 
     @property
     def parameters(self) -> dict:
@@ -94,6 +97,8 @@ class DatedTable:
     dates: tuple[str, ...] = ()
     dates_missing: tuple[str, ...] = ()
     sources: dict = dataclasses.field(default_factory=dict)
+    dates_stale: tuple[str, ...] = ()  # computed under another design or configuration: left out
+    versions: dict = dataclasses.field(default_factory=dict)  # date -> the version used (sha256, run, design key)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -315,6 +320,7 @@ def _encode_settings(value: Settings):
         "coarse_figures": dict(coarse.figures),
         "design_origin": _vec(value.design_origin),
         "scan_origin": _vec(value.scan_origin),
+        "design_key": value.design_key,
     }
     return pa.table(columns), data
 
@@ -329,7 +335,7 @@ def _decode_settings(table: pa.Table, d: dict) -> Settings:
             _xyz(table, ("design_x", "design_y", "design_z")), _xyz(table, ("scan_x", "scan_y", "scan_z"))
         )
     origin = (np.asarray(d[k], dtype=np.float64) for k in ("design_origin", "scan_origin"))
-    return Settings(ProjectConfig.from_dict(d["config"]), coarse, *origin, control)
+    return Settings(ProjectConfig.from_dict(d["config"]), coarse, *origin, control, design_key=d.get("design_key", ""))
 
 
 # ----------------------------------------------------------------------------------------- tables
@@ -348,11 +354,22 @@ def _decode_frame(table: pa.Table, data: dict) -> pd.DataFrame:
 
 
 def _encode_dated(value: DatedTable):
-    return frame_table(value.table), {"dates": list(value.dates), "dates_missing": list(value.dates_missing)}
+    return frame_table(value.table), {
+        "dates": list(value.dates),
+        "dates_missing": list(value.dates_missing),
+        "dates_stale": list(value.dates_stale),
+        "versions": value.versions,
+    }
 
 
 def _decode_dated(table: pa.Table, data: dict) -> DatedTable:
-    return DatedTable(table.to_pandas(), tuple(data.get("dates", ())), tuple(data.get("dates_missing", ())))
+    return DatedTable(
+        table.to_pandas(),
+        tuple(data.get("dates", ())),
+        tuple(data.get("dates_missing", ())),
+        dates_stale=tuple(data.get("dates_stale", ())),
+        versions=data.get("versions", {}),
+    )
 
 
 Encoder = Callable[[object], tuple[pa.Table, dict]]

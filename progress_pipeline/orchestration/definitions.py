@@ -13,6 +13,7 @@ import dagster as dg
 
 from ..io.lake import Lake, default_lake_root
 from .assets import ProjectAssets, project_assets
+from .checks import project_checks
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 from .sensors import TAG_PROJECT, rollup_automation_sensor, scan_upload_sensor
@@ -45,6 +46,7 @@ def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_se
         sensors.append(rollup_automation_sensor(projects, minimum_interval_seconds=sensor_interval_seconds))
     return dg.Definitions(
         assets=[a for pa in projects for a in pa.assets],
+        asset_checks=[c for pa in projects for c in project_checks(pa)],
         sensors=sensors,
         jobs=[job for pa in projects for job in project_jobs(pa)],
         resources={

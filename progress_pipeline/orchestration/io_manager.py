@@ -3,16 +3,23 @@ asset body only computes.
 
 * ``handle_output`` encodes the value (``codec.CODECS``), writes ``assets/<project>/<asset>[/<date>].parquet``
   atomically with its provenance in the file's key-value metadata (asset, run, code version, parameters, the
-  lake files this step read, the landing files behind them), appends the materialization's lineage row, and
-  attaches path, sha256 and rows to the materialization.
+  lake files this step read, the landing files behind them, the design key it was computed under), appends
+  the materialization's lineage row (both under the project's lineage lock: ``Lake.record_asset``), keeps the
+  version under ``archive/`` for the result assets (``HISTORY``), and attaches path, sha256 and rows to the
+  materialization.
 * ``load_input`` reads an upstream asset's file for the same date, or for a roll-up every date of the
-  project that has one (``Dated``: the dates present and the ones registered but missing). What a step read
-  is remembered for its outputs' provenance. Within one process a file is decoded once while it is unchanged
-  (a date's cropped scan feeds three steps).
+  project that has one (``Dated``: the dates present, the ones registered but missing, and which version of
+  each was read). A file read that this process did not write is checked against the sha256 its lineage
+  records first: an edited file fails the step with one line instead of entering a result. A run that wrote
+  the project inputs reads its own settings, never another run's. What a step read is remembered for its
+  outputs' provenance. Within one process a file is decoded once while it is unchanged.
+* Each run holds its project's lock in the lake (``io/locks.py``) for as long as it executes: shared for date
+  and roll-up runs, exclusive for a run that writes the project inputs; the command line holds it already.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 from collections import OrderedDict
 from collections.abc import Mapping
@@ -20,19 +27,32 @@ from collections.abc import Mapping
 import dagster as dg
 from pydantic import Field, PrivateAttr
 
+from ..errors import PipelineError
 from ..io.lake import LAKE_ENV, Lake, StoredAsset, default_lake_root, to_json
+from ..io.locks import holding
 from . import codec
 
 PROJECT_KEY = "progress_pipeline/project"  # definition metadata of every asset: its landing project name
 CACHED_VALUES = 4
+# Assets whose every version is kept under archive/ (results and the small per-date tables); the clouds are
+# derived from landing files, which the lake keeps (withdrawn ones too), and are large.
+HISTORY = frozenset(codec.CODECS) - {"as_built_cloud", "virtual_cloud", "segments"}
+INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_settings")
+RUN_LOCK_WAIT_S = 6 * 3600.0  # a daemon run waits this long for a command-line run of its project
+
+
+class TamperedInLake(PipelineError):
+    """A lake file's bytes differ from the sha256 its lineage records."""
 
 
 class Dated(Mapping):
-    """A roll-up's input: date -> that date's value, for the dates whose file is in the lake (sorted), and
-    ``missing``: the project's registered dates that have none (failed, or not run yet)."""
+    """A roll-up's input: date -> that date's value, for the dates whose file is in the lake (sorted),
+    ``missing``: the project's registered dates that have none (failed, or not run yet), and ``versions``:
+    date -> the version read (sha256, run id, design key)."""
 
-    def __init__(self, values: dict, missing: list[str]):
+    def __init__(self, values: dict, missing: list[str], versions: dict | None = None):
         self._values, self.missing = dict(sorted(values.items())), sorted(missing)
+        self.versions = dict(sorted((versions or {}).items()))
 
     def __getitem__(self, date):
         return self._values[date]
@@ -52,6 +72,7 @@ class _StepInputs:
         self.sources: dict[str, str] = {}
         self.code_versions: set[str] = set()
         self.parameters: dict | None = None
+        self.design_key: str | None = None
 
     def add(self, stored: StoredAsset) -> None:
         self.inputs[stored.rel] = stored.sha256
@@ -59,6 +80,20 @@ class _StepInputs:
         self.code_versions.update(stored.provenance.get("code_versions", []))
         if stored.provenance.get("asset") == "registration_settings" or self.parameters is None:
             self.parameters = stored.provenance.get("parameters") or {}
+        if stored.provenance.get("asset") == "registration_settings":
+            self.design_key = stored.data.get("design_key") or None
+        elif self.design_key is None and stored.provenance.get("design_key"):
+            self.design_key = stored.provenance["design_key"]
+
+
+def run_lock_mode(project_keys: list[list[str]]) -> dict[str, bool]:
+    """project -> exclusive?, from a run's asset keys (prefix = project with '_' for '-'): exclusive when the
+    run writes the project inputs."""
+    out: dict[str, bool] = {}
+    for path in project_keys:
+        project = path[0].replace("_", "-")
+        out[project] = out.get(project, False) or path[-1] in INPUT_ASSETS
+    return out
 
 
 class LakeIOManager(dg.ConfigurableIOManager):
@@ -68,12 +103,37 @@ class LakeIOManager(dg.ConfigurableIOManager):
     _reads: dict = PrivateAttr(default_factory=dict)
     _cache: OrderedDict = PrivateAttr(default_factory=OrderedDict)
     _written: dict = PrivateAttr(default_factory=dict)  # file key -> sha256 of the files this process wrote
+    _inputs_by_run: dict = PrivateAttr(default_factory=dict)  # (run, rel) -> sha256 of project inputs read
 
     @property
     def lake(self) -> Lake:
         return Lake(default_lake_root(self.root))
 
+    @contextlib.contextmanager
+    def yield_for_execution(self, context: dg.InitResourceContext):
+        """Hold the lock of every project the run materializes while it executes (``io/locks.py``)."""
+        run = context.run
+        keys = [k.path for k in (run.asset_selection or [])] if run is not None else []
+        with contextlib.ExitStack() as stack:
+            for project, exclusive in sorted(run_lock_mode(keys).items()):
+                stack.enter_context(holding(self.lake.lock(project), shared=not exclusive, wait_s=RUN_LOCK_WAIT_S))
+            with super().yield_for_execution(context) as value:
+                yield value
+
     # -------------------------------------------------------------------------------------------- read
+
+    def _checked(self, rel: str, known: str | None) -> StoredAsset:
+        """The stored asset; unless this process wrote it, its sha256 checked against the lineage first."""
+        stored = self.lake.read_asset(rel, known)
+        if known is None:
+            recorded = self.lake.recorded_hash(rel)
+            if recorded is not None and recorded != stored.sha256:
+                raise TamperedInLake(
+                    rel,
+                    "its sha256 differs from the one its lineage records (edited since written?); run "
+                    "`progress-pipeline verify`, then re-materialize it",
+                )
+        return stored
 
     def _read(self, rel: str) -> tuple[StoredAsset, object]:
         asset = rel.split("/")[2].removesuffix(".parquet")
@@ -81,7 +141,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
-        stored = self.lake.read_asset(rel, self._written.get(key))
+        stored = self._checked(rel, self._written.get(key))
         value = codec.CODECS[asset][1](stored.table, stored.data)
         self._cache[key] = (stored, value)
         while len(self._cache) > CACHED_VALUES:
@@ -90,6 +150,19 @@ class LakeIOManager(dg.ConfigurableIOManager):
 
     def _step_inputs(self, run_id: str, step_key: str) -> _StepInputs:
         return self._reads.setdefault((run_id, step_key), _StepInputs())
+
+    def _same_inputs_in_run(self, run_id: str, stored: StoredAsset) -> None:
+        """A run never mixes project inputs: the settings it wrote (or first read) are the ones it reads."""
+        if stored.provenance.get("asset") not in INPUT_ASSETS:
+            return
+        wrote = self.lake.run_wrote(run_id, stored.provenance.get("project", ""), stored.provenance["asset"])
+        first = self._inputs_by_run.setdefault((run_id, stored.rel), stored.sha256)
+        if (wrote and stored.provenance.get("run_id") != run_id) or first != stored.sha256:
+            raise PipelineError(
+                stored.rel,
+                f"rewritten by run {str(stored.provenance.get('run_id'))[:8]} while run {run_id[:8]} uses it; "
+                "this run stops rather than mix two runs' settings (run it again)",
+            )
 
     def load_input(self, context: dg.InputContext):
         spec_meta = context.upstream_output.definition_metadata or {}
@@ -100,6 +173,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         lake = self.lake
         if not context.has_asset_partitions:
             stored, value = self._read(lake.asset_rel(project, asset))
+            self._same_inputs_in_run(step.run_id, stored)
             reads.add(stored)
             return value
         if context.has_partition_key:  # a date's step reads that date
@@ -109,13 +183,20 @@ class LakeIOManager(dg.ConfigurableIOManager):
         # a roll-up reads every date of the project that has a file
         present = set(lake.asset_partitions(project, asset))
         wanted = list(context.asset_partition_keys)
-        values = {}
+        values, versions = {}, {}
         for date in wanted:
             if date in present:
-                stored = lake.read_asset(lake.asset_rel(project, asset, date))  # each read once: no cache
+                rel = lake.asset_rel(project, asset, date)
+                stored = self._checked(rel, self._written.get(lake.file_key(rel)))  # each read once: no cache
                 reads.add(stored)
                 values[date] = codec.CODECS[asset][1](stored.table, stored.data)
-        return Dated(values, [d for d in wanted if d not in present])
+                versions[date] = {
+                    "sha256": stored.sha256,
+                    "run_id": stored.provenance.get("run_id"),
+                    "design_key": stored.provenance.get("design_key"),
+                    "file": rel,
+                }
+        return Dated(values, [d for d in wanted if d not in present], versions)
 
     # ------------------------------------------------------------------------------------------- write
 
@@ -127,6 +208,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         reads = self._step_inputs(context.run_id, context.step_key)
         sources = {**reads.sources, **(getattr(obj, "sources", None) or {})}
         parameters = obj.parameters if isinstance(obj, codec.Settings) else (reads.parameters or {})
+        design_key = obj.design_key if isinstance(obj, codec.Settings) else reads.design_key
         code_version = spec.code_version or ""
         versions = sorted(reads.code_versions | {code_version})
         key = "/".join(context.asset_key.path)
@@ -141,36 +223,34 @@ class LakeIOManager(dg.ConfigurableIOManager):
             "inputs": reads.inputs,
             "sources": sources,
             "code_versions": versions,
+            "design_key": design_key,
             "written_at": dt.datetime.now(dt.timezone.utc).isoformat(),
         }
         table, data = codec.CODECS[asset][0](obj)
         lake = self.lake
-        written = lake.write_asset(lake.asset_rel(project, asset, partition), table, provenance, data)
-        self._written[lake.file_key(written.rel)] = written.sha256
         ordered = sorted(sources.items())
-        lake.append_lineage(
-            {
-                "asset_key": key,
-                "project": project,
-                "asset": asset,
-                "partition": partition,
-                "run_id": context.run_id,
-                "code_version": code_version,
-                "parameters": to_json(parameters),
-                "input_files": list(reads.inputs),
-                "input_hashes": list(reads.inputs.values()),
-                "source_files": [f for f, _ in ordered],
-                "source_hashes": [h for _, h in ordered],
-                "upstream_code_versions": versions,
-                "output_file": written.rel,
-                "output_hash": written.sha256,
-                "output_rows": written.rows,
-            }
-        )
+        row = {
+            "asset_key": key,
+            "project": project,
+            "asset": asset,
+            "partition": partition,
+            "run_id": context.run_id,
+            "code_version": code_version,
+            "parameters": to_json(parameters),
+            "input_files": list(reads.inputs),
+            "input_hashes": list(reads.inputs.values()),
+            "source_files": [f for f, _ in ordered],
+            "source_hashes": [h for _, h in ordered],
+            "upstream_code_versions": versions,
+        }
+        rel = lake.asset_rel(project, asset, partition)
+        written = lake.record_asset(rel, table, provenance, data, row, keep_version=asset in HISTORY)
+        self._written[lake.file_key(written.rel)] = written.sha256
         context.add_output_metadata(
             {
                 "path": dg.MetadataValue.path(str(lake.abspath(written.rel))),
                 "sha256": written.sha256,
                 "rows": dg.MetadataValue.int(written.rows),
+                **({"design_key": design_key} if design_key else {}),
             }
         )

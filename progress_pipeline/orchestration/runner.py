@@ -4,6 +4,10 @@ The same asset definitions as the UI's, run one Dagster run per step group: the 
 run per scan date (a failed date does not stop the others and stays visible as that partition's failure),
 then the roll-ups over the dates that succeeded. ``run`` uses an ephemeral instance; ``backfill`` the
 persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in the UI.
+
+``run`` holds its project's lock in the lake for the whole run (a second one is refused with one line),
+removes the temp files of killed writers first, and writes no roll-up when a date failed: the lake keeps
+the roll-ups of the last complete run, and the error names the user's file, not its landing copy.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 
-from ..errors import InputError, PipelineError
-from ..io.lake import Lake
+from ..errors import InputError, PipelineError, one_line
+from ..io.lake import Lake, contract_files
+from ..io.locks import holding
 from ..io.project import load_project
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from ..stages import ProjectResult
 from . import codec
 from .assets import project_assets
@@ -67,13 +72,33 @@ def failure_message(result: dg.ExecuteInProcessResult) -> str:
     return "the run failed before any step ran"
 
 
-def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None) -> str:
-    """Validate a project folder (input errors surface here, before anything lands), then copy it into the
-    lake's landing area. Returns the project name."""
-    project = load_project(Path(project_dir))
+def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None, project=None) -> str:
+    """Validate a project folder (input errors surface here, before anything lands; ``project``: it loaded
+    already), then copy it into the lake's landing area. Returns the project name."""
+    project = project or load_project(Path(project_dir))
     PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
-    lake.register_project(Path(project_dir), project.config.name)
+    with holding(lake.lock(project.config.name)):
+        lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
+
+
+def user_paths(message: str, lake: Lake, project: str, project_dir: Path | None) -> str:
+    """An error about a landing copy, about the user's file instead (where the project folder has it); a scan
+    only in the landing area says how to take it out."""
+    landing = lake.landing_dir(project)
+    in_folder = set(contract_files(Path(project_dir))) if project_dir else set()
+    for rel in contract_files(landing):
+        copy = one_line(str(landing / rel))
+        if copy not in message:
+            continue
+        if rel in in_folder:
+            message = message.replace(copy, one_line(str(Path(project_dir) / rel)))
+        elif rel.startswith("scans/"):
+            message += (
+                f" (a scan in the lake's landing area, not in the project folder: take it out with"
+                f" progress-pipeline withdraw {project} {one_line(Path(rel).name)} --lake {lake.root})"
+            )
+    return message
 
 
 def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
@@ -96,9 +121,12 @@ def materialize_project(
     on_date=None,
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
+    rollups_after_failure: bool = True,
 ) -> LakeRun:
+    """The project inputs, each date (all of landing's, or ``dates``), then the roll-ups; with
+    ``rollups_after_failure`` False no roll-up is written when a date failed (the lake keeps the last ones)."""
     pa = project_assets(project)
-    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
         if unknown:
@@ -132,8 +160,34 @@ def materialize_project(
             on_date(date)
         r = run(pa.date_keys, date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
+    if not rollups_after_failure and any(not o.ok for o in outcomes):
+        return LakeRun(project, outcomes, None)
     rollups = run(pa.rollup_keys)
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+def refresh_rollups(lake: Lake, project: str) -> str | None:
+    """Re-materialize a project's roll-ups over its landing dates (after ``withdraw``); the failure, if any.
+    Nothing to do before the project's inputs are in the lake."""
+    if not lake.has_asset(lake.asset_rel(project, "registration_settings")):
+        return None
+    pa = project_assets(project)
+    instance = dg.DagsterInstance.ephemeral()
+    try:
+        dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
+        if dates:
+            instance.add_dynamic_partitions(pa.partitions_def.name, dates)
+        result = dg.materialize(
+            pa.assets,
+            selection=pa.rollup_keys,
+            instance=instance,
+            resources=run_resources(lake),
+            raise_on_error=False,
+            run_config=QUIET,
+        )
+    finally:
+        instance.dispose()
+    return None if result.success else failure_message(result)
 
 
 def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
@@ -178,20 +232,31 @@ def read_result(lake: Lake, project: str) -> ProjectResult:
 
 
 def run_in_lake(
-    project_dir: Path, lake_root: Path, method: str | None = None, on_date=None, coarse: str | None = None
+    project_dir: Path,
+    lake_root: Path,
+    method: str | None = None,
+    on_date=None,
+    coarse: str | None = None,
+    project=None,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
     (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
     ``method`` and ``coarse`` override project.toml's for this run."""
     lake = Lake(lake_root)
-    name = register_project_folder(project_dir, lake, method)
-    instance = dg.DagsterInstance.ephemeral()
-    try:
-        out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse)
-    finally:
-        instance.dispose()
-    if out.failed:
-        raise RunFailed(None, out.failed[0].error)
-    if out.rollup_error:
-        raise RunFailed(None, out.rollup_error)
-    return read_result(lake, name)
+    project = project or load_project(Path(project_dir))  # input errors surface here, before anything lands
+    name = project.config.name
+    with holding(lake.lock(name)):  # a second run of this project on this lake is refused with one line
+        lake.reap_stale_temps()  # left by a writer killed mid-write
+        register_project_folder(project_dir, lake, method, project)
+        instance = dg.DagsterInstance.ephemeral()
+        try:
+            out = materialize_project(
+                lake, name, instance, method=method, on_date=on_date, coarse=coarse, rollups_after_failure=False
+            )
+        finally:
+            instance.dispose()
+        if out.failed:
+            raise RunFailed(None, user_paths(out.failed[0].error, lake, name, project_dir))
+        if out.rollup_error:
+            raise RunFailed(None, user_paths(out.rollup_error, lake, name, project_dir))
+        return read_result(lake, name)

@@ -102,8 +102,15 @@ def date_labels(dates: Iterable[str]) -> list[str]:
     return [f"{d.month}/{d.day}" if one_year else f"{d.month}/{d.day}/{d.year % 100:02d}" for d in ds]
 
 
+def plain(text: str) -> str:
+    """User text (an element's file name) as matplotlib shows it literally: an unescaped '$' pair would be
+    parsed as mathtext (``Deck_$x$``: italics at best, a parse error that fails the report at worst)."""
+    return str(text).replace("$", r"\$")
+
+
 def _short(name: str) -> str:
-    return name if len(name) <= _MAX_NAME else name[: _MAX_NAME - 1] + "\u2026"
+    """An element name for a picture: shortened past ``_MAX_NAME`` characters, shown literally."""
+    return plain(name if len(name) <= _MAX_NAME else name[: _MAX_NAME - 1] + "\u2026")
 
 
 def _text_colour(rgba) -> str:

@@ -1,6 +1,7 @@
-"""Command line: ``progress-pipeline run PROJECT_DIR`` and ``progress-pipeline demo``.
+"""Command line: ``progress-pipeline run PROJECT_DIR``, ``demo``, ``backfill``, ``verify``, ``withdraw``.
 
-Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2.
+Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2;
+warnings (accepted, but worth a look) are lines starting ``progress-pipeline: warning:``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,11 @@ def export(result, directory: Path) -> None:
     )
 
 
+def warn(lines) -> None:
+    for line in lines:
+        print(f"progress-pipeline: warning: {line}", file=sys.stderr)
+
+
 def print_result(result, out=sys.stdout) -> None:
     print(result_text(result.poc, result.registration), file=out)
 
@@ -59,8 +65,9 @@ def cmd_run(args) -> int:
 
     lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
+    warn(project.warnings)
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
-        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar)
+        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar, project=project)
     print_result(result)
     if args.export:
         export(result, Path(args.export))
@@ -120,9 +127,14 @@ def cmd_backfill(args) -> int:
             )
     dates = _dates(args)
     backfill_id = uuid.uuid4().hex[:8]
+    from ..io.locks import holding
     from .progress import DateProgress
 
-    with dg.DagsterInstance.get() as instance, DateProgress(len(dates) if dates else 0) as bar:
+    with (
+        holding(lake.lock(name)),
+        dg.DagsterInstance.get() as instance,
+        DateProgress(len(dates) if dates else 0) as bar,
+    ):
         out = materialize_project(
             lake,
             name,
@@ -143,6 +155,42 @@ def cmd_backfill(args) -> int:
             f"progress-pipeline: {len(out.failed)} of {len(out.outcomes)} scan dates failed; first {reason}",
             file=sys.stderr,
         )
+        return 2
+    return 0
+
+
+def cmd_verify(args) -> int:
+    """Re-hash the lake's files against their lineage; one line per mismatch, exit 2 if any."""
+    from ..io.lake import Lake, check_name
+
+    lake = Lake(_lake_root(args))
+    if args.project:
+        check_name(args.project)
+    mismatches = lake.verify(args.project)
+    for m in mismatches:
+        print(m)
+    scope = f"project {args.project}" if args.project else "every project"
+    if mismatches:
+        print(f"progress-pipeline: {len(mismatches)} mismatch(es) in lake {lake.root} ({scope})", file=sys.stderr)
+        return 2
+    print(f"lake {lake.root} ({scope}): every file matches its lineage", file=sys.stderr)
+    return 0
+
+
+def cmd_withdraw(args) -> int:
+    """Take a scan (or every pass of a date) out of a project's landing area, recorded in lineage; then
+    refresh the project's roll-ups without it."""
+    from ..io.lake import Lake, check_name
+    from ..orchestration.runner import refresh_rollups
+
+    lake = Lake(_lake_root(args))
+    check_name(args.project)
+    moved = lake.withdraw(args.project, args.target, reason=args.reason or "")
+    for rel in moved:
+        print(f"withdrawn: {rel}")
+    error = refresh_rollups(lake, args.project)
+    if error:
+        print(f"progress-pipeline: roll-ups not refreshed: {error}", file=sys.stderr)
         return 2
     return 0
 
@@ -204,6 +252,21 @@ def build_parser() -> argparse.ArgumentParser:
     backfill.add_argument("--dates", help="comma-separated scan dates (default: every date in landing)")
     backfill.add_argument("--method", help="method for this backfill (default: project.toml's)")
     backfill.set_defaults(func=cmd_backfill)
+    verify = sub.add_parser(
+        "verify", help="re-hash the lake's files against their lineage: one line per mismatch, exit 2 if any"
+    )
+    verify.add_argument("project", nargs="?", help="one project of the lake (default: every project)")
+    verify.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    verify.set_defaults(func=cmd_verify)
+    withdraw = sub.add_parser(
+        "withdraw",
+        help="take a bad scan (a file, or every pass of a date) out of a project's landing area, recorded in lineage",
+    )
+    withdraw.add_argument("project", help="project name in the lake")
+    withdraw.add_argument("target", help="a scan file name in landing/<project>/scans/, or a scan date YYYY-MM-DD")
+    withdraw.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    withdraw.add_argument("--reason", help="why (recorded in lineage)")
+    withdraw.set_defaults(func=cmd_withdraw)
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")

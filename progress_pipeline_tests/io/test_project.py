@@ -57,7 +57,7 @@ def make_project(root, coarse="control-points", units="us-ft", precedence=True, 
         # Scan in the scanner's frame: around (1000-1105, 2000-2040) ft, written as LAS in feet.
         pts_ft = np.array([[1_000.0, 2_000.0, 12.0], [1_105.0, 2_040.0, 14.5], [1_050.0, 2_020.0, 13.0]])
         write_las(root / "scans" / "2018-06-22_pass1.las", pts_ft * US_FT, np.zeros(3), scale=US_FT)
-        write_las(root / "scans" / "2018-06-22_pass2.laz", pts_ft * US_FT, np.zeros(3), scale=US_FT)
+        write_las(root / "scans" / "2018-06-22_pass2.laz", (pts_ft + [2.0, 1.0, 0.0]) * US_FT, np.zeros(3), scale=US_FT)
         write_las(root / "scans" / "2018-07-06.las", pts_ft * US_FT, np.zeros(3), scale=US_FT)
     return root
 

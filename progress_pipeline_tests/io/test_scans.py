@@ -12,7 +12,15 @@ import pytest
 
 from progress_pipeline.config import UNIT_TO_METRES
 from progress_pipeline.errors import InputError
-from progress_pipeline.io.scans import list_epochs, read_epoch, read_scan, scan_bounds, scan_date, write_las
+from progress_pipeline.io.scans import (
+    list_epochs,
+    read_epoch,
+    read_scan,
+    scan_bounds,
+    scan_date,
+    scan_listing,
+    write_las,
+)
 from progress_pipeline.model import ScanEpoch
 from progress_pipeline_tests.conftest import FIXTURES, LAS_FIXTURES, requires_fixtures
 
@@ -63,16 +71,16 @@ def test_read_feet_las_to_metres():
 @requires_fixtures
 def test_read_epoch_concatenates_passes(tmp_path):
     a = shutil.copy(FIXTURES / "las" / "simple.las", tmp_path / "2018-06-22_pass1.las")
-    b = shutil.copy(FIXTURES / "las" / "simple.laz", tmp_path / "2018-06-22_pass2.laz")
+    b = shutil.copy(FIXTURES / "las" / "plane.laz", tmp_path / "2018-06-22_pass2.laz")  # simple.laz: the same pass
     c = tmp_path / "2018-06-22_pass3.txt"
     np.savetxt(c, [[635700.0, 849000.0, 420.0], [635701.0, 849001.0, 421.0]], fmt="%.3f")
     (epoch,) = list_epochs(tmp_path)
     origin = np.array([635000.0, 849000.0, 400.0])
     pts = read_epoch(epoch, 1.0, origin)
-    single = read_scan(a, 1.0, origin)
-    assert pts.shape == (2 * len(single) + 2, 3)
+    single, second = read_scan(a, 1.0, origin), read_scan(b, 1.0, origin)
+    assert pts.shape == (len(single) + len(second) + 2, 3)
     np.testing.assert_array_equal(pts[: len(single)], single)
-    np.testing.assert_array_equal(pts[len(single) : 2 * len(single)], read_scan(b, 1.0, origin))
+    np.testing.assert_array_equal(pts[len(single) : len(single) + len(second)], second)
     np.testing.assert_allclose(pts[-2:], [[700.0, 0.0, 20.0], [701.0, 1.0, 21.0]], atol=1e-9)
 
 
@@ -305,9 +313,10 @@ def test_list_epochs_errors(tmp_path):
     with pytest.raises(InputError, match="scans: no scan files"):
         list_epochs(tmp_path / "scans")
     (tmp_path / "scans" / "2018-06-22.las").write_bytes(b"")
-    (tmp_path / "scans" / "notes.docx").write_bytes(b"")
-    with pytest.raises(InputError, match="notes.docx: unsupported scan file"):
-        list_epochs(tmp_path / "scans")
+    (tmp_path / "scans" / "notes.docx").write_bytes(b"")  # not a scan: left out with a warning, as the sensor does
+    assert [e.key for e in list_epochs(tmp_path / "scans")] == ["2018-06-22"]
+    (warning,) = scan_listing(tmp_path / "scans").warnings()
+    assert warning.endswith("notes.docx: not a scan file (scans are .las|.laz|.txt|.xyz|.csv); ignored")
     (tmp_path / "scans" / "notes.docx").unlink()
     (tmp_path / "scans" / "june.las").write_bytes(b"")
     with pytest.raises(InputError, match="june.las: cannot tell the scan date"):

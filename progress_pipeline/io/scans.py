@@ -28,7 +28,7 @@ LAS_SUFFIXES = (".las", ".laz")
 IGNORED_SUFFIXES = (".part", ".tmp")  # uploads in progress, our own atomic temp files
 
 # COPC files are named <name>.copc.laz by convention, so allow that right after the date too.
-_NAME_RE = re.compile(r"^(\d{4})-(\d{2})-(\d{2})(?:_.*|\.copc)?\.(?:las|laz|txt|xyz|csv)$", re.IGNORECASE)
+_NAME_RE = re.compile(r"^(\d{4})-(\d{2})-(\d{2})(?:_.*|\.copc)?\.(?:las|laz|txt|xyz|csv)$", re.IGNORECASE | re.DOTALL)
 _BAD_NAME = "cannot tell the scan date from the file name; expected YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv"
 
 # Points decoded per laspy call: large enough for lazrs to decode many LAZ chunks (50k points each) in

@@ -13,7 +13,7 @@ import dagster as dg
 
 from ..io.lake import Lake, default_lake_root
 from .assets import ProjectAssets, project_assets
-from .checks import project_checks
+from .checks import lake_checks_schedule, project_checks
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 from .sensors import TAG_PROJECT, rollup_automation_sensor, scan_upload_sensor
@@ -49,6 +49,7 @@ def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_se
         asset_checks=[c for pa in projects for c in project_checks(pa)],
         sensors=sensors,
         jobs=[job for pa in projects for job in project_jobs(pa)],
+        schedules=[lake_checks_schedule(pa) for pa in projects],
         resources={
             "io_manager": LakeIOManager(root=str(root)),
             "lake": LakeResource(root=str(root)),

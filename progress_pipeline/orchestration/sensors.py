@@ -53,7 +53,7 @@ def scan_upload_sensor(
         lk, cursor = lake.lake, uploads.Cursor.from_json(context.cursor)
         listing = uploads.observe(lk.landing_dir(pa.project), frozenset(lk.withdrawals(pa.project).values()))
         names = uploads.to_hash(listing, cursor, limits)
-        listing, lines = uploads.with_hashes(listing, names, lambda n: sha256_file(lk.scans_dir(pa.project) / n))
+        listing = uploads.with_hashes(listing, names, lambda n: sha256_file(lk.scans_dir(pa.project) / n))
         decision = uploads.decide(
             listing,
             cursor,
@@ -62,7 +62,7 @@ def scan_upload_sensor(
             outcomes=run_outcomes(context.instance, cursor.awaited() if cursor else {}, name),
             limits=limits,
         )
-        for line in lines + list(decision.log_lines):
+        for line in decision.log_lines:
             context.log.warning(line)
         tags = {TAG_PROJECT: pa.project, TAG_TRIGGER: "upload-sensor"}
         runs = [

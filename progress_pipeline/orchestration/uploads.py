@@ -99,9 +99,10 @@ class DateState:
     requested: str = ""  # content of the last request
     attempts: int = 0  # failed runs of ``requested``
     kind: str = ""  # DATE or INPUTS_AND_DATE: what the last request materialized
+    requests: int = 0  # requests made for this date: run keys are never reused (Dagster skips a known key)
 
     def run_key(self, date: str) -> str:
-        return f"{date}:{self.requested}" + (f":retry{self.attempts}" if self.attempts else "")
+        return f"{date}:{self.requested}:{self.requests}"
 
 
 @dataclass
@@ -212,19 +213,21 @@ def to_hash(listing: Listing, cursor: Cursor | None, limits: Limits) -> list[str
     return names
 
 
-def with_hashes(listing: Listing, names: list[str], sha256: Callable[[str], str]) -> tuple[Listing, list[str]]:
-    """``listing`` with the files ``names`` hashed; a file that vanished or cannot be read meanwhile is left
-    out of this tick (its date is then incomplete) with a log line, not an error out of the tick."""
-    wanted, files, lines = set(names), [], []
+def with_hashes(listing: Listing, names: list[str], sha256: Callable[[str], str]) -> Listing:
+    """``listing`` with the files ``names`` hashed. A file that vanishes or cannot be read meanwhile makes its
+    date a problem for this tick (not run, not gone; the next listing shows what is left) with a log line,
+    not an error out of the tick."""
+    wanted, files, problems = set(names), [], list(listing.problems)
     for f in listing.files:
         if f.name in wanted:
             try:
                 f = dataclasses.replace(f, sha256=sha256(f.name))
             except OSError as err:
-                lines.append(f"{f.name}: {err.strerror or err} while hashing it; tried again next tick")
-                continue
+                problems.append(
+                    (f.date, f"{f.name}: {err.strerror or err} while hashing it; looked at again next tick")
+                )
         files.append(f)
-    return dataclasses.replace(listing, files=tuple(files)), lines
+    return dataclasses.replace(listing, files=tuple(files), problems=tuple(problems))
 
 
 # ----------------------------------------------------------------------------------------- the decision
@@ -264,8 +267,8 @@ def decide(
         if outcome == SUCCESS:
             st.status, st.handled, st.attempts = DONE, st.requested, 0
         elif outcome == FAILURE:
+            log.append(f"{date}: run {st.run_key(date)} failed (attempt {st.attempts + 1})")
             st.status, st.attempts = FAILED, st.attempts + 1
-            log.append(f"{date}: run {st.run_key(date)} failed (attempt {st.attempts})")
             refresh_rollups(f"failed:{date}:{st.requested}:{st.attempts}")
 
     # ----------------------------------------------------------------------------- the project files
@@ -315,7 +318,7 @@ def decide(
             continue
         if st.content != st.requested:
             st.attempts = 0
-        st.status, st.requested, st.kind = REQUESTED, st.content, kind
+        st.status, st.requested, st.kind, st.requests = REQUESTED, st.content, kind, st.requests + 1
         requests.append(Request(st.run_key(date), date, kind))
         dates_requested += 1
 

@@ -1,14 +1,16 @@
-"""The upload sensor, ticked by hand with build_sensor_context over a temp landing folder (no pipeline runs)."""
+"""The upload sensor's Dagster wrapper, ticked by hand with build_sensor_context over a real temp landing folder
+(the decision's rules are tested without Dagster in test_uploads.py): what it reads from the file system and
+the instance, and what it hands Dagster."""
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import dagster as dg
 import pytest
 
+from progress_pipeline.orchestration import sensors
 from progress_pipeline.orchestration.assets import project_assets
 from progress_pipeline.orchestration.resources import LakeResource
 from progress_pipeline.orchestration.sensors import scan_upload_sensor
@@ -19,23 +21,23 @@ PROJECT = "mini-bridge"
 class Landing:
     """A landing project folder plus an instance and the sensor's cursor, ticked one call at a time."""
 
-    def __init__(self, lake: Path, **sensor_kwargs):
+    def __init__(self, lake: Path):
         self.lake = lake
         self.scans = lake / "landing" / PROJECT / "scans"
         self.scans.mkdir(parents=True)
         (lake / "landing" / PROJECT / "project.toml").write_text(f'name = "{PROJECT}"\n')
         self.pa = project_assets(PROJECT)
-        self.sensor = scan_upload_sensor(self.pa, **sensor_kwargs)
+        self.sensor = scan_upload_sensor(self.pa)
         self.instance = dg.DagsterInstance.ephemeral()
         self.cursor: str | None = None
         self.clock = 1_700_000_000
+        self.logged: list[str] = []
 
-    def write(self, name: str, data: bytes, *, tick_mtime: bool = True) -> Path:
+    def write(self, name: str, data: bytes, mtime: int | None = None) -> Path:
         path = self.scans / name
         path.write_bytes(data)
-        if tick_mtime:  # distinct mtimes, whatever the file system's timestamp resolution
-            self.clock += 10
-            os.utime(path, (self.clock, self.clock))
+        self.clock += 10
+        os.utime(path, ns=((mtime or self.clock) * 10**9,) * 2)
         return path
 
     def tick(self) -> dg.SensorResult:
@@ -44,13 +46,28 @@ class Landing:
         )
         result = self.sensor(context)
         for request in result.dynamic_partitions_requests or []:  # what the daemon does with them
-            self.instance.add_dynamic_partitions(request.partitions_def_name, list(request.partition_keys))
+            if isinstance(request, dg.AddDynamicPartitionsRequest):
+                self.instance.add_dynamic_partitions(request.partitions_def_name, list(request.partition_keys))
+            else:
+                for key in request.partition_keys:
+                    self.instance.delete_dynamic_partition(request.partitions_def_name, key)
         self.cursor = result.cursor
         return result
 
-    def design_materialized(self) -> None:
+    def inputs_materialized(self) -> None:
         for key in self.pa.design_keys:
             self.instance.report_runless_asset_event(dg.AssetMaterialization(key))
+
+    def finish(self, request: dg.RunRequest, ok: bool) -> None:
+        """A run of ``request`` ends in the instance (as the daemon's would, with the sensor's run key)."""
+
+        @dg.asset(name="stand_in")
+        def stand_in():
+            if not ok:
+                raise dg.Failure("failed on purpose")
+
+        tags = {"dagster/run_key": request.run_key, "dagster/sensor_name": self.sensor.name}
+        dg.materialize([stand_in], instance=self.instance, tags=tags, raise_on_error=False)
 
     @property
     def partitions(self) -> list[str]:
@@ -58,167 +75,92 @@ class Landing:
 
 
 def dates(result: dg.SensorResult) -> list[str]:
-    return [r.partition_key for r in result.run_requests or []]
+    return [r.partition_key for r in result.run_requests or [] if r.partition_key]
 
 
 @pytest.fixture
 def landing(tmp_path) -> Landing:
-    return Landing(tmp_path / "lake")
-
-
-@pytest.fixture
-def started(landing) -> Landing:
-    """The sensor has ticked once over an empty landing folder and the design assets are materialized."""
-    landing.tick()
-    landing.design_materialized()
+    landing = Landing(tmp_path / "lake")
+    landing.tick()  # the first tick: nothing there, nothing is history
+    landing.inputs_materialized()
     return landing
 
 
-def test_first_tick_registers_history_without_running(landing):
-    for day in ("2018-06-01", "2018-06-08", "2018-06-15"):
-        landing.write(f"{day}_pass1.las", b"a" * 100)
-        landing.write(f"{day}_pass2.laz", b"b" * 100)
-    first = landing.tick()
-    assert not first.run_requests
-    assert landing.partitions == ["2018-06-01", "2018-06-08", "2018-06-15"]
-    assert "backfill" in first.skip_reason.skip_message
-    for _ in range(3):  # nothing happens later either: history waits for a deliberate backfill
-        assert not landing.tick().run_requests
-
-
-def test_new_complete_file_requests_only_its_date(landing):
-    landing.write("2018-06-01.las", b"old")
-    landing.tick()  # history
-    landing.design_materialized()
+def test_new_complete_upload_adds_its_partition_and_requests_its_date_assets(landing):
     landing.write("2018-06-08_pass1.las", b"x" * 1000)
-    assert not landing.tick().run_requests  # just appeared: not yet known to be complete
-    result = landing.tick()  # unchanged over two ticks: complete
-    assert dates(result) == ["2018-06-08"]
-    request = result.run_requests[0]
-    assert set(request.asset_selection) == set(landing.pa.date_keys)  # the date's assets, not the roll-ups
-    assert request.run_key.startswith("2018-06-08:")
-    assert landing.partitions == ["2018-06-01", "2018-06-08"]
-    assert not landing.tick().run_requests  # the same file seen again does nothing
-
-
-@pytest.mark.usefixtures("started")
-def test_partial_upload_waits_until_stable_and_part_files_are_ignored(landing):
-    landing.write("2018-06-08.las.part", b"p" * 10)  # an uploader's temp name: never looked at
-    landing.write("2018-06-08.las", b"y" * 10)
-    landing.tick()
-    landing.write("2018-06-08.las", b"y" * 20)  # still growing
-    assert not landing.tick().run_requests
-    landing.write("2018-06-08.las", b"y" * 30)
-    assert not landing.tick().run_requests
-    assert dates(landing.tick()) == ["2018-06-08"]  # stable now
-    state = json.loads(landing.cursor)
-    assert "2018-06-08.las.part" not in state["files"]
-
-
-@pytest.mark.usefixtures("started")
-def test_date_waits_for_all_its_passes(landing):
-    landing.write("2018-06-08_pass1.las", b"1" * 10)
-    landing.tick()
-    landing.write("2018-06-08_pass2.las", b"2" * 10)  # second pass arrives while the first is stable
-    assert not landing.tick().run_requests
+    assert not landing.tick().run_requests  # just appeared
     result = landing.tick()
-    assert dates(result) == ["2018-06-08"]
+    (request,) = result.run_requests
+    assert request.partition_key == "2018-06-08" and set(request.asset_selection) == set(landing.pa.date_keys)
+    assert request.tags[sensors.TAG_PROJECT] == PROJECT
+    assert landing.partitions == ["2018-06-08"]
 
 
-@pytest.mark.usefixtures("started")
-def test_duplicate_and_touched_files_do_nothing_changed_file_reruns(landing):
-    landing.write("2018-06-08.las", b"v1" * 50)
-    landing.tick()
-    first = landing.tick().run_requests[0]
-    landing.write("2018-06-08.las", b"v1" * 50)  # same bytes again (re-upload / touch: new mtime)
-    landing.tick()
-    assert not landing.tick().run_requests
-    landing.write("2018-06-08.las", b"v2" * 50)  # same size, new content
-    landing.tick()
-    rerun = landing.tick().run_requests
-    assert [r.partition_key for r in rerun] == ["2018-06-08"]
-    assert rerun[0].run_key != first.run_key
-
-
-def test_historical_file_changed_later_reruns_its_date(landing):
-    landing.write("2018-06-01.las", b"old")
-    landing.tick()
-    landing.design_materialized()
-    landing.write("2018-06-01.las", b"corrected")
-    landing.tick()
-    assert dates(landing.tick()) == ["2018-06-01"]
-
-
-def test_work_per_tick_is_capped(tmp_path):
-    landing = Landing(tmp_path / "lake", max_dates_per_tick=2)
-    landing.tick()
-    landing.design_materialized()
-    for day in range(1, 7):
-        landing.write(f"2018-07-{day:02d}.las", bytes([day]) * 10)
-    landing.tick()
-    seen = []
-    for _ in range(4):
-        batch = dates(landing.tick())
-        assert len(batch) <= 2
-        seen += batch
-    assert seen == [f"2018-07-{d:02d}" for d in range(1, 7)]
-
-
-def test_first_run_of_a_project_includes_its_unpartitioned_assets_and_others_wait(landing):
-    landing.tick()
-    landing.write("2018-06-08.las", b"a")
-    landing.write("2018-06-15.las", b"b")
-    landing.tick()
-    result = landing.tick()
-    assert dates(result) == ["2018-06-08"]
-    assert set(result.run_requests[0].asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
-    assert landing.partitions == ["2018-06-08", "2018-06-15"]  # the waiting date is visible already
-    assert not landing.tick().run_requests  # project inputs not materialized yet: 06-15 waits
-    landing.design_materialized()
-    assert dates(landing.tick()) == ["2018-06-15"]
-
-
-def test_date_uploaded_after_project_inputs_failed_tries_them_again(landing):
-    # coarse = "auto" can refuse a project with too little evidence; a later scan is more evidence.
-    landing.tick()
+def test_a_failed_run_in_the_instance_is_retried_and_the_roll_ups_follow_at_once(landing):
     landing.write("2018-06-08.las", b"a")
     landing.tick()
-    assert set(landing.tick().run_requests[0].asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
-    assert not landing.tick().run_requests  # that run failed: nothing materialized, nothing new to try with
-    landing.write("2018-06-15.las", b"b")
+    (request,) = landing.tick().run_requests
+    landing.finish(request, ok=False)
+    retry = landing.tick()
+    assert dates(retry) == ["2018-06-08"]
+    rollups = [r for r in retry.run_requests if not r.partition_key]
+    assert [set(r.asset_selection) for r in rollups] == [set(landing.pa.rollup_keys)]
+
+
+def test_a_stray_readme_is_a_warning_and_the_dates_still_run(landing):
+    landing.write("README.md", b"notes")
+    landing.write("2018-06-08.las", b"a")
     landing.tick()
-    result = landing.tick()
-    assert dates(result) == ["2018-06-15"]
-    assert set(result.run_requests[0].asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
+    assert dates(landing.tick()) == ["2018-06-08"]
 
 
-@pytest.mark.usefixtures("started")
-def test_changed_project_files_refresh_the_unpartitioned_assets(landing):
-    toml = landing.lake / "landing" / PROJECT / "project.toml"
-    toml.write_text(f'name = "{PROJECT}"\nunits = "m"\n')
+def test_a_different_file_with_the_same_size_and_mtime_is_noticed(landing):
+    landing.write("2018-06-08.las", b"first", mtime=1_700_000_000)
     landing.tick()
-    result = landing.tick()
-    assert [set(r.asset_selection) for r in result.run_requests] == [set(landing.pa.design_keys)]
-    assert result.run_requests[0].partition_key is None
-    assert not landing.tick().run_requests
-
-
-@pytest.mark.usefixtures("started")
-def test_odd_names_are_ignored(landing):
-    for name in ("notes.txt", "README.md", "pass1.las", "2018-13-45.las", "2018-06-08.las.bak"):  # near misses
-        landing.write(name, b"x" * 10)
+    (request,) = landing.tick().run_requests
+    landing.finish(request, ok=True)
+    replacement = landing.scans / "new.tmp"  # written beside it, renamed over it: same size, same mtime
+    replacement.write_bytes(b"other")
+    os.utime(replacement, ns=(1_700_000_000 * 10**9,) * 2)
+    os.replace(replacement, landing.scans / "2018-06-08.las")
     landing.tick()
-    result = landing.tick()
-    assert not result.run_requests
-    assert landing.partitions == []
+    assert dates(landing.tick()) == ["2018-06-08"]
 
 
-@pytest.mark.usefixtures("started")
-def test_removed_pass_reruns_its_date(landing):
+def test_a_file_vanishing_while_it_is_hashed_is_left_for_the_next_tick(landing, monkeypatch):
     landing.write("2018-06-08_pass1.las", b"1")
     landing.write("2018-06-08_pass2.las", b"2")
     landing.tick()
-    assert dates(landing.tick()) == ["2018-06-08"]
-    (landing.scans / "2018-06-08_pass2.las").unlink()
-    assert dates(landing.tick()) == ["2018-06-08"]
-    assert not landing.tick().run_requests
+
+    real = sensors.sha256_file
+
+    def vanish(path):
+        if Path(path).name.endswith("pass2.las"):
+            Path(path).unlink()  # deleted by the uploader just now
+        return real(path)
+
+    monkeypatch.setattr(sensors, "sha256_file", vanish)
+    result = landing.tick()  # no FileNotFoundError out of the tick
+    assert not result.run_requests and landing.partitions == ["2018-06-08"]
+    monkeypatch.undo()
+    landing.tick()
+    assert dates(landing.tick()) == ["2018-06-08"]  # the pass left, complete
+
+
+def test_a_broken_symbolic_link_is_named_and_not_run(landing):
+    (landing.scans / "2018-06-08.las").symlink_to(landing.scans / "gone.las")
+    landing.tick()
+    result = landing.tick()
+    assert not result.run_requests
+
+
+def test_a_date_whose_files_are_deleted_leaves_the_partitions(landing):
+    path = landing.write("2018-06-08.las", b"a")
+    landing.tick()
+    (request,) = landing.tick().run_requests
+    landing.finish(request, ok=True)
+    assert landing.partitions == ["2018-06-08"]
+    path.unlink()
+    result = landing.tick()
+    assert landing.partitions == []
+    assert [set(r.asset_selection) for r in result.run_requests] == [set(landing.pa.rollup_keys)]

@@ -27,7 +27,7 @@ from progress_pipeline.io import lake as lake_module
 from progress_pipeline.io import scans as scans_module
 from progress_pipeline.io.lake import Lake, StoredAsset
 from progress_pipeline.io.project import load_project
-from progress_pipeline.io.scans import read_scan, write_las
+from progress_pipeline.io.scans import read_epoch, read_scan, write_las
 from progress_pipeline.io.verify import verify
 from progress_pipeline.orchestration.assets import project_assets
 from progress_pipeline.orchestration.checks import project_checks
@@ -145,6 +145,25 @@ def test_control_point_columns_swapped_are_named(tiny_project):
     with pytest.raises(InputError, match="columns look swapped") as err:
         load_project(tiny_project)
     assert err.value.where.endswith("control_points.csv") and "\n" not in str(err.value)
+
+
+def test_the_same_pass_uploaded_twice_is_refused(tiny_project):
+    """A .las and a .laz (or a text file) of one pass: the doubled density would pass for better coverage."""
+    scans = tiny_project / "scans"
+    points = read_scan(scans / f"{DATE}_pass1.las", 1.0, GEOREF[:3, 3])
+    write_las(scans / f"{DATE}_pass1_again.laz", points, GEOREF[:3, 3])
+    project = load_project(tiny_project)
+    epoch = next(e for e in project.epochs if e.key == DATE)
+    with pytest.raises(InputError, match=f"holds the same points as {DATE}_pass1.las") as err:
+        read_epoch(epoch, 1.0, project.scan_origin)
+    assert err.value.where.endswith(f"{DATE}_pass1_again.laz") and "\n" not in str(err.value)
+    (scans / f"{DATE}_pass1_again.laz").unlink()
+    np.savetxt(scans / f"{DATE}_pass1.txt", points + GEOREF[:3, 3], fmt="%.4f")  # the same pass as text
+    epoch = next(e for e in load_project(tiny_project).epochs if e.key == DATE)
+    with pytest.raises(InputError, match="holds the same points as"):
+        read_epoch(epoch, 1.0, project.scan_origin)
+    other = next(e for e in project.epochs if e.key != DATE)
+    assert len(read_epoch(other, 1.0, project.scan_origin)) > 0  # distinct passes are read as before
 
 
 def test_a_partition_key_is_validated_before_any_path_is_built(copy):

@@ -59,6 +59,11 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def is_temp(path: Path) -> bool:
+    """A temp file of ``atomic_output`` (of any writer)."""
+    return path.name.startswith(".") and path.name.endswith(".tmp")
+
+
 def is_stale_temp(path: Path, now: float | None = None) -> bool:
     """A temp file of ours whose writer is gone: on this host, a process that no longer runs; on another host
     (a shared file system), older than a day. Temp files of the old naming (no writer) count as the latter."""

@@ -29,7 +29,6 @@ import hashlib
 import json
 import os
 import re
-import shutil
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +41,7 @@ import pyarrow.parquet as pq
 
 from ..errors import InputError, LakeError, PipelineError
 from ._atomic import atomic_output, reap_stale_temps
+from ._links import link_or_clone
 from .locks import LocalLock, ProjectLock, holding
 from .scans import is_ignored
 
@@ -62,7 +62,15 @@ DATA_KEY = b"progress_pipeline.data"
 PREVIOUS_KEY = b"progress_pipeline.previous"  # a lineage file's predecessor(s) in its project's chain
 
 # The input contract of a project folder: only these are registered into the landing area.
-PROJECT_FILES = ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv")
+PROJECT_FILES = (
+    "project.toml",
+    "schedule.csv",
+    "precedence.csv",
+    "control_points.csv",
+    "schedule.xer",
+    "schedule.xml",
+    "task_elements.csv",
+)
 PROJECT_DIRS = ("design", "scans")
 
 _NAME_RE = re.compile(r"^[a-z0-9-]+$")
@@ -70,6 +78,7 @@ LINEAGE_LOCK_WAIT_S = 300.0  # a writer waits this long for another's lineage ap
 _ASSET_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _PARTITION_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 _LINEAGE_NAME_RE = re.compile(r"^\d{8}T\d{12}Z_[^_]*_(?P<project>[a-z0-9-]+)_(?P<rest>.+)_[0-9a-f]{8}\.parquet$")
+_SPLIT_COLUMNS = frozenset(("x", "y", "z", "nx", "ny", "nz", "X", "Y", "Z"))
 _CHUNK = 1 << 22
 
 LINEAGE_SCHEMA = pa.schema(
@@ -97,6 +106,10 @@ LINEAGE_SCHEMA = pa.schema(
 
 class MissingInLake(PipelineError):
     """An asset file the step needs has not been materialized (yet) in the lake."""
+
+
+class TamperedInLake(LakeError):
+    """A lake file's bytes differ from the sha256 its lineage records."""
 
 
 def default_lake_root(given: str | Path | None = None) -> Path:
@@ -269,14 +282,15 @@ class Lake:
         return self.relpath(path), sha256_file(path)
 
     def register_project(self, source: Path, name: str) -> list[str]:
-        """Copy a project folder's input-contract files into landing/<name>/; return the files added.
+        """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
-        Landing files are never modified: a file already in the landing copy with the same name and the
-        same bytes is skipped; one with different bytes is refused (InputError naming it) before anything
-        is copied. Files only in the landing copy (e.g. scans uploaded there directly) stay: landing only grows.
-        A scan withdrawn from the lake (``withdraw``) is not registered again while it has the same bytes.
-        The copy is all or nothing: when one file cannot be written (a full disk), the files this call added
-        are removed again and the error is one line.
+        Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
+        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified: a file already in
+        the landing copy with the same name and the same bytes is skipped; one with different bytes is refused
+        (InputError naming it) before anything lands. Files only in the landing copy (e.g. scans uploaded there
+        directly) stay: landing only grows. A scan withdrawn from the lake (``withdraw``) is not registered
+        again while it has the same bytes. It is all or nothing: when one file cannot be written (a full
+        disk), the files this call added are removed again and the error is one line.
         """
         source = Path(source)
         dest_root = self.landing_dir(name)
@@ -304,8 +318,7 @@ class Lake:
         added: list[Path] = []
         try:
             for src, dest in pairs:
-                with open(src, "rb") as fin, atomic_output(dest) as fout:
-                    shutil.copyfileobj(fin, fout, _CHUNK)
+                link_or_clone(src, dest)
                 added.append(dest)
         except OSError as err:
             for dest in added:
@@ -313,7 +326,7 @@ class Lake:
                     dest.unlink()
             raise LakeError(
                 src,
-                f"cannot copy it into the lake's landing area {dest_root}: {err.strerror or err}; nothing was added",
+                f"cannot put it into the lake's landing area {dest_root}: {err.strerror or err}; nothing was added",
             ) from None
         return [dest.relative_to(dest_root).as_posix() for dest in added]
 
@@ -334,7 +347,16 @@ class Lake:
         meta[DATA_KEY] = to_json(data or {}).encode()
         table = table.replace_schema_metadata(meta)
         sink = pa.BufferOutputStream()
-        pq.write_table(table, sink, compression="zstd")
+        # Coordinates and normals (fixed-width numbers in spatially coherent order) compress best split by
+        # byte (measured on a 2.3 M-point virtual cloud: 1.4 MB against 13 MB with dictionaries).
+        split = [c for c in table.column_names if c in _SPLIT_COLUMNS]
+        pq.write_table(
+            table,
+            sink,
+            compression="zstd",
+            use_dictionary=[c for c in table.column_names if c not in _SPLIT_COLUMNS],
+            use_byte_stream_split=split or False,
+        )
         buf = sink.getvalue()
         digest = hashlib.sha256(memoryview(buf)).hexdigest()
         with atomic_output(self.abspath(rel)) as f:
@@ -350,19 +372,30 @@ class Lake:
             raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
         return (str(self.abspath(rel)), st.st_size, st.st_mtime_ns, st.st_ino)
 
-    def read_asset(self, rel: str, sha256: str | None = None) -> StoredAsset:
+    def read_asset(self, rel: str, sha256: str | None = None, *, expected: str | None = None) -> StoredAsset:
         """An asset file, its table and key-value metadata; ``sha256`` when the caller already knows it (it
-        wrote the file), else computed from the bytes read."""
+        wrote the file), else computed from the bytes read. With ``expected`` (the sha256 its lineage records)
+        a file whose bytes differ is refused before it is parsed."""
         path = self.abspath(rel)
         try:
             raw = path.read_bytes()
         except FileNotFoundError:
             raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
-        table = pq.read_table(pa.BufferReader(raw))
-        meta = table.schema.metadata or {}
-        provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
-        data = json.loads(meta.get(DATA_KEY, b"{}"))
-        return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
+        digest = sha256 or hashlib.sha256(raw).hexdigest()
+        if expected is not None and digest != expected:
+            raise TamperedInLake(
+                rel,
+                "its sha256 differs from the one its lineage records (edited since written?); run "
+                "`progress-pipeline verify`, then materialize it again",
+            )
+        try:
+            table = pq.read_table(pa.BufferReader(raw))
+            meta = table.schema.metadata or {}
+            provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+            data = json.loads(meta.get(DATA_KEY, b"{}"))
+        except (pa.ArrowException, ValueError, OSError) as err:
+            raise LakeError(rel, f"unreadable asset file: {' '.join(str(err).split())}") from None
+        return StoredAsset(rel, digest, table, provenance, data)
 
     def asset_provenance(self, rel: str) -> dict | None:
         """The provenance of an asset file from its footer alone (None when there is no such file)."""
@@ -384,7 +417,8 @@ class Lake:
             version = None
             if keep_version:
                 version = self.version_rel(project, row["asset"], row.get("partition"), written.sha256)
-                _link_or_copy(self.abspath(rel), self.abspath(version))
+                if not self.abspath(version).is_file():  # the same bytes kept already
+                    link_or_clone(self.abspath(rel), self.abspath(version))
             self.append_lineage(
                 {
                     **row,
@@ -601,20 +635,6 @@ def head_record(name: str, sha256: str) -> dict:
     return {"file": name, "sha256": sha256, "check": hashlib.sha256(f"{name}:{sha256}".encode()).hexdigest()[:16]}
 
 
-def _link_or_copy(src: Path, dest: Path) -> None:
-    """``dest`` as a hard link to ``src`` (a copy where the file system has none); kept if already there."""
-    if dest.is_file():
-        return
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dest)
-    except FileExistsError:
-        pass
-    except OSError:
-        with open(src, "rb") as fin, atomic_output(dest) as fout:
-            shutil.copyfileobj(fin, fout, _CHUNK)
-
-
 def contract_files(source: Path) -> list[str]:
     """Relative paths of the input-contract files of a project folder (hidden/partial files left out)."""
     out = [name for name in PROJECT_FILES if (source / name).is_file()]
@@ -626,4 +646,6 @@ def contract_files(source: Path) -> list[str]:
 
 
 def _same_content(a: Path, b: Path) -> bool:
+    if os.path.samefile(a, b):  # the landing file is a hard link to the source
+        return True
     return filecmp.cmp(a, b, shallow=False)  # reads each once, stops at the first difference

@@ -10,7 +10,8 @@ What is checked, per project:
 * versions: each ``archive/`` file holds the bytes its name (their sha256) says;
 * landing files: each scan and project file a lineage row read still has the bytes it had then (withdrawn
   ones in ``withdrawn/`` too); a landing file nothing has read yet has nothing to be checked against;
-* reports: each file the newest ``progress_report`` lists (``reports/<project>/``) has its listed sha256.
+* reports: each file the newest ``progress_report`` lists (``reports/<project>/``) has its listed sha256, and
+  every file there older than that report is listed.
 
 Lock files (``locks/``) hold no data (who writes now) and are not checked.
 """
@@ -25,6 +26,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from ..errors import one_line
+from ._atomic import is_temp
 from .lake import (
     ARCHIVE,
     ASSETS,
@@ -252,8 +254,12 @@ def _verify_report(lake: Lake, project: str, latest: dict, sha: _Hashes) -> list
             out.append(Mismatch(item["file"], "missing; the progress report lists it"))
         elif actual != item["sha256"]:
             out.append(Mismatch(item["file"], "sha256 differs from the one the progress report lists: edited"))
+    # A file the report does not list is a mismatch when the report should have listed it: one written since
+    # (a date's labelled cloud, before the report's next refresh) is not listed yet.
+    listed_at = latest[rel]["materialized_at"].timestamp()
     base = lake.root / REPORTS / project
     for path in sorted(base.rglob("*")) if base.is_dir() else []:
-        if path.is_file() and not path.name.startswith(".") and lake.relpath(path) not in listed:
+        unlisted = path.is_file() and not is_temp(path) and lake.relpath(path) not in listed
+        if unlisted and path.stat().st_mtime <= listed_at:
             out.append(Mismatch(lake.relpath(path), "not in the progress report's listing"))
     return out

@@ -18,6 +18,7 @@ import pandas as pd
 import pyarrow as pa
 
 from ..config import ProjectConfig
+from ..io.scans import RawPoints
 from ..method.coarse import CoarseRegistration
 from ..method.registration import Registration
 from ..method.transforms import apply
@@ -35,6 +36,8 @@ class DesignElements:
     design_origin: np.ndarray
     files: tuple[tuple[str, str], ...]  # (lake path, sha256) per element, same order
     sources: dict = dataclasses.field(default_factory=dict)
+    design_source: str = ""  # one line: the IFC model read and the map conversion applied (empty for meshes)
+    warnings: tuple[str, ...] = ()  # what of the inputs could not be used, one line each
 
     @property
     def names(self) -> list[str]:
@@ -127,13 +130,15 @@ def _m4(values) -> np.ndarray:
 def cloud_table(
     points: np.ndarray, labels: np.ndarray | None = None, names=None, normals: np.ndarray | None = None
 ) -> pa.Table:
+    """Points as float64 x, y, z, labels as int16 with the element name dictionary-encoded beside them,
+    normals as float64 nx, ny, nz."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    columns = {"x": points[:, 0], "y": points[:, 1], "z": points[:, 2]}
+    columns = {c: points[:, k] for k, c in enumerate("xyz")}
     if labels is not None:
-        labels = np.asarray(labels, dtype=np.int32)
+        labels = np.asarray(labels, dtype=np.int16)
         columns["label"] = labels
         columns["element"] = pa.DictionaryArray.from_arrays(
-            pa.array(labels, pa.int32()), pa.array(list(names), pa.string())
+            pa.array(labels, pa.int16()), pa.array(list(names), pa.string())
         )
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float64)
@@ -148,6 +153,10 @@ def _xyz(table: pa.Table, names=("x", "y", "z")) -> np.ndarray:
     return out
 
 
+def _labels(table: pa.Table) -> np.ndarray:
+    return table.column("label").to_numpy().astype(np.int32)
+
+
 def _encode_virtual(value: StoredVirtualCloud):
     v = value.cloud
     table = cloud_table(v.points, v.labels, v.names, v.normals)
@@ -160,7 +169,7 @@ def _encode_virtual(value: StoredVirtualCloud):
 
 def _decode_virtual(table: pa.Table, data: dict) -> StoredVirtualCloud:
     normals = _xyz(table, ("nx", "ny", "nz")) if "nx" in table.column_names else None
-    cloud = VirtualCloud(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]), normals)
+    cloud = VirtualCloud(_xyz(table), _labels(table), tuple(data["names"]), normals)
     low, high = (np.asarray(b, dtype=np.float64) for b in data["scan_box"])
     return StoredVirtualCloud(cloud, (low, high))
 
@@ -170,11 +179,23 @@ def _vec(v) -> list[float]:
 
 
 def _encode_as_built(scan: AsBuiltCloud):
-    return cloud_table(scan.points), {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
+    """A LAS epoch as the files' own integers (int32 X, Y, Z and the pass of each point; per pass the header's
+    scales and shift): exact and compact; an epoch with ASCII passes as float64 x, y, z."""
+    data = {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
+    raw = scan.raw
+    if raw is None:
+        return cloud_table(scan.points), data
+    table = pa.table({"X": raw.xyz[:, 0], "Y": raw.xyz[:, 1], "Z": raw.xyz[:, 2], "pass": raw.pass_of})
+    return table, {**data, "passes": [list(map(list, p)) for p in raw.passes], "unit_scale": raw.unit_scale}
 
 
 def _decode_as_built(table: pa.Table, data: dict) -> AsBuiltCloud:
-    return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
+    if "X" not in table.column_names:
+        return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
+    xyz = np.column_stack([table.column(c).to_numpy() for c in "XYZ"]).astype(np.int32, copy=False)
+    passes = tuple((tuple(s), tuple(o)) for s, o in data["passes"])
+    raw = RawPoints(xyz, table.column("pass").to_numpy().astype(np.uint8), passes, float(data["unit_scale"]))
+    return AsBuiltCloud(data["date"], raw.points(), int(data["points_read"]), raw=raw)
 
 
 def _encode_segments(segments: Segments):
@@ -183,7 +204,7 @@ def _encode_segments(segments: Segments):
 
 
 def _decode_segments(table: pa.Table, data: dict) -> Segments:
-    return Segments(_xyz(table), table.column("label").to_numpy().astype(np.int32), tuple(data["names"]))
+    return Segments(_xyz(table), _labels(table), tuple(data["names"]))
 
 
 def _encode_registered(value: RegisteredCloud):
@@ -233,10 +254,11 @@ def _decode_registration(table: pa.Table, d: dict) -> DateRegistration:
 def _encode_design(value: DesignElements):
     import trimesh
 
-    columns = {k: [] for k in ("element", "file", "sha256", "vertices", "faces", "n_vertices", "n_triangles")}
-    columns.update({k: [] for k in ("surface_area_m2", "z_min_m", "z_max_m")})
+    columns = {k: [] for k in ("element", "global_id", "file", "sha256", "vertices", "faces", "n_vertices")}
+    columns.update({k: [] for k in ("n_triangles", "surface_area_m2", "z_min_m", "z_max_m")})
     for e, (rel, sha) in zip(value.elements, value.files):
         columns["element"].append(e.name)
+        columns["global_id"].append(e.global_id)  # the IFC GlobalId (null for meshes)
         columns["file"].append(rel)
         columns["sha256"].append(sha)
         columns["vertices"].append(np.asarray(e.vertices, dtype=np.float64).ravel())
@@ -246,19 +268,34 @@ def _encode_design(value: DesignElements):
         columns["surface_area_m2"].append(float(trimesh.Trimesh(e.vertices, e.faces, process=False).area))
         columns["z_min_m"].append(float(e.vertices[:, 2].min()))
         columns["z_max_m"].append(float(e.vertices[:, 2].max()))
+    columns["global_id"] = pa.array(columns["global_id"], pa.string())
     columns["vertices"] = pa.array(columns["vertices"], pa.list_(pa.float64()))
     columns["faces"] = pa.array(columns["faces"], pa.list_(pa.int64()))
-    return pa.table(columns), {"design_origin": _vec(value.design_origin), "frame": "design"}
+    data = {"design_origin": _vec(value.design_origin), "frame": "design"}
+    data.update(design_source=value.design_source, warnings=list(value.warnings))
+    return pa.table(columns), data
 
 
 def _decode_design(table: pa.Table, data: dict) -> DesignElements:
     t = table.to_pydict()
+    global_ids = t.get("global_id") or [None] * len(t["element"])
     elements = tuple(
-        ElementMesh(name, np.asarray(v, dtype=np.float64).reshape(-1, 3), np.asarray(f, dtype=np.int64).reshape(-1, 3))
-        for name, v, f in zip(t["element"], t["vertices"], t["faces"])
+        ElementMesh(
+            name,
+            np.asarray(v, dtype=np.float64).reshape(-1, 3),
+            np.asarray(f, dtype=np.int64).reshape(-1, 3),
+            global_id=gid,
+        )
+        for name, gid, v, f in zip(t["element"], global_ids, t["vertices"], t["faces"])
     )
     files = tuple(zip(t["file"], t["sha256"]))
-    return DesignElements(elements, np.asarray(data["design_origin"], dtype=np.float64), files)
+    return DesignElements(
+        elements,
+        np.asarray(data["design_origin"], dtype=np.float64),
+        files,
+        design_source=data.get("design_source", ""),
+        warnings=tuple(data.get("warnings", ())),
+    )
 
 
 def _encode_schedule(value: Schedule):
@@ -372,6 +409,19 @@ def _decode_dated(table: pa.Table, data: dict) -> DatedTable:
     )
 
 
+def _encode_date_clouds(value):
+    table = pa.table({"key": list(value.files), "file": list(value.files.values())})
+    data = {"images": value.images, "downloads": value.downloads, "notes": list(value.notes)}
+    return table, data
+
+
+def _decode_date_clouds(table: pa.Table, data: dict):
+    from ..report import DateClouds
+
+    t = table.to_pydict()
+    return DateClouds(dict(zip(t["key"], t["file"])), data["images"], data["downloads"], tuple(data["notes"]))
+
+
 Encoder = Callable[[object], tuple[pa.Table, dict]]
 Decoder = Callable[[pa.Table, dict], object]
 
@@ -386,6 +436,7 @@ CODECS: dict[str, tuple[Encoder, Decoder]] = {
     "registered_cloud": (_encode_registered, _decode_registered),
     "segments": (_encode_segments, _decode_segments),
     "raw_poc": (_encode_frame, _decode_frame),
+    "labelled_cloud": (_encode_date_clouds, _decode_date_clouds),
     "poc_table": (_encode_dated, _decode_dated),
     "registration_table": (_encode_dated, _decode_dated),
     "progress_report": (_encode_frame, _decode_frame),

@@ -41,10 +41,6 @@ INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_setti
 RUN_LOCK_WAIT_S = 6 * 3600.0  # a daemon run waits this long for a command-line run of its project
 
 
-class TamperedInLake(PipelineError):
-    """A lake file's bytes differ from the sha256 its lineage records."""
-
-
 class Dated(Mapping):
     """A roll-up's input: date -> that date's value, for the dates whose file is in the lake (sorted),
     ``missing``: the project's registered dates that have none (failed, or not run yet), and ``versions``:
@@ -124,16 +120,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
 
     def _checked(self, rel: str, known: str | None) -> StoredAsset:
         """The stored asset; unless this process wrote it, its sha256 checked against the lineage first."""
-        stored = self.lake.read_asset(rel, known)
-        if known is None:
-            recorded = self.lake.recorded_hash(rel)
-            if recorded is not None and recorded != stored.sha256:
-                raise TamperedInLake(
-                    rel,
-                    "its sha256 differs from the one its lineage records (edited since written?); run "
-                    "`progress-pipeline verify`, then re-materialize it",
-                )
-        return stored
+        return self.lake.read_asset(rel, known, expected=None if known else self.lake.recorded_hash(rel))
 
     def _read(self, rel: str) -> tuple[StoredAsset, object]:
         asset = rel.split("/")[2].removesuffix(".parquet")

@@ -26,7 +26,7 @@ from ..io.project import load_project
 from ..io.scans import scan_listing
 from ..stages import ProjectResult
 from . import codec
-from .assets import project_assets
+from .assets import REPORT_ASSETS, project_assets
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
 
@@ -122,10 +122,13 @@ def materialize_project(
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
     rollups_after_failure: bool = True,
+    report: bool = True,
 ) -> LakeRun:
-    """The project inputs, each date (all of landing's, or ``dates``), then the roll-ups; with
+    """The project inputs, then one run per scan date (all of landing's, or ``dates``), then the roll-ups;
+    ``report=False`` leaves out the report's assets (the labelled clouds and pages); with
     ``rollups_after_failure`` False no roll-up is written when a date failed (the lake keeps the last ones)."""
     pa = project_assets(project)
+    skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
     landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
@@ -158,11 +161,11 @@ def materialize_project(
     for date in dates:
         if on_date:
             on_date(date)
-        r = run(pa.date_keys, date)
+        r = run([k for k in pa.date_keys if k not in skip], date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     if not rollups_after_failure and any(not o.ok for o in outcomes):
         return LakeRun(project, outcomes, None)
-    rollups = run(pa.rollup_keys)
+    rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
 
@@ -237,6 +240,7 @@ def run_in_lake(
     method: str | None = None,
     on_date=None,
     coarse: str | None = None,
+    report: bool = True,
     project=None,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
@@ -251,7 +255,14 @@ def run_in_lake(
         instance = dg.DagsterInstance.ephemeral()
         try:
             out = materialize_project(
-                lake, name, instance, method=method, on_date=on_date, coarse=coarse, rollups_after_failure=False
+                lake,
+                name,
+                instance,
+                method=method,
+                on_date=on_date,
+                coarse=coarse,
+                rollups_after_failure=False,
+                report=report,
             )
         finally:
             instance.dispose()

@@ -121,15 +121,22 @@ def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
     return f"{base}-{preset}{suffix}"
 
 
-def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
-    return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
+def demo_folder(lake: Path, preset: str, dates: list[str] | None = None, design: str = "stl") -> Path:
+    base = "truax-creek" if design == "stl" else f"truax-creek-{design}"
+    return Path(lake) / "demo" / _scenario_name(base, preset, dates)
 
 
 def run_demo(
-    lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None
+    lake: Path,
+    preset: str = "test",
+    method: str | None = None,
+    out=None,
+    dates: list[str] | None = None,
+    design: str = "stl",
 ) -> int:
     """``progress-pipeline demo``: generate (or reuse) the demo project under the lake, run it like
-    ``progress-pipeline run`` does, print it against truth and the plan."""
+    ``progress-pipeline run`` does, print it against truth and the plan. ``design = "ifc"``: the project holds
+    the bridge as one IFC model (plan, precedence and georeference inside it) instead of STLs and CSVs."""
     import sys
 
     from ..orchestration.runner import run_in_lake
@@ -140,11 +147,14 @@ def run_demo(
         from ..errors import InputError
 
         raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
-    folder = demo_folder(lake, preset, dates)
+    folder = demo_folder(lake, preset, dates, design)
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
-        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates)
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design)
         print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    from .cli import print_inputs
+
+    print_inputs(load_project(folder))
     started = time.perf_counter()
     result = run_in_lake(folder, Path(lake), method=method)
     print_demo(result, folder, out)
@@ -240,8 +250,5 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
 
 
 def markdown_table(df: pd.DataFrame) -> str:
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in df.iterrows():
-        lines.append("| " + " | ".join("" if pd.isna(r[c]) else str(r[c]) for c in cols) + " |")
-    return "\n".join(lines)
+    """The table as markdown (docs/accuracy.md), empty cells where a value is missing."""
+    return df.to_markdown(index=False, missingval="", floatfmt="g")

@@ -23,7 +23,7 @@ import pandas as pd
 import pytest
 
 from progress_pipeline.errors import InputError, LakeError, PipelineError
-from progress_pipeline.io import lake as lake_module
+from progress_pipeline.io import _links as links_module
 from progress_pipeline.io import scans as scans_module
 from progress_pipeline.io.lake import Lake, StoredAsset
 from progress_pipeline.io.project import load_project
@@ -259,10 +259,14 @@ def test_disk_full_during_the_landing_copy_is_one_line_and_nothing_lands(tiny_pr
         copied.append(fin.name)
         return real(fin, fout, length)
 
-    monkeypatch.setattr(lake_module.shutil, "copyfileobj", fills_up)
+    def other_file_system(src, dest):
+        raise OSError(errno.EXDEV, "Invalid cross-device link")
+
+    monkeypatch.setattr(links_module.os, "link", other_file_system)  # no hard link: the bytes are copied
+    monkeypatch.setattr(links_module.shutil, "copyfileobj", fills_up)
     assert main(["run", str(tiny_project), "--lake", str(tmp_path / "lake")]) == 2
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert "No space left on device; nothing was added" in line
+    assert "No space left on device; nothing was added" in line and len(copied) == 3
     landing = tmp_path / "lake" / "landing" / NAME
     assert not [p for p in landing.rglob("*") if p.is_file()]  # all or nothing: no file, no temp file
 

@@ -110,8 +110,11 @@ class LakeIOManager(dg.ConfigurableIOManager):
         """Hold the lock of every project the run materializes while it executes (``io/locks.py``)."""
         run = context.run
         keys = [k.path for k in (run.asset_selection or [])] if run is not None else []
+        modes = run_lock_mode(keys)
+        if run is not None and not keys and run.tags.get(PROJECT_KEY):  # a whole job launched from the UI
+            modes = {run.tags[PROJECT_KEY]: run.job_name.endswith("_project_inputs_job")}
         with contextlib.ExitStack() as stack:
-            for project, exclusive in sorted(run_lock_mode(keys).items()):
+            for project, exclusive in sorted(modes.items()):
                 stack.enter_context(holding(self.lake.lock(project), shared=not exclusive, wait_s=RUN_LOCK_WAIT_S))
             with super().yield_for_execution(context) as value:
                 yield value

@@ -436,16 +436,11 @@ class Lake:
         withdrawn scan produced stays retrievable; nothing derived from it counts as current any more."""
         check_partition(partition)
         base = self.root / ASSETS / check_name(project)
-        names = (
-            assets
-            if assets is not None
-            else sorted(p.name for p in base.iterdir() if p.is_dir())
-            if base.is_dir()
-            else []
-        )
+        if assets is None:  # every dated asset of the project
+            assets = sorted(p.name for p in base.iterdir() if p.is_dir()) if base.is_dir() else []
         retired = []
         with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
-            for asset in names:
+            for asset in assets:
                 rel = self.asset_rel(project, asset, partition)
                 path = self.abspath(rel)
                 if not path.is_file():

@@ -144,7 +144,11 @@ def _pictures(poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.Data
 
 
 def _sources(lake, paths) -> dict[str, str]:
-    return dict(lake.hash_source(Path(p)) for p in paths)
+    """lake path -> sha256 of the landing files read (a file gone meanwhile is the step's one-line failure)."""
+    try:
+        return dict(lake.hash_source(Path(p)) for p in paths)
+    except OSError as err:
+        raise dg.Failure(description=str(PipelineError(err.filename, f"cannot read: {err.strerror or err}"))) from None
 
 
 def design_key(config, coarse, design_origin, scan_origin, design_files) -> str:

@@ -51,6 +51,7 @@ LANDING = "landing"
 ASSETS = "assets"
 REPORTS = "reports"
 LINEAGE = "lineage"
+HASH_CACHE = ".cache/sha256.json"  # Lake.sha256's memory of file hashes (verify checks the entries in force)
 ARCHIVE = "archive"
 LOCKS = "locks"
 WITHDRAWN = "withdrawn"  # landing/<project>/withdrawn/<time>/<file>
@@ -279,7 +280,44 @@ class Lake:
 
     def hash_source(self, path: Path) -> tuple[str, str]:
         """(rel, sha256) of a landing file, for lineage."""
-        return self.relpath(path), sha256_file(path)
+        return self.relpath(path), self.sha256(path)
+
+    def sha256(self, path: Path) -> str:
+        """The file's sha256, remembered in the lake (``.cache/sha256.json``) by what identifies its content
+        without reading it: size, mtime, inode and ctime (which only the kernel sets, on any change). A scan
+        is read once to be hashed, not on every run that uses it."""
+        path = Path(path)
+        st = path.stat()
+        key = f"{path.resolve()}"
+        ident = [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
+        cache = self._hash_cache()
+        if cache.get(key, (None,))[:4] == ident:
+            return cache[key][4]
+        digest = sha256_file(path)
+        cache[key] = [*ident, digest]
+        self._save_hash_cache()
+        return digest
+
+    _HASHES = HASH_CACHE
+
+    def _hash_cache(self) -> dict:
+        if getattr(self, "_hashes", None) is None:
+            self._hashes = read_hash_cache(self.root / self._HASHES) or {}  # an edited cache is not trusted
+        return self._hashes
+
+    def _save_hash_cache(self) -> None:
+        # A cache: losing an entry costs one more read, nothing else. It carries a checksum of its entries, so
+        # an edited cache is ignored (and named by verify) rather than believed.
+        with contextlib.suppress(OSError), atomic_output(self.root / self._HASHES) as f:
+            f.write(json.dumps({"entries": self._hashes, "check": _cache_check(self._hashes)}).encode())
+
+    def read_provenance(self, rel: str) -> dict | None:
+        """An asset file's provenance from its Parquet footer alone (None when the file is not there)."""
+        try:
+            meta = pq.read_schema(self.abspath(rel)).metadata or {}
+        except (FileNotFoundError, OSError, pa.ArrowInvalid):
+            return None
+        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
 
     def register_project(self, source: Path, name: str) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.
@@ -623,6 +661,25 @@ class Lake:
         else:
             table = pa.concat_tables([pq.read_table(f, schema=LINEAGE_SCHEMA) for f in files])
         return table.to_pandas().sort_values("materialized_at", kind="stable").reset_index(drop=True)
+
+
+def _cache_check(entries: dict) -> str:
+    return hashlib.sha256(json.dumps(entries, sort_keys=True).encode()).hexdigest()
+
+
+def read_hash_cache(path: Path) -> dict | None:
+    """The hash cache's entries; {} when there is none, None when it is unreadable or edited (its checksum)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        return {}
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if isinstance(data, dict) and "check" not in data and all(isinstance(v, list) for v in data.values()):
+        return {}  # the unchecked format of earlier versions: not trusted, rewritten at the next hash
+    if not isinstance(data, dict) or not isinstance(data.get("entries"), dict):
+        return None
+    return data["entries"] if data.get("check") == _cache_check(data["entries"]) else None
 
 
 def head_record(name: str, sha256: str) -> dict:

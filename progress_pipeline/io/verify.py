@@ -10,8 +10,10 @@ What is checked, per project:
 * versions: each ``archive/`` file holds the bytes its name (their sha256) says;
 * landing files: each scan and project file a lineage row read still has the bytes it had then (withdrawn
   ones in ``withdrawn/`` too); a landing file nothing has read yet has nothing to be checked against;
-* reports: each file the newest ``progress_report`` lists (``reports/<project>/``) has its listed sha256, and
-  every file there older than that report is listed.
+* reports: each file of ``reports/<project>/`` has the sha256 its newest listing records (``progress_report``,
+  ``owner_exports``), and every file there older than the newest listing is listed;
+* the hash cache (``.cache/sha256.json``): each entry still in force (the file's size, mtime, inode and ctime
+  unchanged) holds the file's sha256.
 
 Lock files (``locks/``) hold no data (who writes now) and are not checked.
 """
@@ -30,6 +32,7 @@ from ._atomic import is_temp
 from .lake import (
     ARCHIVE,
     ASSETS,
+    HASH_CACHE,
     LANDING,
     LINEAGE_SCHEMA,
     PREVIOUS_KEY,
@@ -37,10 +40,11 @@ from .lake import (
     WITHDRAWN_ASSET,
     Lake,
     head_record,
+    read_hash_cache,
     sha256_file,
 )
 
-REPORT_ASSET = "progress_report"
+LISTING_ASSETS = ("progress_report", "owner_exports", "labelled_cloud")  # their tables list report files
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,32 @@ def verify(lake: Lake, project: str | None = None) -> list[Mismatch]:
     out = []
     for name in [project] if project else projects_in(lake):
         out += verify_project(lake, name)
+    return out + verify_hash_cache(lake, project)
+
+
+def verify_hash_cache(lake: Lake, project: str | None = None) -> list[Mismatch]:
+    """The entries of the lake's hash cache (``Lake.sha256``) still in force hold their files' sha256: a wrong
+    one would have a changed file pass for unchanged. An entry no longer in force (its file changed or gone)
+    is never used, whatever it says."""
+    path = lake.root / HASH_CACHE
+    rel = lake.relpath(path)
+    if not path.is_file():
+        return []
+    entries = read_hash_cache(path)
+    if entries is None:
+        return [Mismatch(rel, "edited or unreadable (its checksum does not match): the lake ignores it; delete it")]
+    out = []
+    for key, entry in sorted(entries.items()):
+        file = Path(key)
+        try:
+            st = file.stat()
+            in_force = list(entry[:4]) == [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
+        except (OSError, TypeError, ValueError):
+            continue
+        if project is not None and lake.relpath(file).split("/")[1:2] != [project]:
+            continue
+        if in_force and sha256_file(file) != entry[4]:
+            out.append(Mismatch(rel, f"its sha256 for {lake.relpath(file)} is not the file's: edited"))
     return out
 
 
@@ -147,8 +177,8 @@ def verify_project(
                     out.append(Mismatch(rel, "no lineage row names this file"))
     if landing and assets is None:
         out += _verify_landing(rows, sha)
-    if assets is None or REPORT_ASSET in assets:
-        out += _verify_report(lake, project, latest, sha)
+    if assets is None or set(assets) & set(LISTING_ASSETS):
+        out += _verify_reports(lake, project, latest, sha)
     return out
 
 
@@ -241,25 +271,41 @@ def _verify_landing(rows: list[dict], sha: _Hashes) -> list[Mismatch]:
     return out
 
 
-def _verify_report(lake: Lake, project: str, latest: dict, sha: _Hashes) -> list[Mismatch]:
-    rel = lake.asset_rel(project, REPORT_ASSET)
-    if rel not in latest or latest[rel]["output_hash"] is None or sha(rel) != latest[rel]["output_hash"]:
-        return []  # no report, or the listing itself is off (reported above)
-    listing = pq.read_table(lake.abspath(rel)).to_pylist()
-    out, listed = [], set()
-    for item in listing:
-        listed.add(item["file"])
-        actual = sha(item["file"])
-        if actual is None:
-            out.append(Mismatch(item["file"], "missing; the progress report lists it"))
-        elif actual != item["sha256"]:
-            out.append(Mismatch(item["file"], "sha256 differs from the one the progress report lists: edited"))
-    # A file the report does not list is a mismatch when the report should have listed it: one written since
-    # (a date's labelled cloud, before the report's next refresh) is not listed yet.
-    listed_at = latest[rel]["materialized_at"].timestamp()
+def _verify_reports(lake: Lake, project: str, latest: dict, sha: _Hashes) -> list[Mismatch]:
+    """Files of reports/<project>/ against the newest listing naming each: ``progress_report`` and
+    ``owner_exports`` list files with their sha256, a date's ``labelled_cloud`` its files without (then the
+    file waits for the report to list it). A file no listing names is a mismatch when it is older than the
+    newest listing (a listing should have named it)."""
+    newest: dict[str, tuple[float, str | None]] = {}  # report file -> (when listed, sha256 or None)
+    by_suffix: list[tuple[str, float]] = []  # labelled clouds: paths relative to the report's own folder
+    listed_until = 0.0
+    for rel, row in latest.items():
+        if row["asset"] not in LISTING_ASSETS or row["output_hash"] is None or sha(rel) != row["output_hash"]:
+            continue  # none, retired, or the listing itself is off (reported above)
+        when = row["materialized_at"].timestamp()
+        listed_until = max(listed_until, when)
+        for item in pq.read_table(lake.abspath(rel)).to_pylist():
+            if "sha256" in item:
+                if newest.get(item["file"], (-1.0,))[0] < when:
+                    newest[item["file"]] = (when, item["sha256"])
+            else:
+                by_suffix.append(("/" + item["file"], when))
+    out = []
     base = lake.root / REPORTS / project
     for path in sorted(base.rglob("*")) if base.is_dir() else []:
-        unlisted = path.is_file() and not is_temp(path) and lake.relpath(path) not in listed
-        if unlisted and path.stat().st_mtime <= listed_at:
-            out.append(Mismatch(lake.relpath(path), "not in the progress report's listing"))
+        rel = lake.relpath(path)
+        if not path.is_file() or is_temp(path):
+            continue
+        when, expected = newest.get(rel, (-1.0, None))
+        for suffix, cloud_when in by_suffix:
+            if rel.endswith(suffix) and cloud_when > when:
+                when, expected = cloud_when, None  # rewritten by a newer labelled cloud: not listed yet
+        if when < 0:
+            if path.stat().st_mtime <= listed_until:
+                out.append(Mismatch(rel, "no report listing names this file"))
+        elif expected is not None and sha(rel) != expected:
+            out.append(Mismatch(rel, "sha256 differs from the one its report listing records: edited"))
+    for rel, (_when, expected) in sorted(newest.items()):
+        if expected is not None and sha(rel) is None:
+            out.append(Mismatch(rel, "missing; a report listing names it"))
     return out

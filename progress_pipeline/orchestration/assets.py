@@ -45,14 +45,15 @@ INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_setti
 DESIGN_ASSETS = (*INPUT_ASSETS, "virtual_cloud")  # unpartitioned, upstream of every date
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc", "labelled_cloud")
 REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
-ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
+ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report", "owner_exports")
+OWNER_EXPORTS_DIR = "exports"  # under the project's report folder of the lake
 KINDS = {"parquet"}
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
 # What each asset's result depends on, beyond the core: editing the report or the tools stales nothing else.
 CODE_OF = dict.fromkeys(DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS, _CORE)
-CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = (*_CORE, "report")
+CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = CODE_OF["owner_exports"] = (*_CORE, "report")
 
 
 @functools.cache
@@ -576,17 +577,17 @@ def project_assets(project: str) -> ProjectAssets:
         from ..report import ReportProject, write_reports
 
         result = stages.ProjectResult(poc=poc_table.table, registration=registration_table.table)
-        if result.poc.empty:
-            return dg.Output(pd.DataFrame({"name": [], "file": [], "sha256": []}), metadata={"dates": 0})
-        settings = registration_settings
-        view = ReportProject(
-            settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
-        )
-        with one_line_failures():
-            transforms = {d: registration[d].registration.transform for d in registration}
-            files = write_reports(
-                result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+        files = {}
+        if not result.poc.empty:  # no date left (all withdrawn): nothing drawn, what is there is kept and listed
+            settings = registration_settings
+            view = ReportProject(
+                settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
             )
+            with one_line_failures():
+                transforms = {d: registration[d].registration.transform for d in registration}
+                files = write_reports(
+                    result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+                )
         # every file under the report folder, named ones first (verify checks each against this listing)
         report_dir = lake.lake.report_dir(project)
         named = {Path(path).resolve(): name for name, path in files.items()}
@@ -600,15 +601,50 @@ def project_assets(project: str) -> ProjectAssets:
                 {"name": p.relative_to(report_dir).as_posix(), "file": lake.lake.relpath(p), "sha256": sha256_file(p)}
                 for p in others
                 if p.resolve() not in named
-            ]
+            ],
+            columns=["name", "file", "sha256"],
         )
         return dg.Output(
             listing,
             metadata={
-                "index": dg.MetadataValue.path(str(files["index"])),
+                "index": dg.MetadataValue.path(str(files.get("index", report_dir / "index.html"))),
                 "files": len(files),
-                "dates": int(result.poc["scan_date"].nunique()),
+                "dates": int(result.poc["scan_date"].nunique()) if len(result.poc) else 0,
             },
+        )
+
+    @dg.asset(
+        **spec(
+            "owner_exports",
+            "What owners' tools read back: progress.ifc (the model with each element's measured progress and "
+            "each task's actual times) and issues.bcf (one topic per element off plan by more than 10 points) for "
+            "an IFC design; schedule_update.csv (actual start, finish, percent complete per task) for a task "
+            "schedule. None for a mesh design with a schedule.csv.",
+            automation_condition=rollup_condition([]),
+        ),
+        ins=ins("poc_table", "design_elements"),
+    )
+    def owner_exports(lake: LakeResource, poc_table, design_elements):
+        from ..report.owners import write_owner_exports
+
+        landing = lake.lake.landing_dir(project)
+        files, sources = {}, {}
+        if len(poc_table.table):  # no date left (all withdrawn): landing may hold no scan, nothing to export
+            with one_line_failures():
+                proj = load_project(landing)  # the IFC model and the task schedule, as delivered
+                folder = lake.lake.report_dir(project) / OWNER_EXPORTS_DIR
+                files = write_owner_exports(poc_table.table, proj, folder)
+            sources = _sources(lake.lake, proj.files.values())
+        listing = pd.DataFrame(
+            [
+                {"name": n, "file": lake.lake.relpath(p), "sha256": lake.lake.hash_source(p)[1]}
+                for n, p in files.items()
+            ],
+            columns=["name", "file", "sha256"],
+        )
+        return dg.Output(
+            dataclasses.replace(codec.Listing(listing), sources=sources),
+            metadata={"files": ", ".join(files) or "none (a mesh design with a schedule.csv)"},
         )
 
     return ProjectAssets(
@@ -627,5 +663,6 @@ def project_assets(project: str) -> ProjectAssets:
             poc_table,
             registration_table,
             progress_report,
+            owner_exports,
         ),
     )

@@ -29,6 +29,7 @@ from . import codec
 from .assets import REPORT_ASSETS, project_assets
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
+from .reuse import current_dates, inputs_current
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
 
@@ -123,12 +124,16 @@ def materialize_project(
     coarse: str | None = None,
     rollups_after_failure: bool = True,
     report: bool = True,
+    reuse: bool = False,
 ) -> LakeRun:
     """The project inputs, then one run per scan date (all of landing's, or ``dates``), then the roll-ups;
-    ``report=False`` leaves out the report's assets (the labelled clouds and pages); with
-    ``rollups_after_failure`` False no roll-up is written when a date failed (the lake keeps the last ones)."""
+    ``report=False`` leaves out the report's assets (the labelled clouds and pages). ``reuse``: the project
+    inputs and the dates whose files in the lake are what a new materialization would give (``reuse.py``) are
+    kept, not computed again. With ``rollups_after_failure`` False no roll-up is written when a date failed
+    (the lake keeps the last ones)."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
+    date_assets = [k for k in pa.date_keys if k not in skip]
     landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
@@ -154,14 +159,19 @@ def materialize_project(
             tags=tags,
         )
 
-    inputs = run(pa.design_keys)
-    if not inputs.success:
-        raise RunFailed(None, failure_message(inputs))
+    if not (reuse and inputs_current(lake, project, method, coarse)):
+        inputs = run(pa.design_keys)
+        if not inputs.success:
+            raise RunFailed(None, failure_message(inputs))
+    kept = current_dates(lake, project, dates, [k.path[-1] for k in date_assets]) if reuse else set()
     outcomes = []
     for date in dates:
         if on_date:
             on_date(date)
-        r = run([k for k in pa.date_keys if k not in skip], date)
+        if date in kept:
+            outcomes.append(DateOutcome(date, True, None, "kept"))
+            continue
+        r = run(date_assets, date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     if not rollups_after_failure and any(not o.ok for o in outcomes):
         return LakeRun(project, outcomes, None)
@@ -241,11 +251,13 @@ def run_in_lake(
     on_date=None,
     coarse: str | None = None,
     report: bool = True,
+    reuse: bool = True,
     project=None,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
     (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
-    ``method`` and ``coarse`` override project.toml's for this run."""
+    ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the lake already holds for
+    unchanged inputs and code is kept (``reuse.py``)."""
     lake = Lake(lake_root)
     project = project or load_project(Path(project_dir))  # input errors surface here, before anything lands
     name = project.config.name
@@ -263,6 +275,7 @@ def run_in_lake(
                 coarse=coarse,
                 rollups_after_failure=False,
                 report=report,
+                reuse=reuse,
             )
         finally:
             instance.dispose()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import hashlib
+import json
 import os
 import shutil
 import struct
@@ -24,8 +25,9 @@ import pytest
 
 from progress_pipeline.errors import InputError, LakeError, PipelineError
 from progress_pipeline.io import _links as links_module
+from progress_pipeline.io import lake as lake_module
 from progress_pipeline.io import scans as scans_module
-from progress_pipeline.io.lake import Lake, StoredAsset
+from progress_pipeline.io.lake import HASH_CACHE, Lake, StoredAsset, read_hash_cache
 from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import read_epoch, read_scan, write_las
 from progress_pipeline.io.verify import verify
@@ -311,8 +313,10 @@ def test_kill_9_mid_run_leaves_no_stray_temp_file_and_loses_nothing(copy):
     root, lake = copy
     before = sha256(lake.abspath(lake.asset_rel(NAME, "poc_table")))
     killed = subprocess.run(
-        [PYTHON, "-c", KILLED_MID_WRITE, "run", str(root), "--lake", str(lake.root)], capture_output=True, timeout=600
-    )
+        [PYTHON, "-c", KILLED_MID_WRITE, "run", str(root), "--lake", str(lake.root), "--recompute"],
+        capture_output=True,
+        timeout=600,
+    )  # --recompute: the lake already holds this date, which run would otherwise keep without writing
     assert killed.returncode == -9
     assert temps(lake.root)  # the killed writer's temp file is there...
     assert sha256(lake.abspath(lake.asset_rel(NAME, "poc_table"))) == before  # ...and no partial roll-up
@@ -378,6 +382,7 @@ def test_verify_finds_a_one_byte_edit_in_any_lake_file(copy, capsys):
         "a landing scan": lake.scans_dir(NAME) / f"{DATE}_pass2.laz",
         "a landing project file": lake.landing_dir(NAME) / "schedule.csv",
         "a report file": lake.report_dir(NAME) / "report" / "index.html",
+        "the hash cache": lake.root / HASH_CACHE,
     }
     for what, path in picks.items():
         path = lake.abspath(path) if isinstance(path, str) else path
@@ -388,6 +393,17 @@ def test_verify_finds_a_one_byte_edit_in_any_lake_file(copy, capsys):
         assert any(line.startswith(lake.relpath(path) + ":") for line in out), (what, out)
         path.write_bytes(saved)
     assert verify(lake) == []
+
+
+def test_verify_names_a_wrong_sha256_in_the_lakes_hash_cache(copy):
+    _root, lake = copy
+    path = lake.root / HASH_CACHE
+    entries = read_hash_cache(path)
+    key = next(k for k in entries if k.endswith("schedule.csv"))
+    entries[key][4] = "0" * 64  # a cache that would have a changed schedule pass for unchanged
+    path.write_text(json.dumps({"entries": entries, "check": lake_module._cache_check(entries)}))
+    (mismatch,) = verify(lake)
+    assert mismatch.file == HASH_CACHE and "schedule.csv" in mismatch.problem
 
 
 def test_a_tampered_raw_poc_is_refused_by_the_roll_up_and_its_check_fails(copy):
@@ -464,6 +480,7 @@ def test_a_date_whose_scans_are_deleted_leaves_the_roll_ups(copy):
     _root, lake = copy
     for p in lake.scans_dir(NAME).glob(f"{DATE}*"):
         p.unlink()
-    assert refresh_rollups(lake, NAME) is None
+    assert refresh_rollups(lake, NAME) is None  # the owner exports too (landing holds no scan now)
     poc = lake.read_asset(lake.asset_rel(NAME, "poc_table"))
     assert poc.data["dates"] == [] and poc.table.num_rows == 0
+    assert verify(lake) == [] and (lake.report_dir(NAME) / "report" / "index.html").is_file()  # kept, listed

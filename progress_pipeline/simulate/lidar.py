@@ -93,8 +93,11 @@ def lane_trajectory(x_from: float, x_to: float, y: float, z: float, speed: float
 class RayScene:
     """open3d RaycastingScene over a Scene, with the category code of every geometry."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, codes: dict[str, int] | None = None):
+        """``codes``: category name -> hit code (default CATEGORY_CODES; the bridge family names its own
+        elements, and keeps the clutter codes, so that the ground, water and outlier tests still apply)."""
         self.scene = scene
+        codes_of = CATEGORY_CODES if codes is None else codes
         self._rs = o3d.t.geometry.RaycastingScene()
         codes = []
         for m in scene.meshes:
@@ -105,7 +108,7 @@ class RayScene:
             mesh.triangle.indices = o3c.Tensor(np.ascontiguousarray(m.faces, dtype=np.int32))
             gid = self._rs.add_triangles(mesh)
             assert gid == len(codes)
-            codes.append(CATEGORY_CODES[m.category])
+            codes.append(codes_of[m.category])
         self.codes = np.array(codes + [0], dtype=np.uint8)  # index -1 / invalid -> 0
 
     def cast(self, rays: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -146,7 +146,10 @@ def cmd_demo(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    """Both methods on simulated scenarios against ground truth; the table of docs/accuracy.md."""
+    """Both methods on simulated scenarios (or a set of the bridge family) against ground truth; the tables
+    of docs/accuracy.md."""
+    if args.set:
+        return _evaluate_family(args)
     from .evaluation import SCENARIOS, SWEEP_DATES, evaluate, markdown_table
 
     methods = args.methods.split(",")
@@ -163,6 +166,37 @@ def cmd_evaluate(args) -> int:
         coarse=coarse,
     )
     print(markdown_table(table))
+    return 0
+
+
+def _evaluate_family(args) -> int:
+    """``evaluate --set dev|heldout``: every bridge of the set, generated once (cached by seed and generator
+    version under --work), scored with each method; the markdown tables on stdout, and beside the bridges
+    FAMILY-SET-cells.csv (every cell, for a closer look) and FAMILY-SET.md."""
+    import time
+
+    from ..io._atomic import atomic_output
+    from ..io.tables import write_csv_atomic
+    from .evaluation import evaluate_family, family_markdown, family_tables
+
+    work = Path(args.work)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    started = time.perf_counter()
+    cells, bridges = evaluate_family(
+        work,
+        args.set,
+        args.methods.split(","),
+        seeds=seeds,
+        log=lambda line: print(line, file=sys.stderr),
+        coarse=args.coarse,
+    )
+    text = family_markdown(args.set, family_tables(cells, bridges), bridges)
+    text += f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min.\n"
+    write_csv_atomic(cells, work / f"family-{args.set}-cells.csv")
+    write_csv_atomic(bridges, work / f"family-{args.set}-bridges.csv")
+    with atomic_output(work / f"family-{args.set}.md") as f:
+        f.write(text.encode("utf-8"))
+    print(text)
     return 0
 
 
@@ -211,11 +245,17 @@ def build_parser() -> argparse.ArgumentParser:
         default="demo",
         help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250",
     )
+    ev.add_argument(
+        "--set",
+        choices=["dev", "heldout"],
+        help="score a set of the bridge family instead (issue 13): dev to tune on, heldout only ever to be scored",
+    )
+    ev.add_argument("--seeds", help="with --set: only these seeds of it (comma-separated)")
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
     ev.add_argument(
         "--coarse",
-        help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run)",
+        help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run); with --set one mode for every bridge",
     )
     ev.set_defaults(func=cmd_evaluate)
     bench = sub.add_parser(

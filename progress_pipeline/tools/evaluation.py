@@ -154,6 +154,15 @@ def run_demo(
 
 # ------------------------------------------------------------------------------------------ evaluate
 
+
+def run_method(project: Project, method: str | None):
+    """Run one project with one method: the single place ``evaluate`` calls the pipeline (in-process, the
+    same stage code as the assets; switching evaluation to the Dagster path is this one line)."""
+    from ..stages import run_project
+
+    return run_project(project, method=method)
+
+
 SCENARIOS = {
     # name: generate_demo_project keyword arguments (beyond preset/seed)
     "demo": {},
@@ -181,7 +190,6 @@ def evaluate(
     coarse registration mode in ``coarse`` (default: the project's, control points). An ``auto`` row also
     says how far its per-date transforms land from the control-point run's (max over design vertices)."""
     from ..simulate import generate_demo_project
-    from ..stages import run_project
 
     rows = []
     for name in scenarios:
@@ -194,7 +202,7 @@ def evaluate(
                 project = load_project(folder, coarse=mode)
                 started = time.perf_counter()
                 try:
-                    result = run_project(project, method=method)
+                    result = run_method(project, method)
                     seconds = time.perf_counter() - started
                     by_mode[mode] = (project, result)
                     _, stats = score_project(folder, result, project)
@@ -244,3 +252,181 @@ def markdown_table(df: pd.DataFrame) -> str:
     for _, r in df.iterrows():
         lines.append("| " + " | ".join("" if pd.isna(r[c]) else str(r[c]) for c in cols) + " |")
     return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------ the bridge family (issue 13)
+
+FAMILY_CELL_COLUMNS = ["kind", "category", "screened_share", "top_share"]
+
+
+def family_folder(work: Path, seed: int) -> Path:
+    """A family bridge's project folder under ``work``: named by seed and generator version, so that a new
+    generator never scores an old folder."""
+    from ..simulate.family import GENERATOR_VERSION
+
+    return Path(work) / f"family-{seed}-v{GENERATOR_VERSION}"
+
+
+def ensure_family_project(work: Path, seed: int, log=None) -> tuple[Path, float]:
+    """The bridge's folder, generated if missing (into a temporary sibling, then moved into place, so that an
+    interrupted run never leaves a half-written folder to be scored). Returns (folder, seconds spent)."""
+    import shutil
+
+    from ..simulate.family import generate_family_project
+
+    folder = family_folder(work, seed)
+    if (folder / "truth" / "scenario.json").is_file():
+        return folder, 0.0
+    partial = folder.with_name(folder.name + ".partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    started = time.perf_counter()
+    generate_family_project(partial, seed)
+    if folder.exists():
+        shutil.rmtree(folder)
+    partial.rename(folder)
+    seconds = time.perf_counter() - started
+    if log:
+        log(json.dumps({"generated": folder.name, "seconds": round(seconds, 1)}))
+    return folder, seconds
+
+
+def read_family_truth(project_dir: Path) -> pd.DataFrame:
+    truth = pd.read_csv(Path(project_dir) / "truth" / "truth.csv", dtype={"date": str})
+    return truth.rename(columns={"date": "scan_date"})
+
+
+def _bridge_facts(project_dir: Path) -> dict:
+    scenario = json.loads((Path(project_dir) / "truth" / "scenario.json").read_text())
+    p = scenario["params"]
+    return {
+        "spans": len(p["spans"]),
+        "length_m": round(sum(p["spans"]), 1),
+        "superstructure": p["superstructure"],
+        "staged": p["staged"],
+        "units": p["units"],
+        "crs": p["crs"],
+        "coarse": p["coarse"],
+        "dates": len(scenario["dates"]),
+        "points_per_epoch": scenario["points_per_epoch"],
+    }
+
+
+def evaluate_family(
+    work: Path,
+    set_name: str,
+    methods: list[str],
+    seeds: list[int] | None = None,
+    log=None,
+    coarse: str | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Generate (or reuse) every bridge of a family set and score each method on it.
+
+    Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status), and
+    one per bridge and method (its facts, the summary against truth, seconds)."""
+    from ..errors import InputError
+    from ..simulate.family import SETS, patterns_present
+
+    if set_name not in SETS:
+        raise InputError("--set", f"unknown set '{set_name}'; choose one of {', '.join(SETS)}")
+    chosen = list(SETS[set_name]) if not seeds else list(seeds)
+    cells, bridges = [], []
+    for seed in chosen:
+        folder, gen_seconds = ensure_family_project(work, seed, log)
+        truth = read_family_truth(folder)
+        facts = _bridge_facts(folder)
+        present = [k for k, v in patterns_present(truth.rename(columns={"scan_date": "date"})).items() if v]
+        for method in methods:
+            project = load_project(folder, coarse=coarse)
+            started = time.perf_counter()
+            row = {"set": set_name, "seed": seed, "method": method, **facts, "patterns": " ".join(present)}
+            try:
+                result = run_method(project, method)
+            except PipelineError as err:  # a refused date is a result too: its cells count as unknown
+                row.update({"failed": str(err), "seconds": round(time.perf_counter() - started, 1)})
+                bridges.append(row)
+                part = truth[["element", "scan_date", "true_poc", *FAMILY_CELL_COLUMNS]].copy()
+                part["poc"], part["error"] = np.nan, np.nan
+                part.insert(0, "method", method)
+                part.insert(0, "seed", seed)
+                cells.append(part)
+                if log:
+                    log(json.dumps(row))
+                continue
+            seconds = time.perf_counter() - started
+            compared = compare(result.poc, truth[["element", "scan_date", "true_poc"]])
+            compared = compared.merge(
+                truth[["element", "scan_date", *FAMILY_CELL_COLUMNS]], on=["element", "scan_date"]
+            )
+            keep = ["element", "scan_date", "poc", "poc_raw", "true_poc", "error", *FAMILY_CELL_COLUMNS]
+            keep += [c for c in ("status", "confidence") if c in compared.columns]
+            part = compared[keep].copy()
+            part.insert(0, "method", method)
+            part.insert(0, "seed", seed)
+            cells.append(part)
+            stats = summary(compared, registration_errors(project, result.registration))
+            row.update({**stats, "seconds": round(seconds, 1), "generate_seconds": round(gen_seconds, 1)})
+            bridges.append(row)
+            if log:
+                log(json.dumps(row))
+    return (pd.concat(cells, ignore_index=True) if cells else pd.DataFrame()), pd.DataFrame(bridges)
+
+
+def cell_stats(cells: pd.DataFrame) -> dict:
+    """mean |POC - truth| over the cells with a value, max, cells beyond 10 points, unknown share."""
+    err = cells["error"].abs()
+    unknown = cells["poc"].isna()
+    n = len(cells)
+    return {
+        "cells": n,
+        "mean_abs_error": round(float(err.mean()), 2) if (~unknown).any() else float("nan"),
+        "max_abs_error": round(float(err.max()), 1) if (~unknown).any() else float("nan"),
+        "cells_over_10": int((err > 10).sum()),
+        "share_over_10_pct": round(100.0 * float((err > 10).sum()) / max(n, 1), 1),
+        "unknown": int(unknown.sum()),
+        "unknown_pct": round(100.0 * float(unknown.sum()) / max(n, 1), 1),
+    }
+
+
+def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """The tables of docs/accuracy.md's family section: per bridge, aggregated, per category (per method)."""
+    from ..simulate.family import CATEGORIES
+
+    per_bridge_cols = ["seed", "method", "spans", "superstructure", "staged", "units", "coarse", "dates"]
+    per_bridge_cols += ["points_per_epoch", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
+    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds"]
+    per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]]
+    aggregate = pd.DataFrame([{"method": m, **cell_stats(group)} for m, group in cells.groupby("method", sort=False)])
+    by_category = []
+    for category in CATEGORIES:
+        for method, group in cells[cells["category"] == category].groupby("method", sort=False):
+            by_category.append({"category": category, "method": method, **cell_stats(group)})
+    return {"bridges": per_bridge, "aggregate": aggregate, "categories": pd.DataFrame(by_category)}
+
+
+def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.DataFrame) -> str:
+    seconds = bridges.groupby("method")["seconds"].sum() if "seconds" in bridges else pd.Series(dtype=float)
+    timing = ", ".join(f"{m} {s / 60:.1f} min" for m, s in seconds.items())
+    failed = bridges[bridges["failed"].notna()] if "failed" in bridges.columns else bridges.iloc[0:0]
+    lines = [
+        f"### Set `{set_name}`: {bridges['seed'].nunique()} bridges",
+        "",
+        "Aggregated over every cell (element x date):",
+        "",
+        markdown_table(tables["aggregate"]),
+        "",
+        "Per category (truth.csv's `category`; simulate/family/truth.py):",
+        "",
+        markdown_table(tables["categories"]),
+        "",
+        "Per bridge:",
+        "",
+        markdown_table(tables["bridges"]),
+        "",
+        f"Scoring time (sum over bridges): {timing}.",
+    ]
+    if len(failed):
+        lines += ["", "Failed runs:", ""] + [
+            f"- {r['seed']} {r['method']}: {r['failed']}" for _, r in failed.iterrows()
+        ]
+    return "\n".join(lines) + "\n"

@@ -299,16 +299,26 @@ def read_family_truth(project_dir: Path) -> pd.DataFrame:
 def _bridge_facts(project_dir: Path) -> dict:
     scenario = json.loads((Path(project_dir) / "truth" / "scenario.json").read_text())
     p = scenario["params"]
+    passes = scenario["passes"]
     return {
         "spans": len(p["spans"]),
         "length_m": round(sum(p["spans"]), 1),
+        "width_m": p["width"],
+        "skew_deg": p["skew_deg"],
         "superstructure": p["superstructure"],
+        "abutment": p["abutment"],
+        "wingwalls": p["wingwalls"],
+        "pier": p["pier"] if len(p["spans"]) > 1 else "",
         "staged": p["staged"],
+        "elements": len(scenario["elements"]),
         "units": p["units"],
         "crs": p["crs"],
         "coarse": p["coarse"],
         "dates": len(scenario["dates"]),
         "points_per_epoch": scenario["points_per_epoch"],
+        "passes": f"{len(passes) / len(scenario['dates']):.1f}",
+        "drives": " ".join(sorted({f"{q['line']}-{q['side']}" for q in passes})),
+        "noise_m": p["noise"],
     }
 
 
@@ -392,8 +402,11 @@ def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.Da
     """The tables of docs/accuracy.md's family section: per bridge, aggregated, per category (per method)."""
     from ..simulate.family import CATEGORIES
 
-    per_bridge_cols = ["seed", "method", "spans", "superstructure", "staged", "units", "coarse", "dates"]
-    per_bridge_cols += ["points_per_epoch", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
+    composition_cols = ["seed", "spans", "length_m", "width_m", "skew_deg", "superstructure", "abutment", "wingwalls"]
+    composition_cols += ["pier", "staged", "elements", "units", "crs", "coarse", "dates", "points_per_epoch"]
+    composition_cols += ["passes", "drives", "noise_m", "patterns"]
+    composition = bridges.drop_duplicates("seed")[[c for c in composition_cols if c in bridges.columns]]
+    per_bridge_cols = ["seed", "method", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
     per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds"]
     per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]]
     aggregate = pd.DataFrame([{"method": m, **cell_stats(group)} for m, group in cells.groupby("method", sort=False)])
@@ -401,7 +414,12 @@ def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.Da
     for category in CATEGORIES:
         for method, group in cells[cells["category"] == category].groupby("method", sort=False):
             by_category.append({"category": category, "method": method, **cell_stats(group)})
-    return {"bridges": per_bridge, "aggregate": aggregate, "categories": pd.DataFrame(by_category)}
+    return {
+        "composition": composition,
+        "bridges": per_bridge,
+        "aggregate": aggregate,
+        "categories": pd.DataFrame(by_category),
+    }
 
 
 def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.DataFrame) -> str:
@@ -422,6 +440,10 @@ def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.
         "Per bridge:",
         "",
         markdown_table(tables["bridges"]),
+        "",
+        "The bridges (patterns: issue 13's situations present in the truth, simulate/family/truth.PATTERNS):",
+        "",
+        markdown_table(tables["composition"]),
         "",
         f"Scoring time (sum over bridges): {timing}.",
     ]

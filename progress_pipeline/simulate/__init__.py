@@ -6,6 +6,7 @@
 - lidar.py     spinning 64-beam scanner ray cast with open3d
 - georef.py    design -> scan CRS, per-date drift
 - demo.py      writes a complete project folder plus truth/
+- family/      a family of bridges drawn from seeds, with the development and held-out sets (issue 13)
 """
 
 from .bridge import ELEMENT_NAMES, LAYOUTS, BridgeLayout, design_elements

@@ -173,6 +173,7 @@ def _evaluate_family(args) -> int:
     """``evaluate --set dev|heldout``: every bridge of the set, generated once (cached by seed and generator
     version under --work), scored with each method; the markdown tables on stdout, and beside the bridges
     FAMILY-SET-cells.csv (every cell, for a closer look) and FAMILY-SET.md."""
+    import resource
     import time
 
     from ..io._atomic import atomic_output
@@ -189,9 +190,14 @@ def _evaluate_family(args) -> int:
         seeds=seeds,
         log=lambda line: print(line, file=sys.stderr),
         coarse=args.coarse,
+        points_per_epoch=args.points,
     )
     text = family_markdown(args.set, family_tables(cells, bridges), bridges)
-    text += f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min.\n"
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    text += (
+        f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min; CPU time of the run "
+        f"(user + system, all threads): {(usage.ru_utime + usage.ru_stime) / 60:.1f} min.\n"
+    )
     write_csv_atomic(cells, work / f"family-{args.set}-cells.csv")
     write_csv_atomic(bridges, work / f"family-{args.set}-bridges.csv")
     with atomic_output(work / f"family-{args.set}.md") as f:
@@ -251,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="score a set of the bridge family instead (issue 13): dev to tune on, heldout only ever to be scored",
     )
     ev.add_argument("--seeds", help="with --set: only these seeds of it (comma-separated)")
+    ev.add_argument(
+        "--points", type=int, help="with --set: points per epoch instead of the generator's (a quicker, coarser look)"
+    )
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
     ev.add_argument(

@@ -256,32 +256,33 @@ def markdown_table(df: pd.DataFrame) -> str:
 
 # ------------------------------------------------------------------------------------------ the bridge family (issue 13)
 
-FAMILY_CELL_COLUMNS = ["kind", "category", "screened_share", "top_share"]
+FAMILY_CELL_COLUMNS = ["kind", "direction", "category", "screened_share", "top_share"]
 
 
-def family_folder(work: Path, seed: int) -> Path:
-    """A family bridge's project folder under ``work``: named by seed and generator version, so that a new
-    generator never scores an old folder."""
+def family_folder(work: Path, seed: int, points_per_epoch: int | None = None) -> Path:
+    """A family bridge's project folder under ``work``: named by seed, generator version and (when not the
+    generator's own) point count, so that another generator or density never scores an old folder."""
     from ..simulate.family import GENERATOR_VERSION
 
-    return Path(work) / f"family-{seed}-v{GENERATOR_VERSION}"
+    suffix = "" if points_per_epoch is None else f"-p{int(points_per_epoch)}"
+    return Path(work) / f"family-{seed}-v{GENERATOR_VERSION}{suffix}"
 
 
-def ensure_family_project(work: Path, seed: int, log=None) -> tuple[Path, float]:
+def ensure_family_project(work: Path, seed: int, log=None, points_per_epoch: int | None = None) -> tuple[Path, float]:
     """The bridge's folder, generated if missing (into a temporary sibling, then moved into place, so that an
     interrupted run never leaves a half-written folder to be scored). Returns (folder, seconds spent)."""
     import shutil
 
     from ..simulate.family import generate_family_project
 
-    folder = family_folder(work, seed)
+    folder = family_folder(work, seed, points_per_epoch)
     if (folder / "truth" / "scenario.json").is_file():
         return folder, 0.0
     partial = folder.with_name(folder.name + ".partial")
     if partial.exists():
         shutil.rmtree(partial)
     started = time.perf_counter()
-    generate_family_project(partial, seed)
+    generate_family_project(partial, seed, points_per_epoch=points_per_epoch)
     if folder.exists():
         shutil.rmtree(folder)
     partial.rename(folder)
@@ -329,8 +330,10 @@ def evaluate_family(
     seeds: list[int] | None = None,
     log=None,
     coarse: str | None = None,
+    points_per_epoch: int | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Generate (or reuse) every bridge of a family set and score each method on it.
+    """Generate (or reuse) every bridge of a family set and score each method on it (``points_per_epoch``:
+    another density than the generator's, for a quicker look; the documented baseline uses the default).
 
     Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status), and
     one per bridge and method (its facts, the summary against truth, seconds)."""
@@ -342,7 +345,7 @@ def evaluate_family(
     chosen = list(SETS[set_name]) if not seeds else list(seeds)
     cells, bridges = [], []
     for seed in chosen:
-        folder, gen_seconds = ensure_family_project(work, seed, log)
+        folder, gen_seconds = ensure_family_project(work, seed, log, points_per_epoch)
         truth = read_family_truth(folder)
         facts = _bridge_facts(folder)
         present = [k for k, v in patterns_present(truth.rename(columns={"scan_date": "date"})).items() if v]
@@ -400,21 +403,43 @@ def cell_stats(cells: pd.DataFrame) -> dict:
 
 def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.DataFrame]:
     """The tables of docs/accuracy.md's family section: per bridge, aggregated, per category (per method)."""
-    from ..simulate.family import CATEGORIES
+    from ..simulate.family import CATEGORIES, PATTERNS
+    from ..simulate.family.truth import pattern_masks
 
     composition_cols = ["seed", "spans", "length_m", "width_m", "skew_deg", "superstructure", "abutment", "wingwalls"]
     composition_cols += ["pier", "staged", "elements", "units", "crs", "coarse", "dates", "points_per_epoch"]
     composition_cols += ["passes", "drives", "noise_m", "patterns"]
     composition = bridges.drop_duplicates("seed")[[c for c in composition_cols if c in bridges.columns]]
     per_bridge_cols = ["seed", "method", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
-    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds"]
-    per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]]
+    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds", "failed"]
+    per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]].copy()
+    for c in ("cells", "cells_unknown", "cells_over_10"):
+        if c in per_bridge.columns:
+            per_bridge[c] = per_bridge[c].astype("Int64")
+    if "failed" in per_bridge.columns:  # the reason, short: the first clause of the one-line error
+        per_bridge["failed"] = per_bridge["failed"].map(lambda v: v.split(";")[0] if isinstance(v, str) else v)
     aggregate = pd.DataFrame([{"method": m, **cell_stats(group)} for m, group in cells.groupby("method", sort=False)])
+    failed = set(bridges.loc[bridges["failed"].notna(), "seed"]) if "failed" in bridges.columns else set()
+    common = cells[~cells["seed"].isin(failed)]
+    aggregate_common = pd.DataFrame(
+        [{"method": m, **cell_stats(group)} for m, group in common.groupby("method", sort=False)]
+    )
     by_category = []
     for category in CATEGORIES:
         for method, group in cells[cells["category"] == category].groupby("method", sort=False):
             by_category.append({"category": category, "method": method, **cell_stats(group)})
+    by_pattern = []
+    masks = {}
+    for (_, _), group in cells.groupby(["seed", "method"], sort=False):
+        for name, mask in pattern_masks(group.rename(columns={"scan_date": "date"})).items():
+            masks.setdefault(name, []).append(group[mask])
+    for name in PATTERNS:
+        chosen = pd.concat(masks.get(name, []) or [cells.iloc[0:0]])
+        for method, group in chosen.groupby("method", sort=False):
+            by_pattern.append({"pattern": name, "method": method, **cell_stats(group)})
     return {
+        "aggregate_common": aggregate_common if failed else aggregate.iloc[0:0],
+        "patterns": pd.DataFrame(by_pattern),
         "composition": composition,
         "bridges": per_bridge,
         "aggregate": aggregate,
@@ -433,9 +458,23 @@ def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.
         "",
         markdown_table(tables["aggregate"]),
         "",
+    ]
+    if len(tables["aggregate_common"]):
+        lines += [
+            "A refused date fails a method's whole run on a bridge, whose cells then count as unknown; over the "
+            "bridges every method scored:",
+            "",
+            markdown_table(tables["aggregate_common"]),
+            "",
+        ]
+    lines += [
         "Per category (truth.csv's `category`; simulate/family/truth.py):",
         "",
         markdown_table(tables["categories"]),
+        "",
+        "Per pattern of issue 13 (the cells showing it, simulate/family/truth.PATTERNS):",
+        "",
+        markdown_table(tables["patterns"]),
         "",
         "Per bridge:",
         "",

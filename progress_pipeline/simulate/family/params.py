@@ -17,7 +17,12 @@ own stream and leaves the others as they were. The distribution (docs/accuracy.m
 | sidewalks | none (35 %), one side (45 %), both (20 %) |
 | parapets | both sides (80 %), one side (20 %; a steel railing on the other) |
 | terrain | backfill behind wingwalls 0-0.3 m below their tops; approach ground 0.3-2.5 m below grade, cross slope up to 12 % (cut on one side), valley 2-6 m below the soffit, banks 1.5-3 H:1V, a channel 1.5-5 m half-width in one span |
-| construction | staged halves under traffic (45 %; stage 1 complete before the first date), else new construction |
+| construction | staged halves under traffic (45 %; stage 1 complete before the first date, the joint at 40-60 % of the width), else new construction |
+| pours (sequence.py) | abutments in 1-3 lifts, wingwalls 1-3, piers 2-4 (a bent's cap last), slab spans 1 or 2 pours along, parapets 2-4 and sidewalks 1-2 segments; 1-3 crews; planned waits 0-6 days, delays 0-2 (50 %), 2-8 (30 %), 8-20 days (10 %), early by 0-2 (10 %) |
+| formwork | 3-5 cm proud, on the part a pour fills (walls: that lift 40 %, the rest of the height 30 %, full height from the first lift to the last 30 %), up 2-12 days before the pour, stripped 1-5 days after |
+| earthwork | pits around substructure being built (to its base, shored 1.5:1), backfill 3-10 days after an end's walls; approach slabs: fill flush with the top (within 2 cm) until 1-4 days before forming on 60 % (from before the first date on half the staged ones), gravel 3-8 cm below the top before forming on 20 %, else sub-grade (0-25 cm deeper) |
+| falsework | under slab spans, from 2-6 days before their forms to 7-21 days after the pour |
+| clutter | 1-4 spoil piles (55 % against a wingwall's outer face, 20 % beside a pier), pickups, trucks, an excavator or loader by open pits, a crane while girders go up, 5-40 shrubs and trees (half along the channel); railings on 75 % of finished parapets, a steel railing on a bare deck edge, a temporary barrier along a staged joint, a wearing surface at the end on 50 % |
 | drive lines | staged: over the open half, plus a side road (40 %); new: one side road (60 %) or both (40 %); over the deck once it is built |
 | passes | 1-3 per date |
 | range noise | 2-6 cm (1 sigma), one pass noisier (x1.5, at most 6 cm) on 30 % of the bridges |
@@ -27,7 +32,8 @@ own stream and leaves the others as they were. The distribution (docs/accuracy.m
 | coordinates | local site grid (25 %), else state plane (ft, us-ft: E 7.4e6-8.4e6, N 2e5-1.4e6 ft) or UTM-like (m: E 3e5-7e5, N 4.0e6-5.5e6) |
 | coarse registration | control points (65 %), design already in the scans' CRS, coarse = "none" (35 %) |
 | scan files | LAS, LAZ or both mixed (a third each) |
-| dates | 5-8 |
+| dates | 5-8, from 0-20 % to 75-110 % of the construction, at least 4 days apart |
+| points per epoch | 3000 per metre of the scans' length along the axis (190-390 k on the sets; project.POINTS_PER_METRE) |
 """
 
 from __future__ import annotations

@@ -137,6 +137,11 @@ PATTERNS: dict[str, str] = {
 
 def patterns_present(truth: pd.DataFrame) -> dict[str, int]:
     """Pattern -> number of cells of a bridge's truth table (truth.csv) showing it."""
+    return {name: int(mask.sum()) for name, mask in pattern_masks(truth).items()}
+
+
+def pattern_masks(truth: pd.DataFrame) -> dict[str, pd.Series]:
+    """Pattern -> which cells of a bridge's truth table (columns of truth.csv) show it."""
     rank = truth["date"].rank(method="dense")
     first = rank == 1
     partial = (truth["true_poc"] > 0) & (truth["true_poc"] < 100)
@@ -161,4 +166,4 @@ def patterns_present(truth: pd.DataFrame) -> dict[str, int]:
         & (truth["top_share"] >= 0.5),
         "not-started-early": first & (truth["category"] == "not-started") & (truth["screened_share"] < SCREENED_AT),
     }
-    return {name: int(mask.sum()) for name, mask in masks.items()}
+    return masks

@@ -335,8 +335,8 @@ def evaluate_family(
     """Generate (or reuse) every bridge of a family set and score each method on it (``points_per_epoch``:
     another density than the generator's, for a quicker look; the documented baseline uses the default).
 
-    Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status), and
-    one per bridge and method (its facts, the summary against truth, seconds)."""
+    Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status, the
+    date's registration error), and one per bridge and method (its facts, the summary against truth, seconds)."""
     from ..errors import InputError
     from ..simulate.family import SETS, patterns_present
 
@@ -373,11 +373,12 @@ def evaluate_family(
             )
             keep = ["element", "scan_date", "poc", "poc_raw", "true_poc", "error", *FAMILY_CELL_COLUMNS]
             keep += [c for c in ("status", "confidence") if c in compared.columns]
-            part = compared[keep].copy()
+            reg = registration_errors(project, result.registration)
+            part = compared[keep].merge(reg[["scan_date", "registration_error_m"]], on="scan_date", how="left")
             part.insert(0, "method", method)
             part.insert(0, "seed", seed)
             cells.append(part)
-            stats = summary(compared, registration_errors(project, result.registration))
+            stats = summary(compared, reg)
             row.update({**stats, "seconds": round(seconds, 1), "generate_seconds": round(gen_seconds, 1)})
             bridges.append(row)
             if log:

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..geometry import Mesh, box, formwork_skins, hull_mesh, merge_meshes
 from ..lidar import CATEGORY_CODES
-from ..scene import FORM_GAP, FORM_THICKNESS, SceneMesh
+from ..scene import SceneMesh
 from .clutter import Plant, Spoil, Vehicle, draw_spoil, draw_vegetation, draw_vehicles
 from .design import Design, clipped_parts, extent, parapet_height, sidewalk_y, skew_box
 from .ground import water_level
@@ -28,17 +28,20 @@ from .terrain import GroundOn, SiteCrop, site_crop, terrain_meshes
 
 CLUTTER = ("formwork", "falsework", "terrain", "fill", "road", "spoil", "vehicle", "equipment", "railing")
 CLUTTER += ("barrier", "vegetation")
+FORM_GAP, FORM_THICKNESS = 0.03, 0.02  # form panel faces 3 and 5 cm outside the concrete face
 ACWS_THICKNESS = 0.05
 FALSEWORK_SPACING = 2.0  # m between shoring posts
 BARRIER_HEIGHT, BARRIER_BASE, BARRIER_TOP = 0.81, 0.60, 0.15
 
 
 def category_codes(design: Design) -> dict[str, int]:
-    """Hit codes: the demo's clutter codes (so the lidar's ground, water and outlier tests apply), new
-    clutter 26-29 and 31-32, elements 40 + their index in name order."""
-    codes = {k: v for k, v in CATEGORY_CODES.items() if v >= 20}
-    codes.update({"falsework": 26, "spoil": 27, "vegetation": 28, "equipment": 29, "barrier": 31})
+    """Hit codes: clutter 20-31 (ground and outliers as the lidar's CATEGORY_CODES, whose water and outlier
+    tests use them), elements 40 + their index in name order."""
+    codes = {"formwork": 20, "road": 23, "vehicle": 24, "railing": 25, "falsework": 26, "spoil": 27}
+    codes.update({"vegetation": 28, "equipment": 29, "barrier": 31})
+    codes.update({k: CATEGORY_CODES[k] for k in ("terrain", "fill", "outlier")})
     codes.update({name: 40 + i for i, name in enumerate(design.elements)})
+    assert len(set(codes.values())) == len(codes), "hit codes must be distinct"
     return codes
 
 

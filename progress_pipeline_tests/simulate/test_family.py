@@ -85,9 +85,9 @@ def test_truth_schedule_and_precedence_agree_with_rule_b(seed):
                 assert built.loc[a, d] == 1.0, (a, b, d)
             if planned.loc[b, d] > 80:
                 assert planned.loc[a, d] == 100, (a, b, d)
-    # the schedule is plausible: mostly within a pour or two of the truth, never absurd
+    # the schedule is plausibly off the truth by delays (over both sets: mean 10.8 points, 84 % of cells within 5)
     diff = (planned - 100 * built[planned.columns]).abs()
-    assert float(diff.to_numpy().mean()) < 35
+    assert float(diff.to_numpy().mean()) < 25
 
 
 def test_every_category_occurs_and_each_cell_has_one(tmp_path):

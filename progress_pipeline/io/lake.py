@@ -15,13 +15,13 @@ its ``LakeResource``, so another backend (object storage) can replace the local 
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import filecmp
 import hashlib
 import json
 import os
 import re
-import shutil
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 
 from ..errors import InputError, PipelineError
 from ._atomic import atomic_output
+from ._links import link_or_clone
 from .scans import is_ignored
 
 LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
@@ -48,10 +49,19 @@ PROVENANCE_KEY = b"progress_pipeline.provenance"
 DATA_KEY = b"progress_pipeline.data"
 
 # The input contract of a project folder: only these are registered into the landing area.
-PROJECT_FILES = ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv")
+PROJECT_FILES = (
+    "project.toml",
+    "schedule.csv",
+    "precedence.csv",
+    "control_points.csv",
+    "schedule.xer",
+    "schedule.xml",
+    "task_elements.csv",
+)
 PROJECT_DIRS = ("design", "scans")
 
 _NAME_RE = re.compile(r"^[a-z0-9-]+$")
+_SPLIT_COLUMNS = frozenset(("x", "y", "z", "nx", "ny", "nz", "X", "Y", "Z"))
 _CHUNK = 1 << 22
 
 LINEAGE_SCHEMA = pa.schema(
@@ -201,14 +211,55 @@ class Lake:
 
     def hash_source(self, path: Path) -> tuple[str, str]:
         """(rel, sha256) of a landing file, for lineage."""
-        return self.relpath(path), sha256_file(path)
+        return self.relpath(path), self.sha256(path)
+
+    def sha256(self, path: Path) -> str:
+        """The file's sha256, remembered in the lake (``.cache/sha256.json``) by what identifies its content
+        without reading it: size, mtime, inode and ctime (which only the kernel sets, on any change). A scan
+        is read once to be hashed, not on every run that uses it."""
+        path = Path(path)
+        st = path.stat()
+        key = f"{path.resolve()}"
+        ident = [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
+        cache = self._hash_cache()
+        if cache.get(key, (None,))[:4] == ident:
+            return cache[key][4]
+        digest = sha256_file(path)
+        cache[key] = [*ident, digest]
+        self._save_hash_cache()
+        return digest
+
+    _HASHES = ".cache/sha256.json"
+
+    def _hash_cache(self) -> dict:
+        if getattr(self, "_hashes", None) is None:
+            try:
+                self._hashes = json.loads((self.root / self._HASHES).read_text())
+            except (FileNotFoundError, ValueError):
+                self._hashes = {}
+        return self._hashes
+
+    def _save_hash_cache(self) -> None:
+        # A cache: losing an entry costs one more read, nothing else.
+        with contextlib.suppress(OSError), atomic_output(self.root / self._HASHES) as f:
+            f.write(json.dumps(self._hashes).encode())
+
+    def read_provenance(self, rel: str) -> dict | None:
+        """An asset file's provenance from its Parquet footer alone (None when the file is not there)."""
+        try:
+            meta = pq.read_schema(self.abspath(rel)).metadata or {}
+        except (FileNotFoundError, OSError, pa.ArrowInvalid):
+            return None
+        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
 
     def register_project(self, source: Path, name: str) -> list[str]:
-        """Copy a project folder's input-contract files into landing/<name>/; return the files added.
+        """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
-        Landing files are never modified: a file already in the landing copy with the same name and the
-        same bytes is skipped; one with different bytes is refused (InputError naming it) before anything
-        is copied. Files only in the landing copy (e.g. scans uploaded there directly) stay: landing only grows.
+        Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
+        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified: a file already in
+        the landing copy with the same name and the same bytes is skipped; one with different bytes is refused
+        (InputError naming it) before anything lands. Files only in the landing copy (e.g. scans uploaded there
+        directly) stay: landing only grows.
         """
         source = Path(source)
         dest_root = self.landing_dir(name)
@@ -226,8 +277,7 @@ class Lake:
             pairs.append((src, dest))
         added = []
         for src, dest in pairs:
-            with open(src, "rb") as fin, atomic_output(dest) as fout:
-                shutil.copyfileobj(fin, fout, _CHUNK)
+            link_or_clone(src, dest)
             added.append(dest.relative_to(dest_root).as_posix())
         return added
 
@@ -248,14 +298,34 @@ class Lake:
         meta[DATA_KEY] = to_json(data or {}).encode()
         table = table.replace_schema_metadata(meta)
         sink = pa.BufferOutputStream()
-        pq.write_table(table, sink, compression="zstd")
+        # Coordinates and normals (fixed-width numbers in spatially coherent order) compress best split by
+        # byte (measured on a 2.3 M-point virtual cloud: 1.4 MB against 13 MB with dictionaries).
+        split = [c for c in table.column_names if c in _SPLIT_COLUMNS]
+        pq.write_table(
+            table,
+            sink,
+            compression="zstd",
+            use_dictionary=[c for c in table.column_names if c not in _SPLIT_COLUMNS],
+            use_byte_stream_split=split or False,
+        )
         buf = sink.getvalue()
         digest = hashlib.sha256(memoryview(buf)).hexdigest()
         with atomic_output(self.abspath(rel)) as f:
             f.write(memoryview(buf))
         return Written(rel, digest, table.num_rows)
 
-    def read_asset(self, rel: str) -> StoredAsset:
+    def file_key(self, rel: str) -> tuple:
+        """What identifies a file's current content without reading it (path, size, mtime, inode): a file
+        rewritten (atomically, by rename) gets a new inode."""
+        try:
+            st = self.abspath(rel).stat()
+        except FileNotFoundError:
+            raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
+        return (str(self.abspath(rel)), st.st_size, st.st_mtime_ns, st.st_ino)
+
+    def read_asset(self, rel: str, sha256: str | None = None) -> StoredAsset:
+        """An asset file, its table and key-value metadata; ``sha256`` when the caller already knows it (it
+        wrote the file), else computed from the bytes read."""
         path = self.abspath(rel)
         try:
             raw = path.read_bytes()
@@ -265,7 +335,7 @@ class Lake:
         meta = table.schema.metadata or {}
         provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
         data = json.loads(meta.get(DATA_KEY, b"{}"))
-        return StoredAsset(rel, hashlib.sha256(raw).hexdigest(), table, provenance, data)
+        return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
 
     # ---------------------------------------------------------------------------------------- lineage
 
@@ -303,4 +373,6 @@ def contract_files(source: Path) -> list[str]:
 
 
 def _same_content(a: Path, b: Path) -> bool:
+    if os.path.samefile(a, b):  # the landing file is a hard link to the source
+        return True
     return filecmp.cmp(a, b, shallow=False)  # reads each once, stops at the first difference

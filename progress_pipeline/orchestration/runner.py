@@ -19,10 +19,12 @@ from ..errors import InputError, PipelineError
 from ..io.lake import Lake
 from ..io.project import load_project
 from ..io.scans import list_epochs
-from ..stages import ProjectResult, method_module
+from ..stages import ProjectResult
 from . import codec
-from .assets import project_assets
+from .assets import REPORT_ASSETS, project_assets
+from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
+from .reuse import current_dates, inputs_current
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
 
@@ -70,9 +72,19 @@ def register_project_folder(project_dir: Path, lake: Lake, method: str | None = 
     """Validate a project folder (input errors surface here, before anything lands), then copy it into the
     lake's landing area. Returns the project name."""
     project = load_project(Path(project_dir))
-    method_module(method, project.config)
+    PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
     lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
+
+
+def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
+    """The resources of an in-process run on ``lake`` (the same as the code location's)."""
+    root = str(lake.root)
+    return {
+        "io_manager": LakeIOManager(root=root),
+        "lake": LakeResource(root=root),
+        "pipeline_settings": PipelineSettings(method=method or "", coarse=coarse or ""),
+    }
 
 
 def materialize_project(
@@ -84,8 +96,16 @@ def materialize_project(
     dates: list[str] | None = None,
     on_date=None,
     tags: dict[str, str] | None = None,
+    coarse: str | None = None,
+    report: bool = True,
+    reuse: bool = False,
 ) -> LakeRun:
+    """The project inputs, then one run per scan date, then the roll-ups; ``report=False`` leaves out the
+    report's assets (the labelled clouds and pages). ``reuse``: the project inputs and the dates whose files in
+    the lake are what a new materialization would give (``reuse.py``) are kept, not computed again."""
     pa = project_assets(project)
+    skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
+    date_assets = [k for k in pa.date_keys if k not in skip]
     landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
@@ -97,7 +117,7 @@ def materialize_project(
     new = [d for d in landing_dates if d not in known]
     if new:
         instance.add_dynamic_partitions(pa.partitions_def.name, new)
-    resources = {"lake": LakeResource(root=str(lake.root)), "pipeline_settings": PipelineSettings(method=method or "")}
+    resources = run_resources(lake, method, coarse)
 
     def run(selection, partition=None):
         return dg.materialize(
@@ -111,17 +131,27 @@ def materialize_project(
             tags=tags,
         )
 
-    inputs = run(pa.design_keys)
-    if not inputs.success:
-        raise RunFailed(None, failure_message(inputs))
+    if not (reuse and inputs_current(lake, project, method, coarse)):
+        inputs = run(pa.design_keys)
+        if not inputs.success:
+            raise RunFailed(None, failure_message(inputs))
+    kept = current_dates(lake, project, dates, [k.path[-1] for k in date_assets]) if reuse else set()
     outcomes = []
     for date in dates:
         if on_date:
             on_date(date)
-        r = run(pa.date_keys, date)
+        if date in kept:
+            outcomes.append(DateOutcome(date, True, None, "kept"))
+            continue
+        r = run(date_assets, date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
-    rollups = run(pa.rollup_keys)
+    rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
+    stored = lake.read_asset(lake.asset_rel(project, asset, partition))
+    return codec.CODECS[asset][1](stored.table, stored.data)
 
 
 class LakeScans(Mapping):
@@ -132,9 +162,7 @@ class LakeScans(Mapping):
         self._lake, self._project, self._dates = lake, project, list(dates)
 
     def __getitem__(self, date: str) -> np.ndarray:
-        return codec.as_built_from(
-            self._lake.read_asset(self._lake.asset_rel(self._project, "as_built_cloud", date))
-        ).points
+        return _read(self._lake, self._project, "as_built_cloud", date).points
 
     def __contains__(self, date) -> bool:  # without reading the cloud (Mapping's default reads it)
         return date in self._dates
@@ -147,24 +175,41 @@ class LakeScans(Mapping):
 
 
 def read_virtual_cloud(lake: Lake, project: str):
-    return codec.virtual_cloud_from(lake.read_asset(lake.asset_rel(project, "virtual_cloud")))
+    return _read(lake, project, "virtual_cloud").cloud
+
+
+def read_transforms(lake: Lake, project: str, dates) -> dict[str, np.ndarray]:
+    """date -> the date's exact composite design -> scan transform."""
+    return {d: _read(lake, project, "registration", d).registration.transform for d in dates}
 
 
 def read_result(lake: Lake, project: str) -> ProjectResult:
     """The CLI's tables, from the lake's roll-ups."""
-    poc = lake.read_asset(lake.asset_rel(project, "poc_table")).to_pandas()
-    registration = lake.read_asset(lake.asset_rel(project, "registration_table")).to_pandas()
-    return ProjectResult(poc=poc, registration=registration, epochs=[])
+    return ProjectResult(
+        poc=_read(lake, project, "poc_table").table, registration=_read(lake, project, "registration_table").table
+    )
 
 
-def run_in_lake(project_dir: Path, lake_root: Path, method: str | None = None, on_date=None) -> ProjectResult:
+def run_in_lake(
+    project_dir: Path,
+    lake_root: Path,
+    method: str | None = None,
+    on_date=None,
+    coarse: str | None = None,
+    report: bool = True,
+    reuse: bool = True,
+) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
-    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason."""
+    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
+    ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the lake already holds for
+    unchanged inputs and code is kept (``reuse.py``)."""
     lake = Lake(lake_root)
     name = register_project_folder(project_dir, lake, method)
     instance = dg.DagsterInstance.ephemeral()
     try:
-        out = materialize_project(lake, name, instance, method=method, on_date=on_date)
+        out = materialize_project(
+            lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report, reuse=reuse
+        )
     finally:
         instance.dispose()
     if out.failed:

@@ -121,15 +121,22 @@ def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
     return f"{base}-{preset}{suffix}"
 
 
-def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
-    return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
+def demo_folder(lake: Path, preset: str, dates: list[str] | None = None, design: str = "stl") -> Path:
+    base = "truax-creek" if design == "stl" else f"truax-creek-{design}"
+    return Path(lake) / "demo" / _scenario_name(base, preset, dates)
 
 
 def run_demo(
-    lake: Path, preset: str = "test", method: str | None = None, out=None, dates: list[str] | None = None
+    lake: Path,
+    preset: str = "test",
+    method: str | None = None,
+    out=None,
+    dates: list[str] | None = None,
+    design: str = "stl",
 ) -> int:
     """``progress-pipeline demo``: generate (or reuse) the demo project under the lake, run it like
-    ``progress-pipeline run`` does, print it against truth and the plan."""
+    ``progress-pipeline run`` does, print it against truth and the plan. ``design = "ifc"``: the project holds
+    the bridge as one IFC model (plan, precedence and georeference inside it) instead of STLs and CSVs."""
     import sys
 
     from ..orchestration.runner import run_in_lake
@@ -140,11 +147,14 @@ def run_demo(
         from ..errors import InputError
 
         raise InputError("--preset", f"unknown preset '{preset}'; choose one of {', '.join(PRESETS)}")
-    folder = demo_folder(lake, preset, dates)
+    folder = demo_folder(lake, preset, dates, design)
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
-        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates)
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design)
         print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
+    from .cli import print_inputs
+
+    print_inputs(load_project(folder))
     started = time.perf_counter()
     result = run_in_lake(folder, Path(lake), method=method)
     print_demo(result, folder, out)
@@ -153,14 +163,6 @@ def run_demo(
 
 
 # ------------------------------------------------------------------------------------------ evaluate
-
-
-def run_method(project: Project, method: str | None):
-    """Run one project with one method: the single place ``evaluate`` calls the pipeline (in-process, the
-    same stage code as the assets; switching evaluation to the Dagster path is this one line)."""
-    from ..stages import run_project
-
-    return run_project(project, method=method)
 
 
 SCENARIOS = {
@@ -186,9 +188,10 @@ def evaluate(
     log=None,
     coarse: list[str] | None = None,
 ) -> pd.DataFrame:
-    """Run each method on each scenario (in-process, the same stage code as the assets); one row each, per
+    """Run each method on each scenario (in-process, through the assets, one lake per run); one row each, per
     coarse registration mode in ``coarse`` (default: the project's, control points). An ``auto`` row also
     says how far its per-date transforms land from the control-point run's (max over design vertices)."""
+    from ..orchestration.runner import run_in_lake
     from ..simulate import generate_demo_project
 
     rows = []
@@ -202,7 +205,8 @@ def evaluate(
                 project = load_project(folder, coarse=mode)
                 started = time.perf_counter()
                 try:
-                    result = run_method(project, method)
+                    lake = Path(work) / "lakes" / f"{folder.name}-{method}-{project.config.registration.coarse}"
+                    result = run_in_lake(folder, lake, method=method, coarse=mode)
                     seconds = time.perf_counter() - started
                     by_mode[mode] = (project, result)
                     _, stats = score_project(folder, result, project)
@@ -247,11 +251,8 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
 
 
 def markdown_table(df: pd.DataFrame) -> str:
-    cols = list(df.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for _, r in df.iterrows():
-        lines.append("| " + " | ".join("" if pd.isna(r[c]) else str(r[c]) for c in cols) + " |")
-    return "\n".join(lines)
+    """The table as markdown (docs/accuracy.md), empty cells where a value is missing."""
+    return df.to_markdown(index=False, missingval="", floatfmt="g")
 
 
 # ------------------------------------------------------------------------------------------ the bridge family (issue 13)
@@ -338,6 +339,7 @@ def evaluate_family(
     Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status, the
     date's registration error), and one per bridge and method (its facts, the summary against truth, seconds)."""
     from ..errors import InputError
+    from ..orchestration.runner import run_in_lake
     from ..simulate.family import SETS, patterns_present
 
     if set_name not in SETS:
@@ -354,7 +356,8 @@ def evaluate_family(
             started = time.perf_counter()
             row = {"set": set_name, "seed": seed, "method": method, **facts, "patterns": " ".join(present)}
             try:
-                result = run_method(project, method)
+                lake = Path(work) / "lakes" / f"{folder.name}-{method}-{project.config.registration.coarse}"
+                result = run_in_lake(folder, lake, method=method, coarse=coarse, report=False)
             except PipelineError as err:  # a refused date is a result too: its cells count as unknown
                 row.update({"failed": str(err), "seconds": round(time.perf_counter() - started, 1)})
                 bridges.append(row)

@@ -27,15 +27,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from progress_pipeline.io.project import load_project
 from progress_pipeline.model import OCCLUDED
+from progress_pipeline.orchestration.runner import run_in_lake
 from progress_pipeline.simulate.family.clutter import Spoil
 from progress_pipeline.simulate.family.design import wingwall_quad
 from progress_pipeline.simulate.family.params import draw_params
 from progress_pipeline.simulate.family.project import write_project
 from progress_pipeline.simulate.family.scripted import scripted_site
 from progress_pipeline.simulate.family.sequence import PassPlan
-from progress_pipeline.stages import run_project
 
 TOLERANCE = 10.0
 POINTS = 100_000
@@ -84,8 +83,9 @@ def _spoil_against(bridge: dict, end: str, side: str, along: float, out: float, 
 
 
 def _scored(tmp_path_factory, name: str, site) -> pd.DataFrame:
-    root = write_project(tmp_path_factory.mktemp(name) / "p", site, points_per_epoch=POINTS)
-    result = run_project(load_project(root), method="coverage")
+    work = tmp_path_factory.mktemp(name)
+    root = write_project(work / "p", site, points_per_epoch=POINTS)
+    result = run_in_lake(root, work / "lake", method="coverage", report=False)
     truth = pd.read_csv(root / "truth" / "truth.csv", dtype={"date": str}).rename(columns={"date": "scan_date"})
     return result.poc.merge(truth, on=["element", "scan_date"]).set_index("element")
 

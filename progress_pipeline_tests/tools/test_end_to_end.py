@@ -35,6 +35,25 @@ def test_poc_csv_has_contract_columns_and_known_answers(exported):
     assert float(deck["difference"]) == pytest.approx(float(deck["poc"]) - float(deck["planned_poc"]))
 
 
+def test_export_holds_the_report_the_run_rendered_in_the_lake(exported, tmp_path):
+    """`run --export` clones the lake's report (pages, pictures, labelled LAZ clouds) instead of rendering it
+    again; `--no-report` leaves it out (and the run skips the report's assets)."""
+    import laspy
+
+    _, out = exported
+    report = out / "report"
+    assert (report / "index.html").is_file()
+    for date in ("2018-07-01", "2018-07-15"):
+        assert (report / f"{date}.html").is_file()
+        las = laspy.read(report / date / "asbuilt_labelled.laz")
+        assert len(las.points) > 100_000 and "distance_to_design" in las.point_format.dimension_names
+    root = make_project(tmp_path / "again")
+    bare = tmp_path / "bare"
+    assert main(["run", str(root), "--export", str(bare), "--no-report", "--lake", str(tmp_path / "lake")]) == 0
+    assert (bare / "poc.csv").is_file() and not (bare / "report").exists()
+    assert not list((tmp_path / "lake" / "assets").rglob("labelled_cloud"))
+
+
 def test_registration_csv_reports_matches_and_rmse(exported):
     _, out = exported
     rows = read_csv(out / "registration.csv")
@@ -83,3 +102,33 @@ def test_scan_with_nothing_built_fails_registration_loudly(tmp_path, capsys, met
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "2018-07-01" in err, err
     assert not (out / "poc.csv").exists()
+
+
+def test_a_rerun_keeps_what_is_unchanged_and_computes_a_new_date(tmp_path):
+    """`run` again on the same lake computes nothing it already has (same files, same code); a scan date added
+    to the folder is the only date computed; `--recompute` computes every date again."""
+    import shutil
+
+    from progress_pipeline.io.lake import Lake
+
+    root = make_project(tmp_path / "tiny")
+    later = tmp_path / "later"
+    later.mkdir()
+    for f in sorted((root / "scans").glob("2018-07-15*")):
+        shutil.move(f, later / f.name)  # the second date arrives later
+    lake = Lake(tmp_path / "lake")
+
+    def runs():
+        rows = lake.read_lineage()
+        return rows[rows["asset"] == "raw_poc"]["partition"].tolist()
+
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01"]
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01"]  # nothing computed again
+    for f in later.iterdir():
+        shutil.copy(f, root / "scans" / f.name)
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    assert runs() == ["2018-07-01", "2018-07-15"]  # only the new date
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report", "--recompute"]) == 0
+    assert sorted(runs()) == ["2018-07-01", "2018-07-01", "2018-07-15", "2018-07-15"]

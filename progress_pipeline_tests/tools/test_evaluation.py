@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 
@@ -99,7 +101,7 @@ def test_evaluate_set_generates_once_and_scores_a_family_bridge(tmp_path, capsys
     args = ["evaluate", "--set", "dev", "--seeds", "101", "--methods", "spr811", "--points", "20000"]
     assert main([*args, "--work", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "### Set `dev`" in out and "| spr811 |" in out and "Per category" in out
+    assert "### Set `dev`" in out and re.search(r"\| spr811 +\|", out) and "Per category" in out
     cells = pd.read_csv(tmp_path / "family-dev-cells.csv")
     truth = pd.read_csv(next(tmp_path.glob("family-101-v*-p20000")) / "truth" / "truth.csv")
     assert len(cells) == len(truth) and set(cells["category"]) <= set(truth["category"])

@@ -6,7 +6,14 @@ Layout under the lake root (``$PROGRESS_PIPELINE_LAKE``, default ``./data_lake``
     landing/<project>/                       project folders as delivered (input contract); never modified here
     assets/<project>/<asset>.parquet         unpartitioned assets
     assets/<project>/<asset>/<date>.parquet  assets partitioned by scan date (ISO date)
+    archive/<project>/<asset>[/<date>]/<sha256>.parquet   every version of the result assets (history): a hard
+                                             link to the current file, which keeps its bytes once replaced
     lineage/<time>_<run>_<project>_<asset>[_<date>]_<id>.parquet   one small file = one row per materialization
+    lineage/_<project>.head                  the newest lineage file of the project and its sha256: each
+                                             lineage file names its predecessor's hash (a chain), so an edit
+                                             to any of them is found (``verify``)
+    landing/<project>/withdrawn/<time>/      scans taken out of scans/ by ``withdraw`` (kept, in lineage)
+    locks/<project>.lock                     who writes the project now (``io/locks.py``)
 
 Every path operation goes through one filesystem layer (``storage.Storage``: fsspec's local file system or
 s3fs), so a local and an S3 lake run the same code, with the same paths, hashes, provenance and lineage.
@@ -37,10 +44,11 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import InputError, PipelineError
+from ..errors import InputError, LakeError, PipelineError
 from ..model import ScanEpoch
-from ._atomic import atomic_output
-from .scans import group_epochs, is_ignored
+from ._atomic import atomic_output, reap_stale_temps
+from .locks import LocalLock, ProjectLock, holding
+from .scans import ScanListing, group_epochs, is_ignored, scan_listing
 from .storage import Stat, Storage, is_url
 
 LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
@@ -49,10 +57,16 @@ LANDING = "landing"
 ASSETS = "assets"
 REPORTS = "reports"
 LINEAGE = "lineage"
+HASH_CACHE = ".cache/sha256.json"  # Lake.sha256's memory of file hashes (verify checks the entries in force)
+ARCHIVE = "archive"
+LOCKS = "locks"
+WITHDRAWN = "withdrawn"  # landing/<project>/withdrawn/<time>/<file>
+WITHDRAWN_ASSET = "withdrawn"  # the lineage rows of withdrawals
 
 # Parquet key-value metadata: provenance (what produced the file) and stage data (what a reader needs).
 PROVENANCE_KEY = b"progress_pipeline.provenance"
 DATA_KEY = b"progress_pipeline.data"
+PREVIOUS_KEY = b"progress_pipeline.previous"  # a lineage file's predecessor(s) in its project's chain
 
 # The input contract of a project folder: only these are registered into the landing area.
 PROJECT_FILES = (
@@ -67,6 +81,10 @@ PROJECT_FILES = (
 PROJECT_DIRS = ("design", "scans")
 
 _NAME_RE = re.compile(r"^[a-z0-9-]+$")
+LINEAGE_LOCK_WAIT_S = 300.0  # a writer waits this long for another's lineage append (each holds it < 1 s)
+_ASSET_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+_PARTITION_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
+_LINEAGE_NAME_RE = re.compile(r"^\d{8}T\d{12}Z_[^_]*_(?P<project>[a-z0-9-]+)_(?P<rest>.+)_[0-9a-f]{8}\.parquet$")
 _SPLIT_COLUMNS = frozenset(("x", "y", "z", "nx", "ny", "nz", "X", "Y", "Z"))
 _CHUNK = 1 << 22
 
@@ -88,6 +106,7 @@ LINEAGE_SCHEMA = pa.schema(
         ("output_hash", pa.string()),
         ("output_rows", pa.int64()),
         ("materialized_at", pa.timestamp("us", tz="UTC")),
+        ("version_file", pa.string()),  # where this version of the output stays once replaced (archive/), or null
     ]
 )
 
@@ -96,11 +115,33 @@ class MissingInLake(PipelineError):
     """An asset file the step needs has not been materialized (yet) in the lake."""
 
 
+class TamperedInLake(LakeError):
+    """A lake file's bytes differ from the sha256 its lineage records."""
+
+
 def default_lake_root(given: str | Path | None = None) -> str | Path:
     """``given`` if set, else ``$PROGRESS_PIPELINE_LAKE``, else ``./data_lake``: a folder (Path) or an
     ``s3://BUCKET/PREFIX`` URL (kept as the string)."""
     location = given or os.environ.get(LAKE_ENV) or DEFAULT_LAKE
     return str(location) if is_url(location) else Path(location)
+
+
+def check_name(project: str) -> str:
+    if not isinstance(project, str) or not _NAME_RE.match(project):
+        raise LakeError(repr(project), "not a project name ([a-z0-9-]+)")
+    return project
+
+
+def check_partition(partition: str) -> str:
+    """A partition key is a scan date (YYYY-MM-DD), checked before any path is built from it: a key such as
+    ``../../x`` (which a Dagster UI user can add) never reaches the file system."""
+    try:
+        if not isinstance(partition, str) or not _PARTITION_RE.match(partition):
+            raise ValueError
+        dt.date.fromisoformat(partition)
+    except ValueError:
+        raise LakeError(repr(partition), "not a scan date partition (YYYY-MM-DD)") from None
+    return partition
 
 
 def sha256_file(path: Path) -> str:
@@ -205,13 +246,52 @@ class Lake:
         return self.landing_dir(project) / "scans"
 
     def asset_rel(self, project: str, asset: str, partition: str | None = None) -> str:
+        check_name(project)
+        if not _ASSET_RE.match(asset):
+            raise LakeError(repr(asset), "not an asset name")
         if partition is None:
             return f"{ASSETS}/{project}/{asset}.parquet"
-        return f"{ASSETS}/{project}/{asset}/{partition}.parquet"
+        return f"{ASSETS}/{project}/{asset}/{check_partition(partition)}.parquet"
+
+    def version_rel(self, project: str, asset: str, partition: str | None, sha256: str) -> str:
+        """Where a version of an asset file is kept (content-addressed): ``archive/<project>/<asset>[/<date>]/``."""
+        folder = self.asset_rel(project, asset, partition).removeprefix(f"{ASSETS}/").removesuffix(".parquet")
+        return f"{ARCHIVE}/{folder}/{sha256}.parquet"
 
     @property
     def lineage_dir(self) -> Path:
         return self.root / LINEAGE
+
+    # ------------------------------------------------------------------------------------------ locks
+
+    def lock(self, project: str) -> ProjectLock:
+        """The project's lock (``io/locks.py``): ``with holding(lake.lock(p)):`` around a whole-project write.
+        A file lock under ``root``: for an S3 lake that is this machine's cache folder, so it orders the writers
+        of one machine only (object storage has no lock; writers on several machines rely on Dagster's run
+        queue and pools)."""
+        return LocalLock(self.root / LOCKS / f"{check_name(project)}.lock", f"project {project} in lake {self.root}")
+
+    def _lineage_lock(self, project: str) -> ProjectLock:
+        return LocalLock(self.root / LOCKS / f"{project}.lineage.lock", f"lineage of {project} in lake {self.root}")
+
+    def verify(self, project: str | None = None) -> list:
+        """Every file of the lake (of one project) re-hashed against its lineage: the mismatches
+        (``io/verify.py``; ``progress-pipeline verify`` prints them). A local lake only (not done for S3)."""
+        from .verify import verify
+
+        self._local_only("verify")
+        return verify(self, project)
+
+    def reap_stale_temps(self) -> list[Path]:
+        """Remove temp files left by writers that were killed (``_atomic.reap_stale_temps``; an S3 lake has
+        none: an object appears whole or not at all)."""
+        if not self.storage.is_local:
+            return []
+        return [p for d in (LANDING, ASSETS, ARCHIVE, REPORTS, LINEAGE) for p in reap_stale_temps(self.root / d)]
+
+    def _local_only(self, what: str) -> None:
+        if not self.storage.is_local:
+            raise LakeError(self.location, f"{what} works on a local lake only (not done for S3 yet)")
 
     # ---------------------------------------------------------------------------------------- landing
 
@@ -246,16 +326,35 @@ class Lake:
             self.storage.fetch(f"{LANDING}/{project}/{rel}")
         return self.landing_dir(project)
 
+    def scan_listing(self, project: str) -> ScanListing:
+        """landing/<project>/scans/ as ``io.scans.scan_listing`` sees a folder (epochs, ignored names, problems),
+        listed through the storage: a folder, or the bucket's prefix (where a "folder" is a common prefix)."""
+        base = f"{LANDING}/{project}/scans"
+        if self.storage.is_local:
+            return scan_listing(self.scans_dir(project))
+        folder = self.scans_dir(project)
+        entries = [(folder / name, None) for name in self.storage.list(base)]
+        entries += [
+            (folder / name, "unexpected folder; scan files must sit directly in scans/")
+            for name in self.storage.list_dirs(base)
+        ]
+        if not entries and "scans" not in self.storage.list_dirs(f"{LANDING}/{project}"):
+            raise InputError(folder, "no scan files: folder not found")
+        return group_epochs(sorted(entries))
+
+    def landing_scans(self, project: str, fetch: bool = True) -> ScanListing:
+        """``scan_listing`` with the epochs' files on disk when ``fetch`` (for ``load_project(scans=...)``)."""
+        listing = self.scan_listing(project)
+        if fetch:
+            for epoch in listing.epochs:
+                for path in epoch.files:
+                    self.storage.fetch(self.relpath(path))
+        return listing
+
     def epochs(self, project: str, dates: Iterable[str] | None = None, fetch: bool = True) -> tuple[ScanEpoch, ...]:
         """The project's scans grouped by date (``io.scans.list_epochs``'s rules), with their local paths; only
         ``dates`` when given (ISO); their files fetched to disk when ``fetch``."""
-        base = f"{LANDING}/{project}/scans"
-        folder = self.scans_dir(project)
-        entries = [(folder / name, False) for name in self.storage.list(base)]
-        entries += [(folder / name, True) for name in self.storage.list_dirs(base)]
-        if not entries and "scans" not in self.storage.list_dirs(f"{LANDING}/{project}"):
-            raise InputError(folder, "no scan files: folder not found")
-        epochs = group_epochs(sorted(entries), folder)
+        epochs = self.scan_listing(project).checked(self.scans_dir(project))
         if dates is not None:
             wanted = set(dates)
             epochs = tuple(e for e in epochs if e.key in wanted)
@@ -285,20 +384,18 @@ class Lake:
         self._save_hash_cache()
         return digest
 
-    _HASHES = ".cache/sha256.json"
+    _HASHES = HASH_CACHE
 
     def _hash_cache(self) -> dict:
         if getattr(self, "_hashes", None) is None:
-            try:
-                self._hashes = json.loads((self.root / self._HASHES).read_text())
-            except (FileNotFoundError, ValueError):
-                self._hashes = {}
+            self._hashes = read_hash_cache(self.root / self._HASHES) or {}  # an edited cache is not trusted
         return self._hashes
 
     def _save_hash_cache(self) -> None:
-        # A cache: losing an entry costs one more read, nothing else.
+        # A cache: losing an entry costs one more read, nothing else. It carries a checksum of its entries, so
+        # an edited cache is ignored (and named by verify) rather than believed.
         with contextlib.suppress(OSError), atomic_output(self.root / self._HASHES) as f:
-            f.write(json.dumps(self._hashes).encode())
+            f.write(json.dumps({"entries": self._hashes, "check": _cache_check(self._hashes)}).encode())
 
     def read_provenance(self, rel: str) -> dict | None:
         """An asset file's provenance from its Parquet footer alone (None when the file is not there; from S3
@@ -321,25 +418,47 @@ class Lake:
         a reflink or a copy (``_links.link_or_clone``), or an upload to S3. Landing files are never modified: a
         file already in the landing copy with the same name and the same bytes is skipped; one with different
         bytes is refused (InputError naming it) before anything lands. Files only in the landing copy (e.g.
-        scans uploaded there directly) stay: landing only grows.
+        scans uploaded there directly) stay: landing only grows. A scan withdrawn from the lake (``withdraw``)
+        is not registered again while it has the same bytes. It is all or nothing: when one file cannot be
+        written (a full disk), the files this call added are removed again and the error is one line.
         """
         source = Path(source)
         base = f"{LANDING}/{name}"
+        withdrawn = set(self.withdrawals(name).values())
         pairs: list[tuple[Path, str]] = []
         for rel in contract_files(source):
             src, dest = source / rel, f"{base}/{rel}"
             if self.storage.exists(dest) or self.storage.list_dirs(dest):
                 if not self.storage.same_content(src, dest):
+                    fix = (
+                        f"to replace it: progress-pipeline withdraw {name} {Path(rel).name} --lake {self.location},"
+                        " then run again; or give the new file another name"
+                        if rel.startswith("scans/")
+                        else "give the new file another name, or use another project name or --lake"
+                    )
                     raise InputError(
                         src,
                         f"differs from {self.uri(dest)}, already in the lake's landing area; landing files are never"
-                        " modified (give the new file another name, or use another project name or --lake)",
+                        f" modified ({fix})",
                     )
                 continue
+            if rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
+                continue
             pairs.append((src, rel))
-        for src, rel in pairs:
-            self.storage.put_file(src, f"{base}/{rel}", link=True)
-        return [rel for _, rel in pairs]
+        added: list[str] = []
+        try:
+            for src, rel in pairs:
+                self.storage.put_file(src, f"{base}/{rel}", link=True)
+                added.append(rel)
+        except OSError as err:
+            for rel in added:
+                self.storage.delete(f"{base}/{rel}")
+            raise LakeError(
+                src,
+                f"cannot put it into the lake's landing area {self.uri(base)}: {err.strerror or err}; nothing was"
+                " added",
+            ) from None
+        return added
 
     # ----------------------------------------------------------------------------------------- assets
 
@@ -379,18 +498,158 @@ class Lake:
             raise MissingInLake(rel, "not in the lake yet (materialize that asset first)")
         return (self.uri(rel), stat.size, stat.mtime_ns, stat.token)
 
-    def read_asset(self, rel: str, sha256: str | None = None) -> StoredAsset:
+    def read_asset(self, rel: str, sha256: str | None = None, *, expected: str | None = None) -> StoredAsset:
         """An asset file, its table and key-value metadata; ``sha256`` when the caller already knows it (it
-        wrote the file), else computed from the bytes read."""
+        wrote the file), else computed from the bytes read. With ``expected`` (the sha256 its lineage records)
+        a file whose bytes differ is refused before it is parsed."""
         try:
             raw = self.storage.read_bytes(rel)
         except FileNotFoundError:
             raise MissingInLake(rel, "not in the lake yet (materialize that asset first)") from None
-        table = pq.read_table(pa.BufferReader(raw))
-        meta = table.schema.metadata or {}
-        provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
-        data = json.loads(meta.get(DATA_KEY, b"{}"))
-        return StoredAsset(rel, sha256 or hashlib.sha256(raw).hexdigest(), table, provenance, data)
+        digest = sha256 or hashlib.sha256(raw).hexdigest()
+        if expected is not None and digest != expected:
+            raise TamperedInLake(
+                rel,
+                "its sha256 differs from the one its lineage records (edited since written?); run "
+                "`progress-pipeline verify`, then materialize it again",
+            )
+        try:
+            table = pq.read_table(pa.BufferReader(raw))
+            meta = table.schema.metadata or {}
+            provenance = json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+            data = json.loads(meta.get(DATA_KEY, b"{}"))
+        except (pa.ArrowException, ValueError, OSError) as err:
+            raise LakeError(rel, f"unreadable asset file: {' '.join(str(err).split())}") from None
+        return StoredAsset(rel, digest, table, provenance, data)
+
+    def asset_provenance(self, rel: str) -> dict | None:
+        """The provenance of an asset file from its footer alone (None when there is no such file)."""
+        return self.read_provenance(rel)
+
+    def record_asset(
+        self, rel: str, table: pa.Table, provenance: dict, data: dict | None, row: dict, *, keep_version: bool
+    ) -> Written:
+        """Write an asset file and append its lineage row as one step, under the project's lineage lock, so the
+        newest row naming a file always describes the file there. With ``keep_version`` this version is also
+        kept under archive/ (a hard link: no space while it is the current file) and the row names it."""
+        project = row["project"]
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            written = self.write_asset(rel, table, provenance, data)
+            version = None
+            if keep_version:
+                version = self.version_rel(project, row["asset"], row.get("partition"), written.sha256)
+                if not self.storage.exists(version):  # the same bytes kept already
+                    self.storage.copy(rel, version)
+            self.append_lineage(
+                {
+                    **row,
+                    "output_file": written.rel,
+                    "output_hash": written.sha256,
+                    "output_rows": written.rows,
+                    "version_file": version,
+                }
+            )
+        return written
+
+    def retire(self, project: str, partition: str, why: str, assets: list[str] | None = None) -> list[str]:
+        """Take a date's asset files out of assets/ (all of them, or ``assets``) into the archive, with a lineage
+        row each (output hash null: no current file; ``version_file``: where it went). What a replaced or
+        withdrawn scan produced stays retrievable; nothing derived from it counts as current any more."""
+        check_partition(partition)
+        if assets is None:  # every dated asset of the project
+            assets = self.storage.list_dirs(f"{ASSETS}/{check_name(project)}")
+        retired = []
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            for asset in assets:
+                rel = self.asset_rel(project, asset, partition)
+                if not self.storage.exists(rel):
+                    continue
+                sha = hashlib.sha256(self.storage.read_bytes(rel)).hexdigest()
+                version = self.version_rel(project, asset, partition, sha)
+                self.append_lineage(
+                    {
+                        "asset_key": f"{project}/{asset}",
+                        "project": project,
+                        "asset": asset,
+                        "partition": partition,
+                        "parameters": to_json({"retired": why, "sha256": sha}),
+                        "output_file": rel,
+                        "output_hash": None,
+                        "version_file": version,
+                    }
+                )
+                if self.storage.exists(version):
+                    self.storage.delete(rel)
+                else:
+                    self.storage.move(rel, version)
+                retired.append(rel)
+        return retired
+
+    def withdraw(self, project: str, target: str, reason: str = "") -> list[str]:
+        """Take scans out of landing/<project>/scans/: one file (its name) or every pass of a date (YYYY-MM-DD).
+        They move to landing/<project>/withdrawn/<time>/ (kept, never deleted), a lineage row records each
+        (from where, to where, sha256, why), and the date's asset files are retired (``retire``). The upload
+        sensor then sees the date's passes change (or vanish) and ``run`` no longer finds them; the same bytes
+        are not registered again from a project folder. Returns the withdrawn files' new lake paths."""
+        from .scans import scan_date, scan_listing
+
+        self._local_only("withdraw")
+        scans = self.scans_dir(check_name(project))
+        name = Path(target).name
+        if _PARTITION_RE.match(target):
+            listing = scan_listing(scans)
+            files = [f for e in listing.epochs if e.key == target for f in e.files]
+            files += [Path(p.where) for p in listing.problems_of(target)]
+        else:
+            files = [scans / name] if (scans / name).is_file() or (scans / name).is_symlink() else []
+        if not files:
+            raise InputError(scans / name, "no such scan file or scan date in the lake's landing area")
+        stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+        moved = []
+        with holding(self.lock(project)):
+            dates = set()
+            for f in files:
+                sha = sha256_file(f) if f.exists() else None
+                dest = self.landing_dir(project) / WITHDRAWN / stamp / f.name
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                old_rel = self.relpath(f) if f.exists() else f"{LANDING}/{project}/scans/{f.name}"
+                try:
+                    date = scan_date(f).isoformat()
+                except InputError:
+                    date = None
+                os.rename(f, dest)
+                self.append_lineage(
+                    {
+                        "asset_key": f"{project}/{WITHDRAWN_ASSET}",
+                        "project": project,
+                        "asset": WITHDRAWN_ASSET,
+                        "partition": date,
+                        "parameters": to_json({"reason": reason, "target": target}),
+                        "source_files": [old_rel],
+                        "source_hashes": [sha],
+                        "output_file": f"{LANDING}/{project}/{WITHDRAWN}/{stamp}/{f.name}",
+                        "output_hash": sha,
+                    }
+                )
+                moved.append(f"{LANDING}/{project}/{WITHDRAWN}/{stamp}/{f.name}")
+                if date:
+                    dates.add(date)
+            for date in sorted(dates):
+                self.retire(project, date, f"scan withdrawn: {', '.join(f.name for f in files)}")
+        return moved
+
+    def withdrawals(self, project: str) -> dict[str, str]:
+        """Withdrawn scans of a project: their lake path under withdrawn/ -> sha256."""
+        rows = self.read_lineage(project, assets=[WITHDRAWN_ASSET])
+        return {r.output_file: r.output_hash for r in rows.itertuples() if r.output_hash}
+
+    def history(self, project: str, asset: str, partition: str | None = None) -> pd.DataFrame:
+        """Every version of an asset file, oldest first: run, when, the landing files it derives from, the
+        version's own file (``version_file``; ``read_asset`` reads it) and its sha256 (null: retired)."""
+        rows = self.read_lineage(project, assets=[asset])
+        if partition is not None:
+            rows = rows[rows["partition"] == partition]
+        return rows.reset_index(drop=True)
 
     # ---------------------------------------------------------------------------------------- reports
 
@@ -404,27 +663,125 @@ class Lake:
 
     # ---------------------------------------------------------------------------------------- lineage
 
-    def append_lineage(self, row: dict) -> str:
-        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten); its rel."""
-        row = dict(row)
-        when = row.setdefault("materialized_at", dt.datetime.now(dt.timezone.utc))
-        for name in LINEAGE_SCHEMA.names:
-            row.setdefault(name, None)
-        table = pa.Table.from_pylist([row], schema=LINEAGE_SCHEMA)
-        part = f"_{row['partition']}" if row.get("partition") else ""
-        name = f"{when:%Y%m%dT%H%M%S%f}Z_{(row.get('run_id') or 'norun')[:8]}_{row['project']}_{row['asset']}{part}_{uuid.uuid4().hex[:8]}.parquet"
-        sink = pa.BufferOutputStream()
-        pq.write_table(table, sink)
-        rel = f"{LINEAGE}/{name}"
-        self.storage.write_bytes(rel, memoryview(sink.getvalue()))
-        return rel
+    def lineage_files(self, project: str | None = None, assets: list[str] | None = None) -> list[Path]:
+        """The lineage files (of one project, of some assets), in the order they were written."""
+        out = []
+        for name in sorted(self.storage.list(LINEAGE)):
+            m = _LINEAGE_NAME_RE.match(name)
+            if not m or (project is not None and m["project"] != project):
+                continue
+            if assets is not None and not any(
+                m["rest"] == a or (m["rest"].startswith(f"{a}_") and _PARTITION_RE.match(m["rest"][len(a) + 1 :]))
+                for a in assets
+            ):
+                continue
+            out.append(self.lineage_dir / name)
+        return out
 
-    def read_lineage(self) -> pd.DataFrame:
-        """All lineage rows (what ``pd.read_parquet("<lake>/lineage")`` gives), oldest first."""
-        if not any(n.endswith(".parquet") for n in self.storage.list(LINEAGE)):
+    def _rows_for(self, rel: str) -> list[Path]:
+        """The lineage files of the asset file ``rel`` (assets/<project>/<asset>[/<date>].parquet), oldest first."""
+        parts = rel.removeprefix(f"{ASSETS}/").removesuffix(".parquet").split("/")
+        if len(parts) not in (2, 3):
+            return []
+        project, asset, partition = parts[0], parts[1], parts[2] if len(parts) == 3 else None
+        rest = f"{asset}_{partition}" if partition else asset
+        return [p for p in self.lineage_files(project, [asset]) if _LINEAGE_NAME_RE.match(p.name)["rest"] == rest]
+
+    def recorded_hash(self, rel: str) -> str | None:
+        """The sha256 the newest lineage row of an asset file records (None: no row, or retired)."""
+        files = self._rows_for(rel)
+        if not files:
+            return None
+        row = self._lineage_table(files[-1]).to_pylist()[0]
+        return row["output_hash"] if row["output_file"] == rel else None
+
+    def run_wrote(self, run_id: str, project: str, asset: str) -> bool:
+        """Whether run ``run_id`` has written (a lineage row of) the unpartitioned asset."""
+        rel = self.asset_rel(project, asset)
+        return any(p.name.split("_")[1] == run_id[:8] for p in self._rows_for(rel))
+
+    def head_path(self, project: str) -> Path:
+        return self.lineage_dir / f"_{check_name(project)}.head"
+
+    def read_head(self, project: str) -> dict | None:
+        try:
+            return json.loads(self.storage.read_bytes(self.relpath(self.head_path(project))))
+        except FileNotFoundError:
+            return None
+
+    def _lineage_bytes(self, path: Path) -> bytes:
+        return self.storage.read_bytes(self.relpath(path))
+
+    def _lineage_table(self, path: Path) -> pa.Table:
+        return pq.read_table(pa.BufferReader(self._lineage_bytes(path)), schema=LINEAGE_SCHEMA)
+
+    def append_lineage(self, row: dict) -> Path:
+        """Write one lineage row as its own small Parquet file (append-safe: no file is ever rewritten).
+
+        Rows of a project form a chain: the file's key-value metadata names its predecessor and that file's
+        sha256 (the first chained file names every earlier one), and ``lineage/_<project>.head`` the newest
+        file and its sha256. So an edit to any lineage file, or its removal, is found by ``verify``."""
+        row = dict(row)
+        project = check_name(row["project"])
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            when = row.get("materialized_at") or dt.datetime.now(dt.timezone.utc)
+            row["materialized_at"] = when
+            for name in LINEAGE_SCHEMA.names:
+                row.setdefault(name, None)
+            head = self.read_head(project)
+            previous = head or {
+                "files": {
+                    p.name: hashlib.sha256(self._lineage_bytes(p)).hexdigest() for p in self.lineage_files(project)
+                }
+            }
+            table = pa.Table.from_pylist([row], schema=LINEAGE_SCHEMA)
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}), PREVIOUS_KEY: to_json(previous)})
+            part = f"_{row['partition']}" if row.get("partition") else ""
+            name = f"{when:%Y%m%dT%H%M%S%f}Z_{(row.get('run_id') or 'norun')[:8]}_{project}_{row['asset']}{part}_{uuid.uuid4().hex[:8]}.parquet"
+            sink = pa.BufferOutputStream()
+            pq.write_table(table, sink)
+            buf = sink.getvalue()
+            path = self.lineage_dir / name
+            self.storage.write_bytes(f"{LINEAGE}/{name}", memoryview(buf))
+            head = head_record(name, hashlib.sha256(memoryview(buf)).hexdigest())
+            self.storage.write_bytes(self.relpath(self.head_path(project)), json.dumps(head).encode())
+        return path
+
+    def read_lineage(self, project: str | None = None, assets: list[str] | None = None) -> pd.DataFrame:
+        """All lineage rows (what ``pd.read_parquet("<lake>/lineage")`` gives), oldest first; of one project
+        and some assets only, when given (read from those files alone)."""
+        files = self.lineage_files(project, assets)
+        if not files:
             return LINEAGE_SCHEMA.empty_table().to_pandas()
-        table = pq.read_table(self.storage.path(LINEAGE), filesystem=self.storage.fs, schema=LINEAGE_SCHEMA)
+        if project is None and assets is None:  # one dataset read (the head files' "_" names are skipped)
+            table = pq.read_table(self.storage.path(LINEAGE), filesystem=self.storage.fs, schema=LINEAGE_SCHEMA)
+        else:
+            table = pa.concat_tables([self._lineage_table(f) for f in files])
         return table.to_pandas().sort_values("materialized_at", kind="stable").reset_index(drop=True)
+
+
+def _cache_check(entries: dict) -> str:
+    return hashlib.sha256(json.dumps(entries, sort_keys=True).encode()).hexdigest()
+
+
+def read_hash_cache(path: Path) -> dict | None:
+    """The hash cache's entries; {} when there is none, None when it is unreadable or edited (its checksum)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        return {}
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if isinstance(data, dict) and "check" not in data and all(isinstance(v, list) for v in data.values()):
+        return {}  # the unchecked format of earlier versions: not trusted, rewritten at the next hash
+    if not isinstance(data, dict) or not isinstance(data.get("entries"), dict):
+        return None
+    return data["entries"] if data.get("check") == _cache_check(data["entries"]) else None
+
+
+def head_record(name: str, sha256: str) -> dict:
+    """A lineage head: the newest file, its sha256, and a checksum of both (an edit to the head shows as such)."""
+    return {"file": name, "sha256": sha256, "check": hashlib.sha256(f"{name}:{sha256}".encode()).hexdigest()[:16]}
 
 
 def contract_files(source: Path) -> list[str]:

@@ -11,11 +11,11 @@ import numpy as np
 
 from ..config import COARSE_MODES
 from ..errors import InputError
-from ..model import ControlPoints, DesignSource, Project, ScanEpoch
+from ..model import ControlPoints, DesignSource, Project
 from . import schedules
 from .ifc import read_ifc_design
 from .meshes import list_design, read_element_mesh
-from .scans import is_ignored, list_epochs, scan_bounds
+from .scans import ScanListing, is_ignored, scan_bounds, scan_listing
 from .tables import read_control_points, read_precedence, read_project_toml, read_schedule
 
 PROJECT_TOML = "project.toml"
@@ -29,15 +29,13 @@ SCHEDULE_XML = "schedule.xml"
 TASK_ELEMENTS_CSV = "task_elements.csv"
 
 
-def load_project(
-    root: Path, coarse: str | None = None, scans: Callable[[bool], tuple[ScanEpoch, ...]] | None = None
-) -> Project:
+def load_project(root: Path, coarse: str | None = None, scans: Callable[[bool], ScanListing] | None = None) -> Project:
     """Read project.toml, design/ (meshes, or one IFC model), the plan (schedule.csv, else a task schedule:
     schedule.xer or schedule.xml tied to elements by task_elements.csv or [schedule] element_field, else the
     IFC's work schedule), precedence.csv (else the task links), control_points.csv; list scans/. What of the
     inputs cannot be used but does not stop the run is listed in Project.warnings, one line each.
     ``coarse`` overrides project.toml's registration.coarse (``evaluate`` compares the modes on one folder).
-    ``scans(fetch)`` lists the scans when they are not simply ``root/scans`` (a lake on object storage:
+    ``scans(fetch)`` lists the scans (a ``ScanListing``) when they are not simply ``root/scans`` (a lake on object storage:
     ``Lake.epochs``); ``fetch`` says whether their bytes are read here (coarse = auto reads them all).
 
     Coordinates are metres relative to two local origins (design and scan frames), so that state-plane
@@ -49,7 +47,7 @@ def load_project(
     root = Path(root)
     if not root.is_dir():
         raise InputError(root, "project folder not found")
-    list_scans = scans or (lambda fetch: list_epochs(root / SCANS_DIR))
+    list_scans = scans or (lambda fetch: scan_listing(root / SCANS_DIR))
     toml_path = root / PROJECT_TOML
     if not toml_path.is_file():
         raise InputError(toml_path, "file not found (every project needs a project.toml)")
@@ -82,6 +80,11 @@ def load_project(
     if schedule_path.is_file():
         schedule = read_schedule(schedule_path, names)
         files["schedule"] = schedule_path
+        unscheduled = [n for n in names if n not in set(schedule["element"])]
+        if unscheduled:
+            warnings.append(
+                f"{schedule_path}: no rows for {', '.join(unscheduled)} (in {DESIGN_DIR}/): their planned POC stays empty"
+            )
     else:
         tasks = _task_schedule(root, cfg, ifc, meshes, files, warnings)
         if tasks is None:
@@ -117,7 +120,11 @@ def load_project(
         control = read_control_points(cp_path, scale)
         files["control_points"] = cp_path
 
-    epochs = list_scans(coarse == "auto")
+    listing = list_scans(coarse == "auto")
+    epochs = listing.checked(root / SCANS_DIR)
+    warnings += listing.warnings()
+    if control is not None:
+        _check_control_point_columns(control, meshes)
 
     crs_transform = None
     if coarse == "none" and design_source.conversion != "none":
@@ -158,13 +165,15 @@ def load_project(
     )
 
 
-def _day_before_first_scan(list_scans: Callable[[bool], tuple[ScanEpoch, ...]]) -> dt.date | None:
+def _day_before_first_scan(list_scans: Callable[[bool], ScanListing]) -> dt.date | None:
     """So a scan dated before every task reads planned 0 (the scan folder's own errors come later, in order)."""
     try:
-        epochs = list_scans(False)
+        listing = list_scans(False)
     except InputError:
         return None
-    return epochs[0].date - dt.timedelta(days=1) if epochs else None
+    if listing.problems or not listing.epochs:
+        return None
+    return listing.epochs[0].date - dt.timedelta(days=1)
 
 
 def _read_design(design_dir: Path, scale: float, coarse: str):
@@ -214,3 +223,24 @@ def _task_schedule(root: Path, cfg, ifc, meshes, files: dict, warnings: list[str
     if found is not None:
         warnings += found.warnings
     return found
+
+
+def _check_control_point_columns(control: ControlPoints, meshes) -> None:
+    """Scan and design columns swapped: the scan_* points lie on the design and the design_* points far from it
+    (design and scan frames apart, as they are when control points are needed). Said before the scans are read,
+    which would otherwise blame them ("none of its points lies within 3 m of the design")."""
+    lo = np.min([m.vertices.min(axis=0) for m in meshes], axis=0)
+    hi = np.max([m.vertices.max(axis=0) for m in meshes], axis=0)
+    margin = max(10.0, float(np.linalg.norm(hi - lo)))  # metres: a pick is on the design, give or take its size
+
+    def distance(points: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.maximum(np.maximum(lo - points, points - hi), 0.0), axis=1)
+
+    design_side, scan_side = distance(control.design), distance(control.scan)
+    if (design_side > margin).all() and (scan_side <= margin).all():
+        raise InputError(
+            control.source,
+            f"the design_* and scan_* columns look swapped: the scan_* points lie on the design (within "
+            f"{scan_side.max():.1f} m of its box) and the design_* points {design_side.min():.0f} m or more away from "
+            "it; design_x,design_y,design_z are picked on the design, scan_x,scan_y,scan_z in the scans",
+        )

@@ -231,6 +231,31 @@ class Storage:
             _write_marker(cached.with_name(f".{cached.name}{_TOKEN_SUFFIX}"), self.stat(rel).token)
         return "upload"
 
+    def copy(self, rel: str, dest_rel: str) -> None:
+        """``dest_rel`` holds ``rel``'s bytes: locally a hard link (else a reflink or a copy), on S3 a server-side
+        copy (one request; the new object appears whole)."""
+        if self.is_local:
+            link_or_clone(Path(self.path(rel)), Path(self.path(dest_rel)))
+            return
+        self.fs.copy(self.path(rel), self.path(dest_rel))
+
+    def move(self, rel: str, dest_rel: str) -> None:
+        """``rel`` renamed to ``dest_rel`` (locally one rename; on S3 a copy, then the old object deleted)."""
+        if self.is_local:
+            Path(self.path(dest_rel)).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(self.path(rel), self.path(dest_rel))
+            return
+        self.fs.copy(self.path(rel), self.path(dest_rel))
+        self.fs.rm_file(self.path(rel))
+
+    def delete(self, rel: str) -> None:
+        if self.is_local:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path(rel))
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.rm_file(self.path(rel))
+
     def same_content(self, local: Path, rel: str) -> bool:
         """Whether ``rel`` holds exactly ``local``'s bytes (reads each at most once)."""
         stat = self.stat(rel)

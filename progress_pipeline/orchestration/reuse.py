@@ -43,7 +43,9 @@ def inputs_current(lake: Lake, project: str, method: str | None, coarse: str | N
     hash_of = _hashes(lake)
     try:
         landing = lake.fetch_landing(project)
-        proj = load_project(landing, coarse=coarse or None, scans=lambda fetch: lake.epochs(project, fetch=fetch))
+        proj = load_project(
+            landing, coarse=coarse or None, scans=lambda fetch: lake.landing_scans(project, fetch=fetch)
+        )
     except Exception:  # an input error: let the materialization report it
         return False
     config = proj.config if not method else proj.config.model_copy(update={"method": method})

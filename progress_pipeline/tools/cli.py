@@ -1,6 +1,7 @@
-"""Command line: ``progress-pipeline run PROJECT_DIR`` and ``progress-pipeline demo``.
+"""Command line: ``progress-pipeline run PROJECT_DIR``, ``demo``, ``backfill``, ``verify``, ``withdraw``.
 
-Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2.
+Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2;
+warnings (accepted, but worth a look) are lines starting ``progress-pipeline: warning:``.
 """
 
 from __future__ import annotations
@@ -75,7 +76,13 @@ def cmd_run(args) -> int:
     report = not args.no_report
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
         result = run_in_lake(
-            Path(args.project_dir), lake, method=args.method, on_date=bar, report=report, reuse=not args.recompute
+            Path(args.project_dir),
+            lake,
+            method=args.method,
+            on_date=bar,
+            report=report,
+            reuse=not args.recompute,
+            project=project,
         )
     print_result(result)
     if args.export:
@@ -143,9 +150,14 @@ def cmd_backfill(args) -> int:
     if args.parallel or args.wait or args.no_report:
         raise InputError("--parallel/--wait/--no-report", "only with --submit (the daemon runs dates in parallel)")
     backfill_id = uuid.uuid4().hex[:8]
+    from ..io.locks import holding
     from .progress import DateProgress
 
-    with dg.DagsterInstance.get() as instance, DateProgress(len(dates) if dates else 0) as bar:
+    with (
+        holding(lake.lock(name)),
+        dg.DagsterInstance.get() as instance,
+        DateProgress(len(dates) if dates else 0) as bar,
+    ):
         out = materialize_project(
             lake,
             name,
@@ -223,6 +235,42 @@ def submit_backfill(args, lake, name: str, dates: list[str] | None) -> int:
     return 0
 
 
+def cmd_verify(args) -> int:
+    """Re-hash the lake's files against their lineage; one line per mismatch, exit 2 if any."""
+    from ..io.lake import Lake, check_name
+
+    lake = Lake(_lake_root(args))
+    if args.project:
+        check_name(args.project)
+    mismatches = lake.verify(args.project)
+    for m in mismatches:
+        print(m)
+    scope = f"project {args.project}" if args.project else "every project"
+    if mismatches:
+        print(f"progress-pipeline: {len(mismatches)} mismatch(es) in lake {lake.location} ({scope})", file=sys.stderr)
+        return 2
+    print(f"lake {lake.location} ({scope}): every file matches its lineage", file=sys.stderr)
+    return 0
+
+
+def cmd_withdraw(args) -> int:
+    """Take a scan (or every pass of a date) out of a project's landing area, recorded in lineage; then
+    refresh the project's roll-ups without it."""
+    from ..io.lake import Lake, check_name
+    from ..orchestration.runner import refresh_rollups
+
+    lake = Lake(_lake_root(args))
+    check_name(args.project)
+    moved = lake.withdraw(args.project, args.target, reason=args.reason or "")
+    for rel in moved:
+        print(f"withdrawn: {rel}")
+    error = refresh_rollups(lake, args.project)
+    if error:
+        print(f"progress-pipeline: roll-ups not refreshed: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def available_memory() -> int:
     """Bytes of memory available to new processes here (MemAvailable of /proc/meminfo; else free pages)."""
     try:
@@ -243,7 +291,10 @@ def cmd_demo(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    """Both methods on simulated scenarios against ground truth; the table of docs/accuracy.md."""
+    """Both methods on simulated scenarios (or a set of the bridge family) against ground truth; the tables
+    of docs/accuracy.md."""
+    if args.set:
+        return _evaluate_family(args)
     from .evaluation import SCENARIOS, SWEEP_DATES, evaluate, markdown_table
 
     methods = args.methods.split(",")
@@ -260,6 +311,43 @@ def cmd_evaluate(args) -> int:
         coarse=coarse,
     )
     print(markdown_table(table))
+    return 0
+
+
+def _evaluate_family(args) -> int:
+    """``evaluate --set dev|heldout``: every bridge of the set, generated once (cached by seed and generator
+    version under --work), scored with each method; the markdown tables on stdout, and beside the bridges
+    FAMILY-SET-cells.csv (every cell, for a closer look) and FAMILY-SET.md."""
+    import resource
+    import time
+
+    from ..io._atomic import atomic_output
+    from ..io.tables import write_csv_atomic
+    from .evaluation import evaluate_family, family_markdown, family_tables
+
+    work = Path(args.work)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    started = time.perf_counter()
+    cells, bridges = evaluate_family(
+        work,
+        args.set,
+        args.methods.split(","),
+        seeds=seeds,
+        log=lambda line: print(line, file=sys.stderr),
+        coarse=args.coarse,
+        points_per_epoch=args.points,
+    )
+    text = family_markdown(args.set, family_tables(cells, bridges), bridges)
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    text += (
+        f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min; CPU time of the run "
+        f"(user + system, all threads): {(usage.ru_utime + usage.ru_stime) / 60:.1f} min.\n"
+    )
+    write_csv_atomic(cells, work / f"family-{args.set}-cells.csv")
+    write_csv_atomic(bridges, work / f"family-{args.set}-bridges.csv")
+    with atomic_output(work / f"family-{args.set}.md") as f:
+        f.write(text.encode("utf-8"))
+    print(text)
     return 0
 
 
@@ -316,6 +404,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-report", action="store_true", help="with --submit: leave out the report's assets (labelled clouds, pages)"
     )
     backfill.set_defaults(func=cmd_backfill)
+    verify = sub.add_parser(
+        "verify", help="re-hash the lake's files against their lineage: one line per mismatch, exit 2 if any"
+    )
+    verify.add_argument("project", nargs="?", help="one project of the lake (default: every project)")
+    verify.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    verify.set_defaults(func=cmd_verify)
+    withdraw = sub.add_parser(
+        "withdraw",
+        help="take a bad scan (a file, or every pass of a date) out of a project's landing area, recorded in lineage",
+    )
+    withdraw.add_argument("project", help="project name in the lake")
+    withdraw.add_argument("target", help="a scan file name in landing/<project>/scans/, or a scan date YYYY-MM-DD")
+    withdraw.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    withdraw.add_argument("--reason", help="why (recorded in lineage)")
+    withdraw.set_defaults(func=cmd_withdraw)
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")
@@ -338,11 +441,20 @@ def build_parser() -> argparse.ArgumentParser:
         default="demo",
         help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250",
     )
+    ev.add_argument(
+        "--set",
+        choices=["dev", "heldout"],
+        help="score a set of the bridge family instead (issue 13): dev to tune on, heldout only ever to be scored",
+    )
+    ev.add_argument("--seeds", help="with --set: only these seeds of it (comma-separated)")
+    ev.add_argument(
+        "--points", type=int, help="with --set: points per epoch instead of the generator's (a quicker, coarser look)"
+    )
     ev.add_argument("--all-dates", action="store_true", help="all nine dates (default: five representative dates)")
     ev.add_argument("--preset", default="test")
     ev.add_argument(
         "--coarse",
-        help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run)",
+        help="comma-separated coarse registration modes to run each with, e.g. control-points,auto (auto rows then say how far they land from the control-point run); with --set one mode for every bridge",
     )
     ev.set_defaults(func=cmd_evaluate)
     bench = sub.add_parser(

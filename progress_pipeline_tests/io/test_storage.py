@@ -144,3 +144,13 @@ def test_a_second_s3_server_in_the_same_process_is_reached_not_the_first(s3, tmp
         assert second.read_bytes("a.txt") == b"second server"
     monkeypatch.setenv("AWS_ENDPOINT_URL", s3.endpoint)
     assert Storage("s3://lake/first").read_bytes("a.txt") == b"first server"
+
+
+def test_verify_and_withdraw_refuse_an_s3_lake_with_one_line(s3_env):
+    from progress_pipeline.errors import LakeError
+
+    lake = Lake("s3://lake/refuse")
+    for call in (lambda: lake.verify(), lambda: lake.withdraw("tiny-bridge", "2018-07-01")):
+        with pytest.raises(LakeError, match="local lake only") as err:
+            call()
+        assert "\n" not in str(err.value)

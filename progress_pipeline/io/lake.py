@@ -505,6 +505,16 @@ class Lake:
                 retired.append(rel)
         return retired
 
+    def retire_dates_not_in(self, project: str, dates, why: str) -> list[str]:
+        """``retire`` the files of every date of a project's dated assets that is not in ``dates`` (its landing
+        scan dates): a date whose scans were deleted from landing leaves the current results with a lineage row
+        per file, and what it gave stays retrievable in the archive."""
+        base = self.root / ASSETS / check_name(project)
+        present = set()
+        for folder in (p for p in base.iterdir() if p.is_dir()) if base.is_dir() else ():
+            present |= {p.stem for p in folder.glob("*.parquet") if _PARTITION_RE.match(p.stem)}
+        return [rel for date in sorted(present - set(dates)) for rel in self.retire(project, date, why)]
+
     def withdraw(self, project: str, target: str, reason: str = "") -> list[str]:
         """Take scans out of landing/<project>/scans/: one file (its name) or every pass of a date (YYYY-MM-DD).
         They move to landing/<project>/withdrawn/<time>/ (kept, never deleted), a lineage row records each

@@ -73,6 +73,9 @@ def failure_message(result: dg.ExecuteInProcessResult) -> str:
     return "the run failed before any step ran"
 
 
+GONE_FROM_LANDING = "its scans are no longer in landing (deleted)"
+
+
 def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None, project=None) -> str:
     """Validate a project folder (input errors surface here, before anything lands; ``project``: it loaded
     already), then copy it into the lake's landing area. Returns the project name."""
@@ -175,6 +178,7 @@ def materialize_project(
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     if not rollups_after_failure and any(not o.ok for o in outcomes):
         return LakeRun(project, outcomes, None)
+    lake.retire_dates_not_in(project, landing_dates, GONE_FROM_LANDING)
     rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
@@ -188,6 +192,7 @@ def refresh_rollups(lake: Lake, project: str) -> str | None:
     instance = dg.DagsterInstance.ephemeral()
     try:
         dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
+        lake.retire_dates_not_in(project, dates, GONE_FROM_LANDING)
         if dates:
             instance.add_dynamic_partitions(pa.partitions_def.name, dates)
         result = dg.materialize(

@@ -5,9 +5,12 @@ rules are there, tested without Dagster). This wrapper only gathers what the dec
 the hashes it asks for, the partitions and the outcome of the runs it requested.
 """
 
+import contextlib
+
 import dagster as dg
 from dagster import SensorEvaluationContext
 
+from ..errors import LakeError
 from ..io.lake import sha256_file
 from . import uploads
 from .assets import ProjectAssets
@@ -72,6 +75,9 @@ def scan_upload_sensor(
         parts = [pa.partitions_def.build_add_request(list(decision.add_partitions))] if decision.add_partitions else []
         if decision.remove_partitions:
             parts.append(pa.partitions_def.build_delete_request(list(decision.remove_partitions)))
+            for date in decision.remove_partitions:  # its results leave assets/ for the archive, in lineage
+                with contextlib.suppress(LakeError):  # a key that is no date (added in the UI) has no files
+                    lk.retire(pa.project, date, "its scans were deleted from landing")
         return dg.SensorResult(
             run_requests=runs,
             dynamic_partitions_requests=parts,

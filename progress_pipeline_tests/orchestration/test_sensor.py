@@ -8,8 +8,10 @@ import os
 from pathlib import Path
 
 import dagster as dg
+import pandas as pd
 import pytest
 
+from progress_pipeline.io.lake import Lake
 from progress_pipeline.orchestration import sensors
 from progress_pipeline.orchestration.assets import project_assets
 from progress_pipeline.orchestration.resources import LakeResource
@@ -160,7 +162,14 @@ def test_a_date_whose_files_are_deleted_leaves_the_partitions(landing):
     (request,) = landing.tick().run_requests
     landing.finish(request, ok=True)
     assert landing.partitions == ["2018-06-08"]
+    result_file = landing.lake / "assets" / PROJECT / "raw_poc" / "2018-06-08.parquet"  # what the run wrote
+    result_file.parent.mkdir(parents=True)
+    result_file.write_bytes(b"the date's results")
     path.unlink()
     result = landing.tick()
     assert landing.partitions == []
     assert [set(r.asset_selection) for r in result.run_requests] == [set(landing.pa.rollup_keys)]
+    # its results left assets/ for the archive, with a lineage row saying why
+    (retired,) = Lake(landing.lake).history(PROJECT, "raw_poc", "2018-06-08").itertuples()
+    assert not result_file.exists() and pd.isna(retired.output_hash) and "deleted from landing" in retired.parameters
+    assert (landing.lake / retired.version_file).read_bytes() == b"the date's results"

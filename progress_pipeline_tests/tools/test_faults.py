@@ -478,9 +478,15 @@ def test_after_a_design_change_the_roll_ups_leave_out_dates_of_the_old_design(co
 
 def test_a_date_whose_scans_are_deleted_leaves_the_roll_ups(copy):
     _root, lake = copy
+    old_poc = lake.read_asset(lake.asset_rel(NAME, "raw_poc", DATE))
     for p in lake.scans_dir(NAME).glob(f"{DATE}*"):
         p.unlink()
     assert refresh_rollups(lake, NAME) is None  # the owner exports too (landing holds no scan now)
     poc = lake.read_asset(lake.asset_rel(NAME, "poc_table"))
     assert poc.data["dates"] == [] and poc.table.num_rows == 0
+    # the date's results left assets/ for the archive, in lineage: what POC it gave is still there
+    assert not lake.asset_partitions(NAME, "raw_poc") and not lake.asset_partitions(NAME, "as_built_cloud")
+    retired = lake.history(NAME, "raw_poc", DATE).iloc[-1]
+    assert pd.isna(retired.output_hash) and "no longer in landing" in retired.parameters
+    pd.testing.assert_frame_equal(lake.read_asset(retired.version_file).to_pandas(), old_poc.to_pandas())
     assert verify(lake) == [] and (lake.report_dir(NAME) / "report" / "index.html").is_file()  # kept, listed

@@ -317,7 +317,10 @@ class Lake:
             meta = pq.read_schema(self.abspath(rel)).metadata or {}
         except (FileNotFoundError, OSError, pa.ArrowInvalid):
             return None
-        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+        try:
+            return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+        except ValueError:  # an edited footer: no provenance to go by (verify names the file)
+            return None
 
     def register_project(self, source: Path, name: str) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.

@@ -14,7 +14,7 @@ from collections.abc import Iterable
 from ..io.lake import Lake
 from ..io.project import load_project
 from ..io.scans import list_epochs
-from .assets import CODE_OF, INPUT_ASSETS, code_version
+from .assets import CODE_OF, DESIGN_ASSETS, INPUT_ASSETS, code_version
 
 
 def _hashes(lake: Lake):
@@ -29,6 +29,13 @@ def _hashes(lake: Lake):
         return seen[rel]
 
     return of
+
+
+def _provenance(lake: Lake, rel: str, hash_of) -> dict | None:
+    """The file's provenance, when its bytes are what its lineage row records; None otherwise (no file, or one
+    edited since: never kept, so a run computes it again rather than read it)."""
+    sha = hash_of(rel)
+    return lake.read_provenance(rel) if sha is not None and sha == lake.recorded_hash(rel) else None
 
 
 def _matches(lake: Lake, provenance: dict | None, asset: str, hash_of) -> bool:
@@ -53,8 +60,11 @@ def inputs_current(lake: Lake, project: str, method: str | None, coarse: str | N
     if config.registration.coarse == "auto":
         files |= {lake.relpath(f) for e in proj.epochs for f in e.files}
     for asset in INPUT_ASSETS:
-        provenance = lake.read_provenance(lake.asset_rel(project, asset))
+        provenance = _provenance(lake, lake.asset_rel(project, asset), hash_of)
         if not _matches(lake, provenance, asset, hash_of) or set(provenance.get("sources", {})) != files:
+            return False
+    for asset in (a for a in DESIGN_ASSETS if a not in INPUT_ASSETS):  # the virtual cloud, built from them
+        if not _matches(lake, _provenance(lake, lake.asset_rel(project, asset), hash_of), asset, hash_of):
             return False
     settings = lake.read_provenance(lake.asset_rel(project, "registration_settings"))
     return settings.get("parameters") == config.to_dict()
@@ -71,7 +81,7 @@ def current_dates(lake: Lake, project: str, dates: Iterable[str], assets: Iterab
         for asset in assets:
             if not ok:
                 break
-            provenance = lake.read_provenance(lake.asset_rel(project, asset, date))
+            provenance = _provenance(lake, lake.asset_rel(project, asset, date), hash_of)
             ok = _matches(lake, provenance, asset, hash_of)
             if ok:
                 recorded = {s for s in provenance.get("sources", {}) if "/scans/" in s}

@@ -395,6 +395,17 @@ def test_verify_finds_a_one_byte_edit_in_any_lake_file(copy, capsys):
     assert verify(lake) == []
 
 
+def test_run_computes_an_edited_file_again_instead_of_keeping_it(copy):
+    root, lake = copy
+    rel = lake.asset_rel(NAME, "raw_poc", DATE)
+    clean = lake.read_asset(rel).to_pandas()
+    flip_byte(lake.abspath(rel))  # its footer included: the file is not what its lineage row records
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0  # not kept as unchanged
+    pd.testing.assert_frame_equal(lake.read_asset(rel).to_pandas(), clean)
+    # what is left to name: the kept version, where it is the edited file's hard link (the copy here is not)
+    assert all(m.file.startswith(f"archive/{NAME}/raw_poc/{DATE}/") for m in verify(lake))
+
+
 def test_verify_names_a_wrong_sha256_in_the_lakes_hash_cache(copy):
     _root, lake = copy
     path = lake.root / HASH_CACHE

@@ -197,36 +197,47 @@ def cmd_evaluate(args) -> int:
 def _evaluate_family(args) -> int:
     """``evaluate --set dev|heldout``: every bridge of the set, generated once (cached by seed and generator
     version under --work), scored with each method; the markdown tables on stdout, and beside the bridges
-    FAMILY-SET-cells.csv (every cell, for a closer look) and FAMILY-SET.md."""
+    FAMILY-SET-cells.csv (every cell, for a closer look) and FAMILY-SET.md. The files are rewritten after each
+    bridge, so a run stopped part-way leaves the tables of the bridges it finished (the heading says how many)."""
     import resource
     import time
 
+    import pandas as pd
+
     from ..io._atomic import atomic_output
     from ..io.tables import write_csv_atomic
+    from ..simulate.family import SETS
     from .evaluation import evaluate_family, family_markdown, family_tables
 
     work = Path(args.work)
-    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else list(SETS[args.set])
     started = time.perf_counter()
-    cells, bridges = evaluate_family(
-        work,
-        args.set,
-        args.methods.split(","),
-        seeds=seeds,
-        log=lambda line: print(line, file=sys.stderr),
-        coarse=args.coarse,
-        points_per_epoch=args.points,
-    )
-    text = family_markdown(args.set, family_tables(cells, bridges), bridges)
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    text += (
-        f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min; CPU time of the run "
-        f"(user + system, all threads): {(usage.ru_utime + usage.ru_stime) / 60:.1f} min.\n"
-    )
-    write_csv_atomic(cells, work / f"family-{args.set}-cells.csv")
-    write_csv_atomic(bridges, work / f"family-{args.set}-bridges.csv")
-    with atomic_output(work / f"family-{args.set}.md") as f:
-        f.write(text.encode("utf-8"))
+    all_cells, all_bridges, text = [], [], ""
+    for done, seed in enumerate(seeds, start=1):
+        cells, bridges = evaluate_family(
+            work,
+            args.set,
+            args.methods.split(","),
+            seeds=[seed],
+            log=lambda line: print(line, file=sys.stderr),
+            coarse=args.coarse,
+            points_per_epoch=args.points,
+        )
+        all_cells.append(cells)
+        all_bridges.append(bridges)
+        cells, bridges = pd.concat(all_cells, ignore_index=True), pd.concat(all_bridges, ignore_index=True)
+        text = family_markdown(args.set, family_tables(cells, bridges), bridges)
+        if done < len(seeds):
+            text += f"\n(Part-way: {done} of the {len(seeds)} bridges asked for scored so far.)\n"
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        text += (
+            f"\nWall time (generation included): {(time.perf_counter() - started) / 60:.1f} min; CPU time of the "
+            f"run (user + system, all threads): {(usage.ru_utime + usage.ru_stime) / 60:.1f} min.\n"
+        )
+        write_csv_atomic(cells, work / f"family-{args.set}-cells.csv")
+        write_csv_atomic(bridges, work / f"family-{args.set}-bridges.csv")
+        with atomic_output(work / f"family-{args.set}.md") as f:
+            f.write(text.encode("utf-8"))
     print(text)
     return 0
 

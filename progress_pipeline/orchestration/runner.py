@@ -4,6 +4,10 @@ The same asset definitions as the UI's, run one Dagster run per step group: the 
 run per scan date (a failed date does not stop the others and stays visible as that partition's failure),
 then the roll-ups over the dates that succeeded. ``run`` uses an ephemeral instance; ``backfill`` the
 persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in the UI.
+
+``run`` holds its project's lock in the lake for the whole run (a second one is refused with one line),
+removes the temp files of killed writers first, and writes no roll-up when a date failed: the lake keeps
+the roll-ups of the last complete run, and the error names the user's file, not its landing copy.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 
-from ..errors import InputError, PipelineError
-from ..io.lake import Lake
+from ..errors import InputError, PipelineError, one_line
+from ..io.lake import Lake, contract_files
+from ..io.locks import holding
 from ..io.project import load_project
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from ..stages import ProjectResult
 from . import codec
 from .assets import REPORT_ASSETS, project_assets
@@ -68,13 +73,33 @@ def failure_message(result: dg.ExecuteInProcessResult) -> str:
     return "the run failed before any step ran"
 
 
-def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None) -> str:
-    """Validate a project folder (input errors surface here, before anything lands), then copy it into the
-    lake's landing area. Returns the project name."""
-    project = load_project(Path(project_dir))
+def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None, project=None) -> str:
+    """Validate a project folder (input errors surface here, before anything lands; ``project``: it loaded
+    already), then copy it into the lake's landing area. Returns the project name."""
+    project = project or load_project(Path(project_dir))
     PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
-    lake.register_project(Path(project_dir), project.config.name)
+    with holding(lake.lock(project.config.name)):
+        lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
+
+
+def user_paths(message: str, lake: Lake, project: str, project_dir: Path | None) -> str:
+    """An error about a landing copy, about the user's file instead (where the project folder has it); a scan
+    only in the landing area says how to take it out."""
+    landing = lake.landing_dir(project)
+    in_folder = set(contract_files(Path(project_dir))) if project_dir else set()
+    for rel in contract_files(landing):
+        copy = one_line(str(landing / rel))
+        if copy not in message:
+            continue
+        if rel in in_folder:
+            message = message.replace(copy, one_line(str(Path(project_dir) / rel)))
+        elif rel.startswith("scans/"):
+            message += (
+                f" (a scan in the lake's landing area, not in the project folder: take it out with"
+                f" progress-pipeline withdraw {project} {one_line(Path(rel).name)} --lake {lake.root})"
+            )
+    return message
 
 
 def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
@@ -97,16 +122,19 @@ def materialize_project(
     on_date=None,
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
+    rollups_after_failure: bool = True,
     report: bool = True,
     reuse: bool = False,
 ) -> LakeRun:
-    """The project inputs, then one run per scan date, then the roll-ups; ``report=False`` leaves out the
-    report's assets (the labelled clouds and pages). ``reuse``: the project inputs and the dates whose files in
-    the lake are what a new materialization would give (``reuse.py``) are kept, not computed again."""
+    """The project inputs, then one run per scan date (all of landing's, or ``dates``), then the roll-ups;
+    ``report=False`` leaves out the report's assets (the labelled clouds and pages). ``reuse``: the project
+    inputs and the dates whose files in the lake are what a new materialization would give (``reuse.py``) are
+    kept, not computed again. With ``rollups_after_failure`` False no roll-up is written when a date failed
+    (the lake keeps the last ones)."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
     date_assets = [k for k in pa.date_keys if k not in skip]
-    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
         if unknown:
@@ -145,8 +173,34 @@ def materialize_project(
             continue
         r = run(date_assets, date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
+    if not rollups_after_failure and any(not o.ok for o in outcomes):
+        return LakeRun(project, outcomes, None)
     rollups = run([k for k in pa.rollup_keys if k not in skip])
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+def refresh_rollups(lake: Lake, project: str) -> str | None:
+    """Re-materialize a project's roll-ups over its landing dates (after ``withdraw``); the failure, if any.
+    Nothing to do before the project's inputs are in the lake."""
+    if not lake.has_asset(lake.asset_rel(project, "registration_settings")):
+        return None
+    pa = project_assets(project)
+    instance = dg.DagsterInstance.ephemeral()
+    try:
+        dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
+        if dates:
+            instance.add_dynamic_partitions(pa.partitions_def.name, dates)
+        result = dg.materialize(
+            pa.assets,
+            selection=pa.rollup_keys,
+            instance=instance,
+            resources=run_resources(lake),
+            raise_on_error=False,
+            run_config=QUIET,
+        )
+    finally:
+        instance.dispose()
+    return None if result.success else failure_message(result)
 
 
 def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
@@ -198,22 +252,35 @@ def run_in_lake(
     coarse: str | None = None,
     report: bool = True,
     reuse: bool = True,
+    project=None,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
     (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
     ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the lake already holds for
     unchanged inputs and code is kept (``reuse.py``)."""
     lake = Lake(lake_root)
-    name = register_project_folder(project_dir, lake, method)
-    instance = dg.DagsterInstance.ephemeral()
-    try:
-        out = materialize_project(
-            lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report, reuse=reuse
-        )
-    finally:
-        instance.dispose()
-    if out.failed:
-        raise RunFailed(None, out.failed[0].error)
-    if out.rollup_error:
-        raise RunFailed(None, out.rollup_error)
-    return read_result(lake, name)
+    project = project or load_project(Path(project_dir))  # input errors surface here, before anything lands
+    name = project.config.name
+    with holding(lake.lock(name)):  # a second run of this project on this lake is refused with one line
+        lake.reap_stale_temps()  # left by a writer killed mid-write
+        register_project_folder(project_dir, lake, method, project)
+        instance = dg.DagsterInstance.ephemeral()
+        try:
+            out = materialize_project(
+                lake,
+                name,
+                instance,
+                method=method,
+                on_date=on_date,
+                coarse=coarse,
+                rollups_after_failure=False,
+                report=report,
+                reuse=reuse,
+            )
+        finally:
+            instance.dispose()
+        if out.failed:
+            raise RunFailed(None, user_paths(out.failed[0].error, lake, name, project_dir))
+        if out.rollup_error:
+            raise RunFailed(None, user_paths(out.rollup_error, lake, name, project_dir))
+        return read_result(lake, name)

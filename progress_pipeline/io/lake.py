@@ -405,7 +405,10 @@ class Lake:
                 meta = pq.read_schema(f).metadata or {}
         except (FileNotFoundError, OSError, pa.ArrowInvalid):
             return None
-        return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+        try:
+            return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
+        except ValueError:  # an edited footer: no provenance to go by (verify names the file)
+            return None
 
     def sha256_of(self, rel: str) -> str:
         """sha256 of a lake file's bytes (from S3: of the cache's copy; remembered as ``sha256`` does)."""
@@ -584,6 +587,15 @@ class Lake:
                     self.storage.move(rel, version)
                 retired.append(rel)
         return retired
+
+    def retire_dates_not_in(self, project: str, dates, why: str) -> list[str]:
+        """``retire`` the files of every date of a project's dated assets that is not in ``dates`` (its landing
+        scan dates): a date whose scans were deleted from landing leaves the current results with a lineage row
+        per file, and what it gave stays retrievable in the archive."""
+        present = set()
+        for asset in self.storage.list_dirs(f"{ASSETS}/{check_name(project)}"):
+            present |= {d for d in self.asset_partitions(project, asset) if _PARTITION_RE.match(d)}
+        return [rel for date in sorted(present - set(dates)) for rel in self.retire(project, date, why)]
 
     def withdraw(self, project: str, target: str, reason: str = "") -> list[str]:
         """Take scans out of landing/<project>/scans/: one file (its name) or every pass of a date (YYYY-MM-DD).

@@ -319,42 +319,61 @@ class Lake:
             return None
         return json.loads(meta.get(PROVENANCE_KEY, b"{}"))
 
-    def register_project(self, source: Path, name: str) -> list[str]:
+    def register_project(self, source: Path, name: str, on_revised=None) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
         Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
-        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified: a file already in
-        the landing copy with the same name and the same bytes is skipped; one with different bytes is refused
-        (InputError naming it) before anything lands. Files only in the landing copy (e.g. scans uploaded there
-        directly) stay: landing only grows. A scan withdrawn from the lake (``withdraw``) is not registered
-        again while it has the same bytes. It is all or nothing: when one file cannot be written (a full
-        disk), the files this call added are removed again and the error is one line.
+        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified. Scans only grow: a scan
+        already in the landing copy with the same name and the same bytes is skipped; one with different bytes
+        is refused (InputError naming it) before anything lands; scans only in the landing copy (uploaded there
+        directly) stay. A scan withdrawn from the lake (``withdraw``) is not registered again while it has the
+        same bytes. The project's other inputs (design, schedule, control points, project.toml) are the
+        folder's: a revised one replaces the landing copy, and a landing one the folder no longer has leaves
+        it — the earlier file is moved, unmodified, to ``withdrawn/<time>/<its path>`` with a lineage row (a
+        design revision re-materializes what derives from it; ``on_revised(rel, why, kept_at)`` hears of each).
+        It is all or nothing: when one file cannot be moved or written (a full disk), what this call moved and
+        added is put back and the error is one line.
         """
         source = Path(source)
         dest_root = self.landing_dir(name)
         withdrawn = set(self.withdrawals(name).values())
+        in_folder = contract_files(source)
         pairs: list[tuple[Path, Path]] = []
-        for rel in contract_files(source):
+        revised: list[tuple[str, str]] = []  # (landing rel of a project input, why it leaves)
+        for rel in in_folder:
             src, dest = source / rel, dest_root / rel
-            if dest.exists():
-                if not dest.is_file() or not _same_content(src, dest):
-                    fix = (
-                        f"to replace it: progress-pipeline withdraw {name} {Path(rel).name} --lake {self.root}, then"
-                        " run again; or give the new file another name"
-                        if rel.startswith("scans/")
-                        else "give the new file another name, or use another project name or --lake"
-                    )
+            if dest.exists() or dest.is_symlink():
+                if dest.is_file() and _same_content(src, dest):
+                    continue
+                if rel.startswith("scans/"):
                     raise InputError(
                         src,
                         f"differs from {dest}, already in the lake's landing area; landing files are never modified"
-                        f" ({fix})",
+                        f" (to replace it: progress-pipeline withdraw {name} {Path(rel).name} --lake {self.root},"
+                        " then run again; or give the new file another name)",
                     )
-                continue
-            if rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
+                revised.append((rel, f"revised: replaced by {src}"))
+            elif rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
                 continue
             pairs.append((src, dest))
+        if dest_root.is_dir() and source.resolve() != dest_root.resolve():
+            keep = set(in_folder)
+            revised += [
+                (rel, f"not in the project folder {source} any more")
+                for rel in contract_files(dest_root)
+                if not rel.startswith("scans/") and rel not in keep
+            ]
+        stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+        moved: list[tuple[Path, Path, str | None]] = []
         added: list[Path] = []
+        src = source
         try:
+            for rel, _ in revised:
+                old, kept = dest_root / rel, dest_root / WITHDRAWN / stamp / rel
+                sha = sha256_file(old) if old.is_file() else None
+                kept.parent.mkdir(parents=True, exist_ok=True)
+                os.rename(old, kept)
+                moved.append((old, kept, sha))
             for src, dest in pairs:
                 link_or_clone(src, dest)
                 added.append(dest)
@@ -362,10 +381,29 @@ class Lake:
             for dest in added:
                 with contextlib.suppress(FileNotFoundError):
                     dest.unlink()
+            for old, kept, _ in reversed(moved):
+                with contextlib.suppress(OSError):
+                    os.rename(kept, old)
             raise LakeError(
                 src,
                 f"cannot put it into the lake's landing area {dest_root}: {err.strerror or err}; nothing was added",
             ) from None
+        for (rel, why), (old, kept, sha) in zip(revised, moved):
+            self.append_lineage(
+                {
+                    "asset_key": f"{name}/{WITHDRAWN_ASSET}",
+                    "project": name,
+                    "asset": WITHDRAWN_ASSET,
+                    "partition": None,
+                    "parameters": to_json({"reason": why, "target": rel}),
+                    "source_files": [self.relpath(old)],
+                    "source_hashes": [sha],
+                    "output_file": self.relpath(kept),
+                    "output_hash": sha,
+                }
+            )
+            if on_revised is not None:
+                on_revised(rel, why, self.relpath(kept))
         return [dest.relative_to(dest_root).as_posix() for dest in added]
 
     # ----------------------------------------------------------------------------------------- assets

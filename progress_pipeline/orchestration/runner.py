@@ -13,6 +13,7 @@ the roll-ups of the last complete run, and the error names the user's file, not 
 from __future__ import annotations
 
 import dataclasses
+import sys
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
@@ -79,8 +80,16 @@ def register_project_folder(project_dir: Path, lake: Lake, method: str | None = 
     project = project or load_project(Path(project_dir))
     PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
     with holding(lake.lock(project.config.name)):
-        lake.register_project(Path(project_dir), project.config.name)
+        lake.register_project(Path(project_dir), project.config.name, on_revised=_say_revised)
     return project.config.name
+
+
+def _say_revised(rel: str, why: str, kept_at: str) -> None:
+    print(
+        f"progress-pipeline: {one_line(rel)} {one_line(why)}; the lake keeps the earlier one at {one_line(kept_at)}"
+        " and computes again what derives from it",
+        file=sys.stderr,
+    )
 
 
 def user_paths(message: str, lake: Lake, project: str, project_dir: Path | None) -> str:

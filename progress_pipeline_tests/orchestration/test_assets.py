@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
+from pathlib import Path
 
 import dagster as dg
 import numpy as np
@@ -16,7 +17,7 @@ import pytest
 from progress_pipeline.config import DEFAULT_METHOD
 from progress_pipeline.io.lake import LINEAGE_SCHEMA, Lake
 from progress_pipeline.io.project import load_project
-from progress_pipeline.io.scans import write_las
+from progress_pipeline.io.scans import read_scan, write_las
 from progress_pipeline.orchestration.assets import (
     DATE_ASSETS,
     DESIGN_ASSETS,
@@ -61,6 +62,13 @@ def lake_copy(ran, tmp_path):
     _, lake, _ = ran
     shutil.copytree(lake.root, tmp_path / "lake")
     return Lake(tmp_path / "lake")
+
+
+@pytest.fixture
+def root_copy(ran, tmp_path):
+    """A private copy of the module's project folder (new files, not links into the lake)."""
+    root, _, _ = ran
+    return Path(shutil.copytree(root, tmp_path / "project"))
 
 
 def test_cli_output_comes_from_the_lakes_roll_ups(ran):
@@ -152,17 +160,44 @@ def test_lineage_has_one_row_per_materialization_and_answers_who_produced_the_po
         assert written[f] == h
 
 
-def test_landing_conflict_is_refused_with_one_line_and_landing_is_untouched(ran, tmp_path, capsys):
+def test_a_changed_scan_is_refused_with_one_line_and_landing_is_untouched(ran, tmp_path, capsys):
     root, lake, _ = ran
     other = tmp_path / "changed"
     shutil.copytree(root, other)
-    (other / "schedule.csv").write_text((root / "schedule.csv").read_text().replace(",50", ",60"))
-    before = sha256(lake.landing_dir(NAME) / "schedule.csv")
+    scan = other / "scans" / f"{DATES[0]}_pass1.las"
+    points = read_scan(scan, 1.0, GEOREF[:3, 3])[1000:]
+    scan.unlink()  # the folder's file is a hard link into the lake's landing area: write a new file
+    write_las(scan, points, GEOREF[:3, 3])
+    before = sha256(lake.landing_dir(NAME) / "scans" / scan.name)
     assert main(["run", str(other), "--lake", str(lake.root)]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "schedule.csv" in err and "never modified" in err
-    assert sha256(lake.landing_dir(NAME) / "schedule.csv") == before
+    assert len(err.splitlines()) == 1 and scan.name in err and "never modified" in err and "withdraw" in err
+    assert sha256(lake.landing_dir(NAME) / "scans" / scan.name) == before
     assert lake.register_project(root, NAME) == []  # the same folder again adds nothing
+
+
+def test_a_revised_schedule_replans_and_the_lake_keeps_the_earlier_one(lake_copy, root_copy, capsys):
+    """Project inputs other than scans are the folder's: a revised schedule.csv replaces the landing copy (the
+    earlier one moved, unmodified, under withdrawn/ with a lineage row), and the plan is computed again."""
+    lake, root = lake_copy, root_copy
+    old_schedule = sha256(lake.landing_dir(NAME) / "schedule.csv")
+    planned_before = read_result(lake, NAME).poc.set_index(["element", "scan_date"])["planned_poc"]
+    schedule = pd.read_csv(root / "schedule.csv")
+    (root / "schedule.csv").unlink()  # a new file, as an editor saving it writes one
+    schedule.loc[(schedule["element"] == "Deck") & (schedule["date"] == "2018-07-01"), "planned_poc"] = 30
+    schedule.to_csv(root / "schedule.csv", index=False)
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert "schedule.csv revised" in err and "withdrawn/" in err
+    kept = list((lake.landing_dir(NAME) / "withdrawn").rglob("schedule.csv"))
+    assert len(kept) == 1 and sha256(kept[0]) == old_schedule
+    assert sha256(lake.landing_dir(NAME) / "schedule.csv") == sha256(root / "schedule.csv")
+    planned_after = read_result(lake, NAME).poc.set_index(["element", "scan_date"])["planned_poc"]
+    assert planned_before["Deck", "2018-07-01"] == 50 and planned_after["Deck", "2018-07-01"] == 30
+    assert planned_after.drop(("Deck", "2018-07-01")).equals(planned_before.drop(("Deck", "2018-07-01")))
+    rows = lake.read_lineage(NAME, assets=["withdrawn"])
+    assert list(rows["source_hashes"].iloc[-1]) == [old_schedule]
+    assert lake.verify(NAME) == []  # the kept file checks against its row
 
 
 def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):

@@ -5,6 +5,8 @@ schedule_update.csv."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from progress_pipeline.io.project import load_project
@@ -250,3 +252,36 @@ def test_ifc2x3_model_is_read_and_gets_its_progress_property_set(tmp_path):
     assert log.statements == []
     props = ifcopenshell.util.element.get_pset(reopened.by_type("IfcColumn")[0], PSET)
     assert props["POC"] == 40.0 and props["Status"] == "in-progress"
+
+
+def test_a_revised_ifc_rematerializes_the_design_assets_and_the_earlier_model_is_kept(exported, tmp_path):
+    """The design revised and saved under a new name: the landing copy holds only the new model (the earlier one
+    moved under withdrawn/), the design assets carry the new model's hash and file, and the run succeeds."""
+    import hashlib
+    import shutil
+
+    import ifcopenshell
+
+    from progress_pipeline.io.lake import Lake
+
+    root, _, _, lake_root = exported
+    root, lake_root = (
+        Path(shutil.copytree(root, tmp_path / "project")),
+        Path(shutil.copytree(lake_root, tmp_path / "lake")),
+    )
+    old = root / "design" / "tiny-bridge.ifc"
+    old_sha = hashlib.sha256(old.read_bytes()).hexdigest()
+    model = ifcopenshell.open(str(old))
+    model.by_type("IfcProject")[0].Description = "revision B"
+    model.write(str(root / "design" / "tiny-bridge-rev-b.ifc"))
+    old.unlink()
+    new_sha = hashlib.sha256((root / "design" / "tiny-bridge-rev-b.ifc").read_bytes()).hexdigest()
+    assert main(["run", str(root), "--lake", str(lake_root), "--method", "spr811", "--no-report"]) == 0
+    lake = Lake(lake_root)
+    landing = lake.landing_dir("tiny-bridge-ifc")
+    assert sorted(p.name for p in (landing / "design").iterdir()) == ["tiny-bridge-rev-b.ifc"]
+    kept = list((landing / "withdrawn").rglob("tiny-bridge.ifc"))
+    assert len(kept) == 1 and hashlib.sha256(kept[0].read_bytes()).hexdigest() == old_sha
+    table = lake.read_asset(lake.asset_rel("tiny-bridge-ifc", "design_elements")).table.to_pydict()
+    assert set(table["sha256"]) == {new_sha}
+    assert set(table["file"]) == {"landing/tiny-bridge-ifc/design/tiny-bridge-rev-b.ifc"}

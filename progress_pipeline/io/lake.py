@@ -41,7 +41,7 @@ import pyarrow.parquet as pq
 
 from ..errors import InputError, LakeError, PipelineError
 from ._atomic import atomic_output, reap_stale_temps
-from ._links import link_or_clone
+from ._links import clone, link_or_clone
 from .locks import LocalLock, ProjectLock, holding
 from .scans import is_ignored
 
@@ -322,8 +322,8 @@ class Lake:
     def register_project(self, source: Path, name: str, on_revised=None) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
-        Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
-        a reflink or a copy (``_links.link_or_clone``). Landing files are never modified. Scans only grow: a scan
+        Each scan lands as a hard link where source and lake share a file system (no bytes copied), else as
+        a reflink or a copy (``_links.link_or_clone``); the other inputs as a reflink or a copy. Landing files are never modified. Scans only grow: a scan
         already in the landing copy with the same name and the same bytes is skipped; one with different bytes
         is refused (InputError naming it) before anything lands; scans only in the landing copy (uploaded there
         directly) stay. A scan withdrawn from the lake (``withdraw``) is not registered again while it has the
@@ -375,7 +375,12 @@ class Lake:
                 os.rename(old, kept)
                 moved.append((old, kept, sha))
             for src, dest in pairs:
-                link_or_clone(src, dest)
+                # scans (large; LAS writers write new files) as hard links; the small inputs people edit in place
+                # (a CSV, project.toml, an IFC saved over) as copies, so an edit cannot change the lake's copy
+                if dest.parent.name == "scans":
+                    link_or_clone(src, dest)
+                else:
+                    clone(src, dest)
                 added.append(dest)
         except OSError as err:
             for dest in added:

@@ -88,6 +88,8 @@ def test_landing_copy_is_byte_identical_and_every_asset_is_in_the_lake(ran):
     landing = lake.landing_dir(NAME)
     for src in [p for p in root.rglob("*") if p.is_file()]:
         assert sha256(landing / src.relative_to(root)) == sha256(src)
+        # scans as hard links (no bytes copied); the inputs people edit in place as copies
+        assert (landing / src.relative_to(root)).samefile(src) == (src.parent.name == "scans")
     for asset in DESIGN_ASSETS + ROLLUP_ASSETS:
         assert lake.has_asset(lake.asset_rel(NAME, asset)), asset
     for asset in DATE_ASSETS:

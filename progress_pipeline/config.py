@@ -155,6 +155,29 @@ class AutoRegistrationConfig(Section):
     trajectory_points: int = Field(1_000_000, gt=0, description="a date's drive is recovered from at most this many")
 
 
+class MonitoringConfig(Section):
+    """What ops staff are told, in the Dagster UI (asset checks) and by alerts (README, "Operating it in
+    Dagster"). It changes no result: the checks read it, the method never does."""
+
+    scan_every_days: int = Field(
+        0, ge=0, le=366, description="days expected between scans: a newer scan missing after that is overdue (0: none)"
+    )
+    min_confidence: float = Field(
+        0.5, ge=0, le=1, description="an element seen on less than this share of its faces is flagged on its date"
+    )
+    owners: tuple[str, ...] = Field(
+        (), description="asset owners shown in the UI: e-mail addresses or team:name (default: team:ops)"
+    )
+    alert_webhook: str = Field(
+        "",
+        pattern=r"^(https?://\S+)?$",
+        description="URL a JSON alert is POSTed to (with $PROGRESS_PIPELINE_ALERT_WEBHOOK)",
+    )
+    alert_email: tuple[str, ...] = Field(
+        (), description="addresses every alert is mailed to (with $PROGRESS_PIPELINE_ALERT_EMAIL)"
+    )
+
+
 class ProjectConfig(Section):
     name: str = Field(pattern=NAME_PATTERN, max_length=63, description="[a-z0-9-]+, used in partition names, paths")
     units: Units = Field("m", description="unit of every coordinate in design/, scans/, control_points.csv")
@@ -165,6 +188,7 @@ class ProjectConfig(Section):
     scanner: ScannerModel = ScannerModel()
     coverage: CoverageConfig = CoverageConfig()
     auto_registration: AutoRegistrationConfig = AutoRegistrationConfig()
+    monitoring: MonitoringConfig = MonitoringConfig()
 
     @property
     def unit_scale(self) -> float:

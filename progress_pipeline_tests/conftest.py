@@ -19,10 +19,13 @@ requires_fixtures = pytest.mark.skipif(not LAS_FIXTURES, reason="../shared/fixtu
 
 # `progress-pipeline run` goes through a data lake (default $PROGRESS_PIPELINE_LAKE or ./data_lake): keep tests
 # out of the repository's data_lake/. Module-scoped fixtures see the session lake, each test its own.
+# The command line records its runs into $DAGSTER_HOME when set: a developer's own instance must not collect the
+# tests' runs, so without a test setting it each lake keeps its instance (<lake>/.dagster).
 @pytest.fixture(scope="session", autouse=True)
 def _session_lake(tmp_path_factory):
     patch = pytest.MonkeyPatch()
     patch.setenv("PROGRESS_PIPELINE_LAKE", str(tmp_path_factory.mktemp("session_lake")))
+    patch.delenv("DAGSTER_HOME", raising=False)
     yield
     patch.undo()
 

@@ -12,7 +12,8 @@ as underscores):
 Asset bodies only compute: their inputs arrive decoded and their values leave through the lake IO manager
 (``io_manager.LakeIOManager``), which owns paths, Parquet, provenance and lineage. So steps run alike in one
 process (the CLI, the daemon's in-process runs) or one process per step. The roll-ups read the dates whose
-upstream file exists, so a failed or missing date does not block them; they refresh by an automation condition.
+upstream file exists, so a failed or missing date does not block them; the roll-up sensor (``rollups.py``) runs
+them once a project's date runs settle.
 """
 
 import contextlib
@@ -33,9 +34,9 @@ from ..io.project import load_project
 from ..io.scans import list_epochs
 from ..method import build_method
 from ..report.text import element_date_text
-from . import codec
+from . import checks, codec, quality
 from .io_manager import PROJECT_KEY, Dated
-from .metadata import POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
+from .metadata import COLUMN_SCHEMAS, POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
 from .partitions import dagster_name, scan_dates
 from .resources import LakeResource, PipelineSettings
 
@@ -44,7 +45,16 @@ DESIGN_ASSETS = (*INPUT_ASSETS, "virtual_cloud")  # unpartitioned, upstream of e
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc", "labelled_cloud")
 REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
 ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
-KINDS = {"parquet"}
+# What each asset is, as the UI's kind tags show it (every asset is stored as Parquet in the lake).
+_CLOUDS = ("virtual_cloud", "as_built_cloud", "registered_cloud", "segments")
+KINDS = {
+    n: frozenset({"parquet", "numpy" if n in _CLOUDS else "pandas"})
+    for n in DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS
+}
+KINDS["design_elements"] = frozenset({"parquet", "stl"})
+KINDS["labelled_cloud"] = frozenset({"laz", "png"})
+KINDS["progress_report"] = frozenset({"html", "png", "parquet"})
+DEFAULT_OWNERS = ("team:ops",)  # project.toml [monitoring] owners replaces it
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
@@ -101,19 +111,6 @@ def one_line_failures():
         ) from None
 
 
-def rollup_condition(partitioned: list[dg.AssetKey]) -> dg.AutomationCondition:
-    """Refresh when any dependency (a date's partition included) has updated since the roll-up was last
-    requested, once nothing upstream is in progress; never wait for missing or failed date partitions
-    (AutomationCondition.eager() would: its ~any_deps_missing sees every unmaterialized date)."""
-    AC = dg.AutomationCondition
-    return (
-        AC.any_deps_updated().since_last_handled()
-        & ~AC.any_deps_missing().ignore(dg.AssetSelection.assets(*partitioned))
-        & ~AC.any_deps_in_progress()
-        & ~AC.in_progress()
-    ).with_label("refresh when a date lands")
-
-
 def _matrix_md(values) -> dg.MetadataValue:
     m = np.asarray(values, dtype=np.float64).reshape(4, 4)
     return dg.MetadataValue.md("```\n" + "\n".join(" ".join(f"{v:14.6f}" for v in row) for row in m) + "\n```")
@@ -126,7 +123,8 @@ def _text_md(poc: pd.DataFrame, column: str, title: str, signed: bool = False) -
 
 
 def _pictures(poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.DataFrame) -> dict:
-    """Heat map and S-curve as images in the UI (rendered in a scratch folder, embedded in the metadata)."""
+    """Heat map, difference map and S-curve as images in the UI (rendered in a scratch folder, embedded in the
+    metadata), with the element x date grid after them."""
     if poc.empty:
         return {}
     from ..report import element_table, plots
@@ -135,17 +133,23 @@ def _pictures(poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.Data
     weights = plots.element_weights(design.elements, by="area")
     with tempfile.TemporaryDirectory() as scratch:
         heat_map = plots.heat_map_png(table, Path(scratch) / "heat_map.png")
+        difference_map = plots.difference_map_png(table, Path(scratch) / "difference_map.png")
         s_curve = plots.s_curve_png(
             table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
         )
-        return dagster_metadata(table, heat_map.read_bytes(), s_curve.read_bytes())
+        return dagster_metadata(table, heat_map.read_bytes(), difference_map.read_bytes(), s_curve.read_bytes())
+
+
+def _column_schema(name: str) -> dict:
+    schema = COLUMN_SCHEMAS.get(name)
+    return {"dagster/column_schema": schema} if schema else {}
 
 
 def _sources(lake, paths) -> dict[str, str]:
     return dict(lake.hash_source(Path(p)) for p in paths)
 
 
-def project_assets(project: str) -> ProjectAssets:
+def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> ProjectAssets:
     """The asset definitions of one landing project (``project`` is its landing folder name)."""
     prefix = dagster_name(project)
     parts = scan_dates(project)
@@ -159,8 +163,9 @@ def project_assets(project: str) -> ProjectAssets:
             description=description,
             group_name=prefix,
             code_version=code_version(CODE_OF[name]),
-            kinds=KINDS,
-            metadata={PROJECT_KEY: project},
+            kinds=set(KINDS[name]),
+            owners=list(owners or DEFAULT_OWNERS),
+            metadata={PROJECT_KEY: project, **_column_schema(name)},
             **extra,
         )
 
@@ -302,15 +307,24 @@ def project_assets(project: str) -> ProjectAssets:
             **dated,
         ),
         ins=ins("registration_settings", "virtual_cloud", "as_built_cloud"),
+        check_specs=[checks.registration_check_spec(key("registration"), parts)],
     )
     def registration(registration_settings: codec.Settings, virtual_cloud: codec.StoredVirtualCloud, as_built_cloud):
         settings = registration_settings
-        with one_line_failures():
+        limits = (settings.config.thresholds.min_matches, settings.config.thresholds.max_rmse)
+        check = dict(asset_key=key("registration"), check_name=checks.REGISTRATION_QUALITY)
+        try:
             reg = stages.register(build_method(settings.config), virtual_cloud.cloud, as_built_cloud, settings.coarse)
+        except PipelineError as err:  # refused: the check says so on the date's partition, then the step fails
+            refused = quality.registration_quality(None, *limits, refusal=str(err), figures=getattr(err, "figures", {}))
+            yield checks.check_result(refused, dg.AssetCheckSeverity.ERROR, **check)
+            with one_line_failures():
+                raise
         row = stages.registration_row(as_built_cloud, reg, settings.coarse)
-        return dg.Output(
+        yield dg.Output(
             codec.DateRegistration(reg, row), metadata={**registration_metadata(row), "method": settings.config.method}
         )
+        yield checks.check_result(quality.registration_quality(row, *limits), dg.AssetCheckSeverity.ERROR, **check)
 
     @dg.asset(
         **spec(
@@ -398,7 +412,6 @@ def project_assets(project: str) -> ProjectAssets:
             "POC per element and scan date after the rules (never decreasing, precedence, not detected keeps its "
             "value), with planned POC and the difference (report Tables 5.5, 5.6). Covers every date whose raw "
             "POC is in the lake.",
-            automation_condition=rollup_condition([key("raw_poc")]),
         ),
         ins={
             **ins("raw_poc", all_dates=True),
@@ -433,7 +446,6 @@ def project_assets(project: str) -> ProjectAssets:
         **spec(
             "registration_table",
             "Registration per scan date: points in, matched, RMSE, ICP iterations, transform (report Table 5.3).",
-            automation_condition=rollup_condition([key("registration")]),
         ),
         ins=ins("registration", all_dates=True),
     )
@@ -460,7 +472,6 @@ def project_assets(project: str) -> ProjectAssets:
             "progress_report",
             "What ops staff open: heat map, difference map, S-curve, schedule variance and one HTML page per scan "
             "date with an index (report/index.html under the lake's reports/ folder for this project).",
-            automation_condition=rollup_condition([key("labelled_cloud"), key("registration")]),
         ),
         ins={
             **ins("poc_table", "registration_table", "design_elements", "schedule", "registration_settings"),
@@ -497,10 +508,15 @@ def project_assets(project: str) -> ProjectAssets:
                 for name, path in sorted(files.items())
             ]
         )
+        index = Path(files["index"]).absolute()
         return dg.Output(
             listing,
             metadata={
-                "index": dg.MetadataValue.path(str(files["index"])),
+                "open_the_report": dg.MetadataValue.md(
+                    f"`progress-pipeline report {project} --lake {lake.lake.root.absolute()}` opens it in the browser "
+                    f"(or paste the address below into one)."
+                ),
+                "index": dg.MetadataValue.url(index.as_uri()),
                 "files": len(files),
                 "dates": int(result.poc["scan_date"].nunique()),
             },

@@ -12,41 +12,88 @@ from pathlib import Path
 import dagster as dg
 
 from ..io.lake import Lake, default_lake_root
-from .assets import ProjectAssets, project_assets
+from .alerts import alert_sensor
+from .assets import DEFAULT_OWNERS, ProjectAssets, project_assets
+from .checks import cadence_checks, monitoring_of, quality_checks
 from .io_manager import LakeIOManager
+from .partitions import dagster_name
 from .resources import LakeResource, PipelineSettings
-from .sensors import TAG_PROJECT, rollup_automation_sensor, scan_upload_sensor
+from .rollups import rollup_sensor
+from .sensors import TAG_PROJECT, scan_upload_sensor
+
+CADENCE_JOB = "progress_pipeline_scan_cadence_job"
+
+
+def job_names(project: str) -> dict[str, str]:
+    """The project's jobs by role: ``inputs``, ``dates`` (partitioned by scan date), ``rollups``."""
+    prefix = dagster_name(project)
+    return {
+        "inputs": f"{prefix}_project_inputs_job",
+        "dates": f"{prefix}_scan_dates_job",
+        "rollups": f"{prefix}_rollups_job",
+    }
 
 
 def project_jobs(pa: ProjectAssets) -> list:
-    """Two jobs per project, for the Jobs page and ``dagster job backfill``: the date chain (partitioned) and
-    the project inputs (unpartitioned)."""
+    """Three jobs per project, for the Jobs page, the command line's runs and ``dagster job backfill``: the
+    project inputs (unpartitioned), the date chain (partitioned) and the roll-ups."""
+    names = job_names(pa.project)
     return [
         dg.define_asset_job(
-            f"{pa.prefix}_scan_dates_job",
+            names["dates"],
             selection=dg.AssetSelection.assets(*pa.date_keys),  # partitioned by pa.partitions_def (inferred)
             tags={TAG_PROJECT: pa.project},
             description=f"Ingest, register, segment and measure one scan date of {pa.project} (a partition).",
         ),
         dg.define_asset_job(
-            f"{pa.prefix}_project_inputs_job",
+            names["inputs"],
             selection=dg.AssetSelection.assets(*pa.design_keys),
             tags={TAG_PROJECT: pa.project},
             description=f"Read and validate {pa.project}'s project folder and build its virtual cloud.",
+        ),
+        dg.define_asset_job(
+            names["rollups"],
+            selection=dg.AssetSelection.assets(*pa.rollup_keys),
+            tags={TAG_PROJECT: pa.project},
+            description=f"{pa.project}'s POC table (the rules across dates), registration table and report, over "
+            "every date in the lake (the roll-up sensor runs it once the dates settle).",
         ),
     ]
 
 
 def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_seconds: int = 30) -> dg.Definitions:
     root = default_lake_root(lake_root).absolute()
-    projects = [project_assets(name) for name in Lake(root).landing_projects()]
+    lake = Lake(root)
+    names = lake.landing_projects()
+    projects = [project_assets(name, monitoring_of(lake, name).owners or DEFAULT_OWNERS) for name in names]
+    jobs = {pa.project: project_jobs(pa) for pa in projects}
     sensors = [scan_upload_sensor(pa, minimum_interval_seconds=sensor_interval_seconds) for pa in projects]
+    schedules = []
     if projects:
-        sensors.append(rollup_automation_sensor(projects, minimum_interval_seconds=sensor_interval_seconds))
+        rollup_jobs = [j for js in jobs.values() for j in js if j.name.endswith("_rollups_job")]
+        names_by_project = {pa.project: job_names(pa.project) for pa in projects}
+        sensors.append(rollup_sensor(projects, names_by_project, rollup_jobs, sensor_interval_seconds))
+        sensors.append(alert_sensor(projects, minimum_interval_seconds=sensor_interval_seconds))
+        cadence_job = dg.define_asset_job(
+            CADENCE_JOB,
+            selection=dg.AssetSelection.checks(*cadence_checks(projects)),
+            description="Every project's scan_cadence check (is a scan overdue?), without materializing anything.",
+        )
+        schedules.append(
+            dg.ScheduleDefinition(
+                name="progress_pipeline_scan_cadence",
+                job=cadence_job,
+                cron_schedule="0 6 * * *",
+                default_status=dg.DefaultScheduleStatus.RUNNING,
+                description="Checks every morning (06:00) whether a project's next scan is overdue.",
+            )
+        )
     return dg.Definitions(
         assets=[a for pa in projects for a in pa.assets],
+        asset_checks=[c for pa in projects for c in quality_checks(pa)],
         sensors=sensors,
-        jobs=[job for pa in projects for job in project_jobs(pa)],
+        schedules=schedules,
+        jobs=[job for js in jobs.values() for job in js],
         resources={
             "io_manager": LakeIOManager(root=str(root)),
             "lake": LakeResource(root=str(root)),

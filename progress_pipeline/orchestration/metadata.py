@@ -1,8 +1,9 @@
 """What the Dagster assets attach as metadata, so ops staff see tables and pictures in the UI.
 
 Dagster-side: the report layer itself never imports dagster. Dagster's UI renders ``MetadataValue.md`` as markdown,
-and markdown images with ``data:`` URIs show inline; that is how the heat map and the S-curve appear on the
-roll-up asset without any file server.
+and markdown images with ``data:`` URIs show inline; that is how the heat map, the difference map and the S-curve
+lead the roll-up asset's page without any file server. ``COLUMN_SCHEMAS`` are the stored tables' columns, shown
+on the asset definitions.
 """
 
 from __future__ import annotations
@@ -71,15 +72,17 @@ def _markdown_grid(table: pd.DataFrame, signed: bool = False) -> str:
     return "\n".join([head, rule, *rows])
 
 
-def dagster_metadata(poc_df: pd.DataFrame, heat_map_png_path: Path | bytes, s_curve_png_path: Path | bytes) -> dict:
-    """Metadata for the roll-up asset: the POC table (table), element x date POC (markdown, like Table 5.5),
-    the heat map and the S-curve (markdown images), and headline numbers."""
+def dagster_metadata(
+    poc_df: pd.DataFrame, heat_map: Path | bytes, difference_map: Path | bytes, s_curve: Path | bytes
+) -> dict:
+    """The roll-up's leading metadata, in the order the UI shows it: the heat map, the difference map and the
+    S-curve (markdown images), the compact element x date POC grid (like Table 5.5), then headline numbers."""
     poc = poc_df
     meta = {
-        "poc_table": table_metadata(poc, POC_COLUMNS),
+        "heat_map": image_markdown(heat_map, "POC heat map"),
+        "difference_map": image_markdown(difference_map, "as-built - planned, bands 5 / 10 points"),
+        "s_curve": image_markdown(s_curve, "S-curve"),
         "poc_by_date": MetadataValue.md(_markdown_grid(element_by_date(poc, "poc"))),
-        "heat_map": image_markdown(heat_map_png_path, "POC heat map"),
-        "s_curve": image_markdown(s_curve_png_path, "S-curve"),
         "elements": MetadataValue.int(int(poc["element"].nunique())),
         "scan_dates": MetadataValue.int(int(poc["scan_date"].nunique())),
     }
@@ -89,6 +92,57 @@ def dagster_metadata(poc_df: pd.DataFrame, heat_map_png_path: Path | bytes, s_cu
         meta["cells_beyond_5"] = MetadataValue.int(int((d.abs() > CLOSE_ENOUGH).sum()))
         meta["cells_beyond_10"] = MetadataValue.int(int((d.abs() > UNACCEPTABLE).sum()))
     return meta
+
+
+def _schema(*columns: tuple[str, str, str]) -> TableSchema:
+    return TableSchema(columns=[TableColumn(name, kind, description) for name, kind, description in columns])
+
+
+_DATE = ("scan_date", "string", "ISO date of the scan epoch (the partition)")
+# The stored tables' columns (asset definitions' dagster/column_schema; more columns may follow).
+COLUMN_SCHEMAS = {
+    "poc_table": _schema(
+        ("element", "string", "design element (file stem of its mesh)"),
+        _DATE,
+        ("poc", "float", "% complete after the rules across dates; empty: unknown (occluded before seen, in forms)"),
+        ("poc_raw", "float", "the day's own measurement; empty when not detected"),
+        ("planned_poc", "float", "% the schedule plans on that date; empty before its first date"),
+        ("difference", "float", "poc - planned_poc (report Table 5.6)"),
+        ("detected", "bool", "the element was found in the scan"),
+        ("status", "string", "not-started | in-progress | complete | occluded | in-forms"),
+        ("confidence", "float", "share of the element's measured faces seen (default method)"),
+    ),
+    "raw_poc": _schema(
+        ("element", "string", "design element"),
+        _DATE,
+        ("poc_raw", "float", "the day's POC (eq. 4-1 or covered / seen area)"),
+        ("detected", "bool", "the element was found in the scan"),
+        ("status", "string", "not-started | in-progress | complete | occluded | in-forms"),
+        ("confidence", "float", "share of the element's measured faces seen (default method)"),
+    ),
+    "registration_table": _schema(
+        _DATE,
+        ("points_in", "int", "as-built points read (report Table 5.3)"),
+        ("points_matched", "int", "matched pairs within the match distance"),
+        ("rmse_m", "float", "fine-registration RMSE, m"),
+        ("icp_iterations", "int", "ICP iterations"),
+        ("control_rmse_m", "float", "control-point RMSE of the coarse step, m"),
+        ("transform", "string", "composite design -> scan 4x4, row-major"),
+    ),
+    "schedule": _schema(
+        ("element", "string", "design element"),
+        ("date", "string", "ISO date"),
+        ("planned_poc", "float", "planned % complete on that date"),
+    ),
+    "precedence": _schema(
+        ("predecessor", "string", "element that precedes"), ("successor", "string", "element that follows")
+    ),
+    "progress_report": _schema(
+        ("name", "string", "what the file is (index, heat_map, a date's page ...)"),
+        ("file", "string", "path in the lake"),
+        ("sha256", "string", "content hash"),
+    ),
+}
 
 
 def registration_metadata(row: Mapping) -> dict:

@@ -1,9 +1,11 @@
 """Materializing a project's assets in-process: what ``progress-pipeline run`` and ``backfill`` do.
 
-The same asset definitions as the UI's, run one Dagster run per step group: the project inputs, then one
-run per scan date (a failed date does not stop the others and stays visible as that partition's failure),
-then the roll-ups over the dates that succeeded. ``run`` uses an ephemeral instance; ``backfill`` the
-persistent one of ``$DAGSTER_HOME`` so its runs and partition statuses show in the UI.
+The same definitions as the UI's, run one Dagster run per job: ``<project>_project_inputs_job``, then one
+``<project>_scan_dates_job`` run per scan date (a failed date does not stop the others and stays visible as
+that partition's failure), then ``<project>_rollups_job`` over the dates that succeeded. The runs are recorded
+in the persistent instance of ``instance.open_instance`` ($DAGSTER_HOME, else ``<lake>/.dagster``) under those
+job names, with the lake and the method override in their run config, so the UI shows them and re-executes
+them as they were.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ from ..io.project import load_project
 from ..io.scans import list_epochs
 from ..stages import ProjectResult
 from . import codec
-from .assets import REPORT_ASSETS, project_assets
+from .assets import REPORT_ASSETS, ProjectAssets, project_assets
+from .instance import execute_job, open_instance
 from .io_manager import LakeIOManager
 from .resources import LakeResource, PipelineSettings
+from .sensors import TAG_PROJECT, TAG_TRIGGER
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
 
@@ -51,9 +55,15 @@ class LakeRun:
         return [o for o in self.outcomes if not o.ok]
 
 
-def failure_message(result: dg.ExecuteInProcessResult) -> str:
+def failure_message(result) -> str:
     """The first failed step's reason, on one line."""
-    for event in result.all_events:
+    return first_failure(result.all_events)
+
+
+def first_failure(events) -> str:
+    """The first failed step's reason among Dagster ``events``, on one line (the user's one-line error where
+    the step raised one, else the innermost error that is not Dagster's own)."""
+    for event in events:
         if event.is_step_failure:
             data = event.step_failure_data
             if data.user_failure_data and data.user_failure_data.description:
@@ -74,6 +84,29 @@ def register_project_folder(project_dir: Path, lake: Lake, method: str | None = 
     PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
     lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
+
+
+def run_config(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
+    """A CLI run's config: the lake and the method / coarse override as resource config (the UI shows them in
+    the run's config and a re-execution keeps them), console logs off."""
+    root = str(lake.root.absolute())
+    settings = {"method": method or "", "coarse": coarse or ""}
+    return {
+        "resources": {
+            "io_manager": {"config": {"root": root}},
+            "lake": {"config": {"root": root}},
+            "pipeline_settings": {"config": settings},
+        },
+        **QUIET,
+    }
+
+
+def _job_defs(lake: Lake, project: str) -> dict[str, dg.JobDefinition]:
+    """The project's jobs as the code location on ``lake`` defines them: inputs, dates, roll-ups."""
+    from .definitions import build_definitions, job_names
+
+    defs = build_definitions(lake.root.absolute())
+    return {kind: defs.resolve_job_def(name) for kind, name in job_names(project).items()}
 
 
 def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
@@ -113,31 +146,83 @@ def materialize_project(
     new = [d for d in landing_dates if d not in known]
     if new:
         instance.add_dynamic_partitions(pa.partitions_def.name, new)
-    resources = run_resources(lake, method, coarse)
+    jobs = _job_defs(lake, project)
+    config = run_config(lake, method, coarse)
+    run_tags = {TAG_TRIGGER: "cli", **(tags or {})}
 
-    def run(selection, partition=None):
-        return dg.materialize(
-            pa.assets,
-            selection=selection,
-            partition_key=partition,
-            instance=instance,
-            resources=resources,
-            raise_on_error=False,
-            run_config=QUIET,
-            tags=tags,
+    def run(kind: str, partition=None):
+        keys = _selection(pa, kind, skip)
+        return execute_job(
+            instance, jobs[kind], partition=partition, asset_selection=keys, run_config=config, tags=run_tags
         )
 
-    inputs = run(pa.design_keys)
+    inputs = run("inputs")
     if not inputs.success:
         raise RunFailed(None, failure_message(inputs))
     outcomes = []
     for date in dates:
         if on_date:
             on_date(date)
-        r = run([k for k in pa.date_keys if k not in skip], date)
+        r = run("dates", date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
-    rollups = run([k for k in pa.rollup_keys if k not in skip])
+    rollups = run("rollups")
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
+
+
+def submit_backfill(
+    lake: Lake,
+    project: str,
+    instance: dg.DagsterInstance,
+    *,
+    dates: list[str] | None = None,
+    method: str | None = None,
+) -> tuple[str, int]:
+    """A Dagster asset backfill of the project (its inputs, the dates, the roll-ups), submitted for the daemon
+    to run: it shows in the UI's Backfills tab. Returns its id and the number of dates."""
+    import time
+
+    from dagster._core.definitions.assets.graph.asset_graph_subset import AssetGraphSubset
+    from dagster._core.definitions.partitions.context import partition_loading_context
+    from dagster._core.execution.backfill import PartitionBackfill
+    from dagster._core.utils import make_new_backfill_id
+
+    pa = project_assets(project)
+    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    unknown = [d for d in dates or [] if d not in landing_dates]
+    if unknown:
+        raise InputError(lake.scans_dir(project), f"no scan files for {', '.join(unknown)}")
+    dates = dates or landing_dates
+    known = set(instance.get_dynamic_partitions(pa.partitions_def.name))
+    if new := [d for d in landing_dates if d not in known]:
+        instance.add_dynamic_partitions(pa.partitions_def.name, new)
+    with partition_loading_context(dynamic_partitions_store=instance):
+        subset = AssetGraphSubset(
+            partitions_subsets_by_asset_key={
+                k: pa.partitions_def.subset_with_partition_keys(dates) for k in pa.date_keys
+            },
+            non_partitioned_asset_keys={*pa.design_keys, *pa.rollup_keys},
+        )
+    config = run_config(lake, method)
+    del config["loggers"]  # the daemon's runs log to the UI as usual
+    backfill = PartitionBackfill.from_asset_graph_subset(
+        backfill_id=make_new_backfill_id(),
+        backfill_timestamp=time.time(),
+        tags={TAG_PROJECT: project, TAG_TRIGGER: "cli-backfill"},
+        dynamic_partitions_store=instance,
+        asset_graph_subset=subset,
+        title=f"{project}: {len(dates)} scan dates",
+        description="submitted by progress-pipeline backfill --daemon",
+        run_config=config,
+    )
+    instance.add_backfill(backfill)
+    return backfill.backfill_id, len(dates)
+
+
+def _selection(pa: ProjectAssets, kind: str, skip: set) -> list[dg.AssetKey] | None:
+    """The job's assets less ``skip`` (None: the whole job)."""
+    keys = {"inputs": pa.design_keys, "dates": pa.date_keys, "rollups": pa.rollup_keys}[kind]
+    kept = [k for k in keys if k not in skip]
+    return None if len(kept) == len(keys) else kept
 
 
 def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
@@ -189,16 +274,13 @@ def run_in_lake(
     coarse: str | None = None,
     report: bool = True,
 ) -> ProjectResult:
-    """``progress-pipeline run``: register the folder in the lake, materialize every date in-process
-    (ephemeral instance), return the tables built from the lake. Any failed date raises its reason.
-    ``method`` and ``coarse`` override project.toml's for this run."""
+    """``progress-pipeline run``: register the folder in the lake, materialize every date in-process into
+    the persistent instance (``instance.open_instance``), return the tables built from the lake. Any failed
+    date raises its reason. ``method`` and ``coarse`` override project.toml's for this run."""
     lake = Lake(lake_root)
     name = register_project_folder(project_dir, lake, method)
-    instance = dg.DagsterInstance.ephemeral()
-    try:
+    with open_instance(lake.root) as instance:
         out = materialize_project(lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report)
-    finally:
-        instance.dispose()
     if out.failed:
         raise RunFailed(None, out.failed[0].error)
     if out.rollup_error:

@@ -262,17 +262,3 @@ def scan_upload_sensor(
         )
 
     return upload_sensor
-
-
-def rollup_automation_sensor(
-    projects: list[ProjectAssets], minimum_interval_seconds: int = 30
-) -> dg.AutomationConditionSensorDefinition:
-    """Evaluates the roll-ups' automation condition (running by default, so ``dagster dev`` refreshes them)."""
-    keys = [k for pa in projects for k in pa.rollup_keys]
-    return dg.AutomationConditionSensorDefinition(
-        "progress_pipeline_rollups",
-        target=dg.AssetSelection.assets(*keys),
-        default_status=dg.DefaultSensorStatus.RUNNING,
-        minimum_interval_seconds=minimum_interval_seconds,
-        description="Refreshes every project's poc_table and registration_table when a scan date's output lands.",
-    )

@@ -234,6 +234,7 @@ def generate_demo_project(
     points_per_epoch: int | None = None,
     overwrite: bool = False,
     scanner: ScannerConfig | None = None,
+    name: str | None = None,
 ) -> Path:
     """Write a demo project folder at ``dest`` and return its path.
 
@@ -247,6 +248,7 @@ def generate_demo_project(
     bearing           direction of the bridge axis in the scan CRS, degrees from grid north (default 17)
     dates             subset of the nine scan dates (ISO strings or dates); default all nine
     points_per_epoch  overrides the preset's point count
+    name              the project's name (default truax-creek-demo, or <layout>-demo)
     """
     dest = Path(dest)
     L = get_layout(layout)
@@ -265,7 +267,7 @@ def generate_demo_project(
     scan_origin = np.round(np.asarray(georef.origin) / SCAN_ORIGIN_ROUND) * SCAN_ORIGIN_ROUND
 
     _prepare_dest(dest, overwrite)
-    name = _project_name(L)
+    name = name or _project_name(L)
     _atomic_text(dest / "project.toml", _project_toml(name))
 
     for element, (v, f) in design_elements(L).items():

@@ -1,4 +1,4 @@
-"""Command line: ``progress-pipeline run PROJECT_DIR`` and ``progress-pipeline demo``.
+"""Command line: ``progress-pipeline run PROJECT_DIR``, ``demo``, ``backfill``, ``ui``, ``report``.
 
 Errors in the input end the run with one line on stderr naming the file and the problem, exit status 2.
 """
@@ -68,7 +68,37 @@ def cmd_run(args) -> int:
         if report:
             export_report(project.config.name, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
+    print_where(project.config.name, Lake(lake), report=report)
     return 0
+
+
+def command_name() -> str:
+    """How to call this command again: ``progress-pipeline`` when that is on PATH, else its path."""
+    import shutil
+
+    mine = Path(sys.executable).with_name("progress-pipeline")
+    found = shutil.which("progress-pipeline")
+    if found and Path(found).resolve() == mine.resolve():
+        return "progress-pipeline"
+    try:
+        return str(mine.relative_to(Path.cwd()))
+    except ValueError:
+        return str(mine)
+
+
+def print_where(project: str, lake, report: bool = True, out=None) -> None:
+    """Where the run's report and Dagster runs are, and the one command that opens the UI on them."""
+    from ..io.lake import default_lake_root
+    from ..orchestration.instance import instance_home
+    from ..report import REPORT_DIR
+
+    out = out or sys.stderr
+    me = command_name()
+    lake_arg = "" if Path(lake.root).absolute() == default_lake_root().absolute() else f" --lake {lake.root}"
+    index = lake.report_dir(project) / REPORT_DIR / "index.html"
+    if report and index.is_file():
+        print(f"report:    {index.absolute()}  (open it: {me} report {project}{lake_arg})", file=out)
+    print(f"Dagster:   {me} ui{lake_arg}  (the UI on these runs; instance {instance_home(lake.root)})", file=out)
 
 
 def export_report(project_name: str, directory: Path, lake) -> int:
@@ -81,19 +111,15 @@ def export_report(project_name: str, directory: Path, lake) -> int:
 
 
 def cmd_backfill(args) -> int:
-    """Replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (the UI's), one run per date."""
+    """Replay a project's scan dates into the Dagster instance the UI shows: in this process, one run of
+    ``<project>_scan_dates_job`` per date (tagged ``progress_pipeline/backfill``), or with ``--daemon`` as a
+    Dagster backfill the daemon runs (the UI's Backfills tab)."""
     import uuid
 
     from ..errors import InputError
     from ..io.lake import Lake
-    from ..orchestration.runner import materialize_project, register_project_folder
-
-    if not os.environ.get("DAGSTER_HOME"):
-        raise InputError(
-            "DAGSTER_HOME",
-            "not set: point it at the Dagster instance the UI uses (see README, Operating it in Dagster)",
-        )
-    import dagster as dg
+    from ..orchestration.instance import instance_home, open_instance
+    from ..orchestration.runner import materialize_project, register_project_folder, submit_backfill
 
     lake = Lake(_lake_root(args))
     target = Path(args.project)
@@ -107,10 +133,18 @@ def cmd_backfill(args) -> int:
                 "no such project in the lake's landing area (give a project folder to register it)",
             )
     dates = _dates(args)
+    if args.daemon:
+        with open_instance(lake.root) as instance:
+            backfill_id, count = submit_backfill(lake, name, instance, dates=dates, method=args.method)
+        print(
+            f"backfill {backfill_id} of {name}: {count} scan dates submitted to the daemon of {instance_home(lake.root)}"
+            f"; follow it in the UI's Backfills tab (progress-pipeline ui --lake {lake.root})"
+        )
+        return 0
     backfill_id = uuid.uuid4().hex[:8]
     from .progress import DateProgress
 
-    with dg.DagsterInstance.get() as instance, DateProgress(len(dates) if dates else 0) as bar:
+    with open_instance(lake.root) as instance, DateProgress(len(dates) if dates else 0) as bar:
         out = materialize_project(
             lake,
             name,
@@ -135,11 +169,64 @@ def cmd_backfill(args) -> int:
     return 0
 
 
+def ui_command(lake_root: Path, host: str = "127.0.0.1", port: int = 3000) -> tuple[list[str], dict, Path]:
+    """``dagster dev`` on the lake's instance: (argv, environment, working directory). It runs from the
+    instance folder, whose dagster.yaml is then the one in force (no warning about another one)."""
+    from ..io.lake import LAKE_ENV
+    from ..orchestration.instance import HOME_ENV, instance_home, prepare_home
+
+    lake = Path(lake_root).absolute()
+    home = prepare_home(instance_home(lake))
+    dagster = Path(sys.executable).with_name("dagster")
+    argv = [str(dagster), "dev", "-h", host, "-p", str(port), "-w", str(home / "workspace.yaml")]
+    return argv, {**os.environ, LAKE_ENV: str(lake), HOME_ENV: str(home)}, home
+
+
+def cmd_ui(args) -> int:
+    """The Dagster UI (webserver and daemon) on the lake and its instance, bound to loopback."""
+    argv, env, home = ui_command(_lake_root(args), args.host, args.port)
+    print(
+        f"Dagster UI: http://{args.host}:{args.port}  (lake {env['PROGRESS_PIPELINE_LAKE']}, instance {home}); "
+        "Ctrl-C stops it",
+        file=sys.stderr,
+    )
+    if args.print_command:
+        print(
+            f"cd {home} && DAGSTER_HOME={home} PROGRESS_PIPELINE_LAKE={env['PROGRESS_PIPELINE_LAKE']} {' '.join(argv)}"
+        )
+        return 0
+    os.chdir(home)
+    os.execve(argv[0], argv, env)
+    return 0  # not reached
+
+
+def cmd_report(args) -> int:
+    """Open a project's report (index.html in the lake) in the browser, or print where it is."""
+    import webbrowser
+
+    from ..errors import InputError
+    from ..io.lake import Lake
+    from ..report import REPORT_DIR
+
+    lake = Lake(_lake_root(args))
+    index = (lake.report_dir(args.project) / REPORT_DIR / "index.html").absolute()
+    if not index.is_file():
+        raise InputError(index, "no report yet: run the project first (progress-pipeline run, or the UI)")
+    print(index)
+    if not args.print_only:
+        webbrowser.open(index.as_uri())
+    return 0
+
+
 def cmd_demo(args) -> int:
-    from .evaluation import run_demo
+    from ..io.lake import Lake
+    from .evaluation import demo_name, run_demo
 
     dates = _dates(args)
-    return run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates)
+    rc = run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates)
+    print()
+    print_where(demo_name(args.preset, dates), Lake(_lake_root(args)), out=sys.stdout)
+    return rc
 
 
 def cmd_evaluate(args) -> int:
@@ -183,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.set_defaults(func=cmd_run)
     backfill = sub.add_parser(
-        "backfill", help="replay a project's scan dates into the Dagster instance of $DAGSTER_HOME (one run per date)"
+        "backfill", help="replay a project's scan dates into the Dagster instance the UI shows (one run per date)"
     )
     backfill.add_argument(
         "project", help="a project name in the lake's landing area, or a project folder (registered first)"
@@ -191,7 +278,23 @@ def build_parser() -> argparse.ArgumentParser:
     backfill.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     backfill.add_argument("--dates", help="comma-separated scan dates (default: every date in landing)")
     backfill.add_argument("--method", help="method for this backfill (default: project.toml's)")
+    backfill.add_argument(
+        "--daemon",
+        action="store_true",
+        help="submit a Dagster backfill for the daemon to run (Backfills tab) instead of running here",
+    )
     backfill.set_defaults(func=cmd_backfill)
+    ui = sub.add_parser("ui", help="the Dagster UI on the lake and the instance the command line records into")
+    ui.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    ui.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    ui.add_argument("--port", type=int, default=3000)
+    ui.add_argument("--print-command", action="store_true", help="print the dagster dev command instead")
+    ui.set_defaults(func=cmd_ui)
+    report = sub.add_parser("report", help="open a project's report (index.html) in the browser")
+    report.add_argument("project", help="project name in the lake")
+    report.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
+    report.add_argument("--print-only", action="store_true", help="print the path, open nothing")
+    report.set_defaults(func=cmd_report)
     demo = sub.add_parser("demo", help="generate the built-in Truax Creek demo, run it, compare with ground truth")
     demo.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")

@@ -121,8 +121,24 @@ def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
     return f"{base}-{preset}{suffix}"
 
 
+DEMO_NAME = "truax-creek-demo"
+
+
+def demo_name(preset: str, dates: list[str] | None = None) -> str:
+    """The demo project's one name: its folder, its project.toml name, its Dagster group (as underscores).
+    The default demo is ``truax-creek-demo``; another preset or a subset of dates is another project."""
+    if preset == "test" and not dates:
+        return DEMO_NAME
+    name = _scenario_name(DEMO_NAME, preset, dates)
+    if len(name) > 63:  # project names are at most 63 characters: many dates are named by their hash
+        import hashlib
+
+        name = f"{DEMO_NAME}-{preset}-{hashlib.sha256(','.join(dates).encode()).hexdigest()[:8]}"
+    return name
+
+
 def demo_folder(lake: Path, preset: str, dates: list[str] | None = None) -> Path:
-    return Path(lake) / "demo" / _scenario_name("truax-creek", preset, dates)
+    return Path(lake) / "demo" / demo_name(preset, dates)
 
 
 def run_demo(
@@ -143,7 +159,7 @@ def run_demo(
     folder = demo_folder(lake, preset, dates)
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
-        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates)
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, name=folder.name)
         print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     started = time.perf_counter()
     result = run_in_lake(folder, Path(lake), method=method)

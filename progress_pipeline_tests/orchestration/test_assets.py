@@ -1,5 +1,5 @@
 """The Dagster assets, materialized in-process (ephemeral instances) against temp lakes: the CLI's `run` path,
-the Parquet files and their key-value metadata, lineage rows, failed dates, the roll-up's automation."""
+the Parquet files and their key-value metadata, lineage rows, failed dates, the runs and checks in the instance."""
 
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ from progress_pipeline.orchestration.assets import (
     code_version,
     project_assets,
 )
+from progress_pipeline.orchestration.instance import SHIPPED_CONFIG, open_instance
 from progress_pipeline.orchestration.resources import PipelineSettings
 from progress_pipeline.orchestration.runner import (
     QUIET,
@@ -185,45 +186,39 @@ def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
     assert not lake.has_asset(lake.asset_rel(NAME, "as_built_cloud", "2018-07-20"))
 
 
-def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date(lake_copy):
-    lake = lake_copy
-    pa = project_assets(NAME)
-    defs = dg.Definitions(
-        assets=list(pa.assets),
-        resources=run_resources(lake),
-    )
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, DATES + ["2018-07-20"])
-    resources = run_resources(lake)
-    assert dg.materialize(
-        pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET
-    ).success
-    first = dg.evaluate_automation_conditions(defs=defs, instance=instance)
-    assert first.total_requested == 0  # the condition only reacts to updates after it starts being evaluated
-    failed = dg.materialize(
-        pa.assets,
-        selection=[pa.key("as_built_cloud")],
-        partition_key="2018-07-20",
-        instance=instance,
-        resources=resources,
-        raise_on_error=False,
-        run_config=QUIET,
-    )
-    assert not failed.success  # no scan file for that date
-    second = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=first.cursor)
-    assert second.total_requested == 0
-    ok = dg.materialize(
-        pa.assets,
-        selection=[pa.key("raw_poc")],
-        partition_key=DATES[0],
-        instance=instance,
-        resources=resources,
-        run_config=QUIET,
-    )
-    assert ok.success
-    after = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=second.cursor)
-    assert after.get_requested_partitions(pa.key("poc_table")) == {None}
-    assert after.get_num_requested(pa.key("registration_table")) == 0  # its dependency did not update
+def test_cli_runs_are_recorded_in_the_lakes_instance_under_the_projects_jobs_with_their_checks(ran):
+    """`run` records into <lake>/.dagster (no DAGSTER_HOME in tests): one run per job, with the code location's
+    origin (the UI files them under their job and re-executes them) and the lake in their run config; the asset
+    checks ran with them."""
+    _, lake, _ = ran
+    with open_instance(lake.root) as instance:
+        runs = instance.get_runs()
+        jobs = sorted((r.job_name, r.tags.get("dagster/partition")) for r in runs)
+        assert jobs == [
+            ("tiny_bridge_project_inputs_job", None),
+            ("tiny_bridge_rollups_job", None),
+            ("tiny_bridge_scan_dates_job", DATES[0]),
+            ("tiny_bridge_scan_dates_job", DATES[1]),
+        ]
+        for r in runs:
+            assert r.status == dg.DagsterRunStatus.SUCCESS
+            assert r.remote_job_origin.repository_origin.code_location_origin.location_name == "progress_pipeline"
+            assert r.run_config["resources"]["lake"]["config"]["root"] == str(lake.root.absolute())
+        evaluations = {}
+        for r in runs:
+            for entry in instance.all_logs(r.run_id, of_type=dg.DagsterEventType.ASSET_CHECK_EVALUATION):
+                ev = entry.dagster_event.event_specific_data
+                evaluations[(ev.check_name, r.tags.get("dagster/partition"))] = ev
+    assert (lake.root / ".dagster" / "dagster.yaml").read_text() == SHIPPED_CONFIG.read_text()
+    for date in DATES:
+        reg = evaluations[("registration_quality", date)]
+        assert reg.passed and reg.metadata["rmse_m"].value < 0.02 and reg.metadata["points_matched"].value > 500
+        # the tiny bridge's parapet is never built nor seen: occluded, confidence 0, flagged (a warning)
+        confidence = evaluations[("coverage_confidence", date)]
+        assert not confidence.passed and confidence.severity == dg.AssetCheckSeverity.WARN
+        assert "Parapet_W: 0.00 of its faces seen (occluded)" in confidence.metadata["problems"].value
+    assert evaluations[("rules_consistency", None)].passed
+    assert evaluations[("scan_cadence", None)].passed  # no cadence in the tiny project.toml
 
 
 def test_method_override_is_captured_by_registration_settings(lake_copy):

@@ -37,17 +37,62 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
     assert names == {"truax_creek_scan_dates", "bridge_2_scan_dates"}
     raw = graph.get(dg.AssetKey(["truax_creek", "raw_poc"]))
     assert isinstance(raw.partitions_def, dg.DynamicPartitionsDefinition)
-    assert graph.get(dg.AssetKey(["truax_creek", "poc_table"])).automation_condition is not None
+    # roll-ups are run by the roll-up sensor, not by automation conditions (no hidden default automation sensor)
+    assert all(graph.get(k).automation_condition is None for k in graph.get_all_asset_keys())
     sensors = {s.name: s for s in defs.sensors}
     assert set(sensors) == {
         "truax_creek_scan_upload_sensor",
         "bridge_2_scan_upload_sensor",
         "progress_pipeline_rollups",
+        "progress_pipeline_alerts",
     }
     assert all(s.default_status == dg.DefaultSensorStatus.RUNNING for s in sensors.values())
-    assert {j.name for j in defs.jobs} >= {"truax_creek_scan_dates_job", "truax_creek_project_inputs_job"}
+    assert [s.name for s in defs.schedules] == ["progress_pipeline_scan_cadence"]
+    jobs = {j.name for j in defs.jobs}
+    for prefix in ("truax_creek", "bridge_2"):
+        assert {f"{prefix}_scan_dates_job", f"{prefix}_project_inputs_job", f"{prefix}_rollups_job"} <= jobs
     assert defs.resolve_job_def("truax_creek_scan_dates_job").partitions_def.name == "truax_creek_scan_dates"
     assert defs.resources["lake"].root == str(lake.absolute())
+    checks = {(k.asset_key.path[-1], k.name) for k in graph.asset_check_keys if k.asset_key.path[0] == "truax_creek"}
+    assert checks == {
+        ("registration", "registration_quality"),
+        ("raw_poc", "coverage_confidence"),
+        ("poc_table", "rules_consistency"),
+        ("poc_table", "scan_cadence"),
+    }
+
+
+def test_assets_carry_owners_kinds_and_column_schemas(tmp_path):
+    lake = tmp_path / "lake"
+    landing_project(lake, "truax-creek")
+    landing_project(lake, "bridge-2")
+    toml = lake / "landing" / "bridge-2" / "project.toml"
+    toml.write_text(toml.read_text() + '[monitoring]\nowners = ["team:structures", "site.lead@example.org"]\n')
+    graph = build_definitions(lake).resolve_asset_graph()
+    poc = graph.get(dg.AssetKey(["truax_creek", "poc_table"]))
+    assert poc.owners == ["team:ops"] and {"parquet", "pandas"} <= set(poc.kinds)
+    columns = [c.name for c in poc.metadata["dagster/column_schema"].columns]
+    assert columns[:7] == ["element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected"]
+    assert graph.get(dg.AssetKey(["bridge_2", "raw_poc"])).owners == ["team:structures", "site.lead@example.org"]
+    assert "numpy" in graph.get(dg.AssetKey(["truax_creek", "as_built_cloud"])).kinds
+    assert "html" in graph.get(dg.AssetKey(["truax_creek", "progress_report"])).kinds
+
+
+def test_every_description_renders_as_written(tmp_path):
+    """Dagster renders descriptions as markdown: an angle-bracket placeholder like <lake> would vanish as an HTML
+    tag, so none may hold one (assets, checks, jobs, sensors, schedules)."""
+    import re
+
+    lake = tmp_path / "lake"
+    landing_project(lake, "truax-creek")
+    defs = build_definitions(lake)
+    graph = defs.resolve_asset_graph()
+    texts = [graph.get(k).description for k in graph.get_all_asset_keys()]
+    texts += [graph.get_check_spec(k).description for k in graph.asset_check_keys]
+    texts += [j.description for j in defs.jobs] + [s.description for s in [*defs.sensors, *defs.schedules]]
+    assert all(texts) and len(texts) > 20
+    for text in texts:
+        assert not re.search(r"<[A-Za-z/]", text), text
 
 
 def test_an_empty_lake_loads(tmp_path):

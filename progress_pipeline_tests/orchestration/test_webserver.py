@@ -64,12 +64,6 @@ def test_cli_backfill_reports_each_date_and_fails_with_one_line(backfilled, monk
     assert by_partition == {GOOD: dg.DagsterRunStatus.SUCCESS, BAD: dg.DagsterRunStatus.FAILURE}
 
 
-def test_backfill_needs_dagster_home(tmp_path, monkeypatch, capsys):
-    monkeypatch.delenv("DAGSTER_HOME", raising=False)
-    assert main(["backfill", "anything", "--lake", str(tmp_path)]) == 2
-    assert "DAGSTER_HOME" in capsys.readouterr().err
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -148,6 +142,7 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
         assert {s["name"]: s["sensorState"]["status"] for s in sensors} == {
             "tiny_bridge_scan_upload_sensor": "RUNNING",
             "progress_pipeline_rollups": "RUNNING",
+            "progress_pipeline_alerts": "RUNNING",
         }
     finally:
         os.killpg(proc.pid, signal.SIGTERM)

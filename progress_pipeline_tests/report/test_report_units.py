@@ -240,13 +240,22 @@ def test_progress_is_quiet_off_terminal(capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_dagster_metadata_tables_and_images(tmp_path):
-    from progress_pipeline.orchestration.metadata import dagster_metadata, registration_metadata
+def test_dagster_metadata_leads_with_the_pictures_then_the_grid(tmp_path):
+    from progress_pipeline.orchestration.metadata import (
+        POC_COLUMNS,
+        dagster_metadata,
+        registration_metadata,
+        table_metadata,
+    )
 
     poc = poc_table()
     heat = plots.heat_map_png(poc, tmp_path / "h.png")
-    meta = dagster_metadata(poc, heat, heat)
-    table = meta["poc_table"]
+    diff = plots.difference_map_png(poc, tmp_path / "d.png")
+    meta = dagster_metadata(poc, heat, diff, heat)
+    assert list(meta)[:4] == ["heat_map", "difference_map", "s_curve", "poc_by_date"]
+    assert meta["difference_map"].value.startswith("![as-built - planned")
+    assert meta["poc_by_date"].value.splitlines()[0].startswith("| element |")
+    table = table_metadata(poc, POC_COLUMNS)
     assert type(table).__name__ == "TableMetadataValue"
     assert len(table.records) == len(poc)
     assert [c.name for c in table.schema.columns][:7] == [
@@ -262,7 +271,9 @@ def test_dagster_metadata_tables_and_images(tmp_path):
     assert meta["heat_map"].value.startswith("![POC heat map](data:image/png;base64,")
     import dagster as dg
 
-    dg.MaterializeResult(metadata={**meta, **registration_metadata({"rmse_m": 0.02})})  # dagster accepts the values
+    dg.MaterializeResult(
+        metadata={**meta, "t": table, **registration_metadata({"rmse_m": 0.02})}
+    )  # dagster accepts the values
     reg = registration_metadata(
         {
             "rmse_m": 0.021,

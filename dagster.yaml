@@ -1,0 +1,1 @@
+progress_pipeline/orchestration/dagster.yaml

@@ -1,0 +1,32 @@
+# Dagster instance configuration of progress_pipeline (README, "Operating it in Dagster").
+#
+# The command line copies this file into a new instance folder (<lake>/.dagster/, or $DAGSTER_HOME when that
+# folder has no dagster.yaml); from then on the copy there is the one in force: edit it, then restart the UI.
+# `dagster dev` started from the repo root without DAGSTER_HOME reads this file too (storage then temporary).
+telemetry:
+  enabled: false
+
+# Runs wait in a queue; the daemon starts at most max_concurrent_runs at a time. A scan-date run peaked at
+# 1.2 GB resident at 0.5 M points per epoch and 2.0 GB at 6 M (docs/performance.md, "Runs through the daemon"),
+# and uses one core (in-process executor). Size it as min(cores, (RAM - 2 GB) / peak per date): 2 on a
+# 2-core machine; a 16-core 64 GB machine with 6 M-point epochs takes 16.
+run_coordinator:
+  module: dagster.core.run_coordinator
+  class: QueuedRunCoordinator
+  config:
+    max_concurrent_runs: 2
+
+# A run whose worker process died (killed, out of memory) is marked failed instead of staying "started", so
+# its partition turns red and the alert sensor reports it.
+run_monitoring:
+  enabled: true
+  start_timeout_seconds: 300
+  poll_interval_seconds: 60
+
+# Keep the sensors' tick history small: the upload sensor ticks every 30 s.
+retention:
+  sensor:
+    purge_after_days:
+      skipped: 7
+      failure: 30
+      success: -1

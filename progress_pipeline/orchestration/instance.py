@@ -1,0 +1,120 @@
+"""Which Dagster instance the command line records into, so the UI shows what ``run``, ``demo`` and
+``backfill`` did, and how runs are created there under the project's job names.
+
+The instance is ``$DAGSTER_HOME`` when set, else ``<lake>/.dagster/``: one per lake, next to what it
+describes, persistent (never Dagster's ephemeral instance). A folder this module creates gets the shipped
+``dagster.yaml`` (``orchestration/dagster.yaml``, the same file as the repo root's) and a ``workspace.yaml``
+naming the code location, so ``progress-pipeline ui`` (``dagster dev`` run from that folder) shows it. A
+``dagster.yaml`` already there is never overwritten: after the first run it is yours to edit (run queue size).
+
+Runs are created with the code location's origin (location ``progress_pipeline``, the repository of
+``definitions.defs``), so the UI files them under their job, "View job" opens it and Re-execute launches
+them again through the daemon. ``instance_home`` is the one place that decides the location
+(``deploy/`` configures the production instance on top of it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import sys
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import dagster as dg
+
+from ..errors import InputError
+
+HOME_ENV = "DAGSTER_HOME"
+INSTANCE_DIR = ".dagster"  # inside the lake
+SHIPPED_CONFIG = Path(__file__).with_name("dagster.yaml")
+LOCATION_NAME = "progress_pipeline"  # workspace.yaml's location_name: runs are matched to it by this name
+DEFINITIONS_MODULE = "progress_pipeline.orchestration.definitions"
+REPOSITORY_NAME = "__repository__"  # the repository a dg.Definitions object becomes
+WORKSPACE = f"""# The progress_pipeline code location (written by progress-pipeline; README, "Operating it in Dagster").
+load_from:
+  - python_module:
+      module_name: {DEFINITIONS_MODULE}
+      attribute: defs
+      location_name: {LOCATION_NAME}
+"""
+
+
+def instance_home(lake_root: Path | str) -> Path:
+    """``$DAGSTER_HOME`` when set, else ``<lake>/.dagster``."""
+    if os.environ.get(HOME_ENV):
+        return Path(os.environ[HOME_ENV]).absolute()
+    if "://" in str(lake_root):
+        raise InputError(HOME_ENV, f"not set: a lake at {lake_root} has no folder for the Dagster instance")
+    return Path(lake_root).absolute() / INSTANCE_DIR
+
+
+def prepare_home(home: Path) -> Path:
+    """Create the instance folder with the shipped ``dagster.yaml`` and a ``workspace.yaml`` where missing."""
+    home.mkdir(parents=True, exist_ok=True)
+    if not (home / "dagster.yaml").exists() and not (home / "dagster.yml").exists():
+        shutil.copyfile(SHIPPED_CONFIG, home / "dagster.yaml")
+    if not (home / "workspace.yaml").exists():
+        (home / "workspace.yaml").write_text(WORKSPACE)
+    return home
+
+
+@contextlib.contextmanager
+def open_instance(lake_root: Path | str) -> Iterator[dg.DagsterInstance]:
+    """The persistent instance the command line records into (see ``instance_home``)."""
+    from dagster._core.instance.ref import InstanceRef
+
+    home = prepare_home(instance_home(lake_root))
+    with dg.DagsterInstance.from_ref(InstanceRef.from_dir(str(home))) as instance:
+        yield instance
+
+
+def job_origin(job_name: str):
+    """The origin the UI's code location gives its runs (workspace.yaml: module, attribute, location name)."""
+    from dagster._core.remote_origin import (
+        ManagedGrpcPythonEnvCodeLocationOrigin,
+        RemoteJobOrigin,
+        RemoteRepositoryOrigin,
+    )
+    from dagster._core.types.loadable_target_origin import LoadableTargetOrigin
+
+    target = LoadableTargetOrigin(executable_path=sys.executable, module_name=DEFINITIONS_MODULE, attribute="defs")
+    location = ManagedGrpcPythonEnvCodeLocationOrigin(target, location_name=LOCATION_NAME)
+    return RemoteJobOrigin(RemoteRepositoryOrigin(location, REPOSITORY_NAME), job_name)
+
+
+def execute_job(
+    instance: dg.DagsterInstance,
+    job_def: dg.JobDefinition,
+    *,
+    partition: str | None = None,
+    asset_selection: list[dg.AssetKey] | None = None,
+    run_config: Mapping | None = None,
+    tags: Mapping[str, str] | None = None,
+):
+    """Run ``job_def`` (optionally a subset of its assets, one partition) in this process, recorded in
+    ``instance`` as a run of that job of the code location: what ``dagster job execute`` does, plus the origin
+    the UI needs to re-execute it. Returns the run's result (``success``, ``run_id``, ``all_events``)."""
+    from dagster._core.definitions.job_base import InMemoryJob
+    from dagster._core.execution.api import create_execution_plan, execute_run
+
+    run_tags = {**job_def.run_tags, **(tags or {})}
+    if partition is not None:
+        run_tags.update(job_def.get_tags_for_partition_key(partition, selected_asset_keys=asset_selection))
+    job = InMemoryJob(job_def)
+    selected = frozenset(asset_selection) if asset_selection else None
+    planned = job.get_subset(asset_selection=selected) if selected else job
+    plan = create_execution_plan(
+        planned, run_config=dict(run_config or {}), instance_ref=instance.get_ref(), tags=run_tags
+    )
+    run = instance.create_run_for_job(
+        job_def=planned.get_definition(),
+        execution_plan=plan,
+        run_config=dict(run_config or {}),
+        tags=run_tags,
+        asset_selection=selected,
+        remote_job_origin=job_origin(job_def.name),
+        status=dg.DagsterRunStatus.NOT_STARTED,
+    )
+    return execute_run(job, run, instance)

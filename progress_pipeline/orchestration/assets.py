@@ -20,6 +20,7 @@ import contextlib
 import dataclasses
 import functools
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -55,6 +56,8 @@ KINDS["design_elements"] = frozenset({"parquet", "stl"})
 KINDS["labelled_cloud"] = frozenset({"laz", "png"})
 KINDS["progress_report"] = frozenset({"html", "png", "parquet"})
 DEFAULT_OWNERS = ("team:ops",)  # project.toml [monitoring] owners replaces it
+UI_PICTURES = "dagster"  # <lake>/reports/<project>/dagster/: the roll-up's pictures as the UI shows them
+REPORT_URL_ENV = "PROGRESS_PIPELINE_REPORT_URL"  # where <lake>/reports/ is served (progress-pipeline ui sets it)
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
@@ -122,22 +125,39 @@ def _text_md(poc: pd.DataFrame, column: str, title: str, signed: bool = False) -
     return dg.MetadataValue.md("```\n" + element_date_text(poc, column, title, signed=signed) + "\n```")
 
 
-def _pictures(poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.DataFrame) -> dict:
-    """Heat map, difference map and S-curve as images in the UI (rendered in a scratch folder, embedded in the
-    metadata), with the element x date grid after them."""
+def _pictures(
+    poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.DataFrame, lake, project: str, report_url: str
+) -> dict:
+    """Heat map, difference map and S-curve for the UI, with the element x date grid after them: written to
+    ``<lake>/reports/<project>/dagster/`` (served with the report by ``progress-pipeline ui``: shown in place
+    when ``report_url`` is set) and embedded in the metadata."""
     if poc.empty:
         return {}
+    from ..io._atomic import atomic_output
     from ..report import element_table, plots
 
     table = element_table(poc, schedule)
     weights = plots.element_weights(design.elements, by="area")
+    out = lake.report_dir(project) / UI_PICTURES
+    out.mkdir(parents=True, exist_ok=True)
+    pngs, links = {}, {}
     with tempfile.TemporaryDirectory() as scratch:
-        heat_map = plots.heat_map_png(table, Path(scratch) / "heat_map.png")
-        difference_map = plots.difference_map_png(table, Path(scratch) / "difference_map.png")
-        s_curve = plots.s_curve_png(
-            table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
-        )
-        return dagster_metadata(table, heat_map.read_bytes(), difference_map.read_bytes(), s_curve.read_bytes())
+        rendered = {
+            "heat_map": plots.heat_map_png(table, Path(scratch) / "heat_map.png"),
+            "difference_map": plots.difference_map_png(table, Path(scratch) / "difference_map.png"),
+            "s_curve": plots.s_curve_png(
+                table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
+            ),
+        }
+        for name, path in rendered.items():
+            pngs[name] = path.read_bytes()
+            with atomic_output(out / path.name) as f:
+                f.write(pngs[name])
+            version = hashlib.sha256(pngs[name]).hexdigest()[:8]  # a new picture is never an old cached one
+            links[name] = f"{report_url.rstrip('/')}/{project}/{UI_PICTURES}/{path.name}?v={version}"
+    return dagster_metadata(
+        table, pngs["heat_map"], pngs["difference_map"], pngs["s_curve"], links if report_url else None
+    )
 
 
 def _column_schema(name: str) -> dict:
@@ -418,7 +438,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             **ins("design_elements", "schedule", "precedence", "registration_settings"),
         },
     )
-    def poc_table(raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
+    def poc_table(lake: LakeResource, raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
         dates = list(raw_poc)
         if dates:
             raw = pd.concat([raw_poc[d] for d in dates], ignore_index=True)
@@ -430,7 +450,9 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         return dg.Output(
             codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing)),
             metadata={
-                **_pictures(poc, design_elements, schedule.table),
+                **_pictures(
+                    poc, design_elements, schedule.table, lake.lake, project, os.environ.get(REPORT_URL_ENV, "")
+                ),
                 "dates": len(dates),
                 "dates_included": ", ".join(dates) or "none",
                 "dates_missing": ", ".join(raw_poc.missing) or "none",
@@ -488,7 +510,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         labelled_cloud: Dated,
         registration: Dated,
     ):
-        from ..report import ReportProject, write_reports
+        from ..report import REPORT_DIR, ReportProject, write_reports
 
         result = stages.ProjectResult(poc=poc_table.table, registration=registration_table.table)
         if result.poc.empty:
@@ -509,14 +531,21 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             ]
         )
         index = Path(files["index"]).absolute()
+        served = os.environ.get(REPORT_URL_ENV, "")
+        link = (
+            {"report": dg.MetadataValue.url(f"{served.rstrip('/')}/{project}/{REPORT_DIR}/index.html")}
+            if served
+            else {}
+        )
         return dg.Output(
             listing,
             metadata={
+                **link,
                 "open_the_report": dg.MetadataValue.md(
-                    f"`progress-pipeline report {project} --lake {lake.lake.root.absolute()}` opens it in the browser "
-                    f"(or paste the address below into one)."
+                    f"`progress-pipeline report {project} --lake {lake.lake.root.absolute()}` opens it in the browser; "
+                    "`progress-pipeline ui` serves it, linked here as `report`."
                 ),
-                "index": dg.MetadataValue.url(index.as_uri()),
+                "index": dg.MetadataValue.path(str(index)),
                 "files": len(files),
                 "dates": int(result.poc["scan_date"].nunique()),
             },

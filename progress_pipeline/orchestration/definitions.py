@@ -61,7 +61,12 @@ def project_jobs(pa: ProjectAssets) -> list:
     ]
 
 
-def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_seconds: int = 30) -> dg.Definitions:
+def build_definitions(
+    lake_root: Path | str | None = None, *, sensor_interval_seconds: int = 30, executor=dg.in_process_executor
+) -> dg.Definitions:
+    """The code location over the lake's landing projects. ``executor``: how a run's steps execute; in one
+    process by default (a date's steps each in a process of their own reload its clouds: measured 3x slower,
+    docs/performance.md); ``sensor_interval_seconds``: the sensors' minimum interval (tests shorten it)."""
     root = default_lake_root(lake_root).absolute()
     lake = Lake(root)
     names = lake.landing_projects()
@@ -99,8 +104,7 @@ def build_definitions(lake_root: Path | str | None = None, *, sensor_interval_se
             "lake": LakeResource(root=str(root)),
             "pipeline_settings": PipelineSettings(),
         },
-        # A date's steps share one process: each step of its own reloads the date's clouds (measured 3x slower).
-        executor=dg.in_process_executor,
+        executor=executor,
     )
 
 

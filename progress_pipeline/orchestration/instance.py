@@ -105,9 +105,8 @@ def execute_job(
     job = InMemoryJob(job_def)
     selected = frozenset(asset_selection) if asset_selection else None
     planned = job.get_subset(asset_selection=selected) if selected else job
-    plan = create_execution_plan(
-        planned, run_config=dict(run_config or {}), instance_ref=instance.get_ref(), tags=run_tags
-    )
+    ref = instance.get_ref() if instance.is_persistent else None  # tests may pass an ephemeral instance
+    plan = create_execution_plan(planned, run_config=dict(run_config or {}), instance_ref=ref, tags=run_tags)
     run = instance.create_run_for_job(
         job_def=planned.get_definition(),
         execution_plan=plan,

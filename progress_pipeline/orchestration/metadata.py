@@ -72,25 +72,43 @@ def _markdown_grid(table: pd.DataFrame, signed: bool = False) -> str:
     return "\n".join([head, rule, *rows])
 
 
+PICTURES = {
+    "heat_map": "POC heat map",
+    "difference_map": "as-built - planned, bands 5 / 10 points",
+    "s_curve": "S-curve",
+}
+
+
 def dagster_metadata(
-    poc_df: pd.DataFrame, heat_map: Path | bytes, difference_map: Path | bytes, s_curve: Path | bytes
+    poc_df: pd.DataFrame,
+    heat_map: Path | bytes,
+    difference_map: Path | bytes,
+    s_curve: Path | bytes,
+    links: Mapping[str, str] | None = None,
 ) -> dict:
     """The roll-up's leading metadata, in the order the UI shows it: the heat map, the difference map and the
-    S-curve (markdown images), the compact element x date POC grid (like Table 5.5), then headline numbers."""
+    S-curve, the compact element x date POC grid (like Table 5.5), then headline numbers.
+
+    The UI renders a markdown value inline only under 1,000 characters: with ``links`` (picture name -> URL, the
+    report server of ``progress-pipeline ui``) each picture is a short image link shown in place, and the
+    pictures also follow embedded (``data:`` URIs, one click away, needing no server); without, embedded only."""
     poc = poc_df
-    meta = {
-        "heat_map": image_markdown(heat_map, "POC heat map"),
-        "difference_map": image_markdown(difference_map, "as-built - planned, bands 5 / 10 points"),
-        "s_curve": image_markdown(s_curve, "S-curve"),
-        "poc_by_date": MetadataValue.md(_markdown_grid(element_by_date(poc, "poc"))),
-        "elements": MetadataValue.int(int(poc["element"].nunique())),
-        "scan_dates": MetadataValue.int(int(poc["scan_date"].nunique())),
-    }
+    pngs = {"heat_map": heat_map, "difference_map": difference_map, "s_curve": s_curve}
+    if links:
+        meta = {name: MetadataValue.md(f"![{PICTURES[name]}]({links[name]})") for name in PICTURES}
+    else:
+        meta = {name: image_markdown(pngs[name], PICTURES[name]) for name in PICTURES}
+    meta["poc_by_date"] = MetadataValue.md(_markdown_grid(element_by_date(poc, "poc")))
+    meta["elements"] = MetadataValue.int(int(poc["element"].nunique()))
+    meta["scan_dates"] = MetadataValue.int(int(poc["scan_date"].nunique()))
     if "difference" in poc and poc["difference"].notna().any():
         d = poc["difference"].dropna()
-        meta["difference_mean_abs"] = MetadataValue.float(float(d.abs().mean()))
+        meta["difference_mean_abs"] = MetadataValue.float(round(float(d.abs().mean()), 2))
         meta["cells_beyond_5"] = MetadataValue.int(int((d.abs() > CLOSE_ENOUGH).sum()))
         meta["cells_beyond_10"] = MetadataValue.int(int((d.abs() > UNACCEPTABLE).sum()))
+    if links:
+        embedded = "\n\n".join(image_markdown(pngs[n], PICTURES[n]).value for n in PICTURES)
+        meta["pictures_embedded"] = MetadataValue.md(embedded)
     return meta
 
 

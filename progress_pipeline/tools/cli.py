@@ -169,35 +169,72 @@ def cmd_backfill(args) -> int:
     return 0
 
 
-def ui_command(lake_root: Path, host: str = "127.0.0.1", port: int = 3000) -> tuple[list[str], dict, Path]:
+def ui_command(
+    lake_root: Path, host: str = "127.0.0.1", port: int = 3000, report_port: int | None = None
+) -> tuple[list[str], dict, Path]:
     """``dagster dev`` on the lake's instance: (argv, environment, working directory). It runs from the
-    instance folder, whose dagster.yaml is then the one in force (no warning about another one)."""
+    instance folder, whose dagster.yaml is then the one in force (no warning about another one); the runs it
+    launches link their pictures and report to the report server on ``report_port`` (default ``port + 1``)."""
     from ..io.lake import LAKE_ENV
+    from ..orchestration.assets import REPORT_URL_ENV
     from ..orchestration.instance import HOME_ENV, instance_home, prepare_home
 
     lake = Path(lake_root).absolute()
     home = prepare_home(instance_home(lake))
     dagster = Path(sys.executable).with_name("dagster")
     argv = [str(dagster), "dev", "-h", host, "-p", str(port), "-w", str(home / "workspace.yaml")]
-    return argv, {**os.environ, LAKE_ENV: str(lake), HOME_ENV: str(home)}, home
+    env = {**os.environ, LAKE_ENV: str(lake), HOME_ENV: str(home)}
+    env[REPORT_URL_ENV] = f"http://{host}:{report_port or port + 1}"
+    return argv, env, home
+
+
+def serve_reports(lake_root: Path, host: str, port: int):
+    """``<lake>/reports/`` read-only over HTTP on ``host:port`` (a thread): the pictures the UI shows in place
+    and the HTML report its links open. Returns the server (``shutdown()`` stops it)."""
+    import functools
+    import threading
+    from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+
+    from ..io.lake import Lake
+
+    root = Lake(Path(lake_root)).root.absolute() / "reports"
+    root.mkdir(parents=True, exist_ok=True)
+
+    class Handler(SimpleHTTPRequestHandler):
+        def log_message(self, *args):  # the UI's own log is enough
+            pass
+
+    server = ThreadingHTTPServer((host, port), functools.partial(Handler, directory=str(root)))
+    threading.Thread(target=server.serve_forever, daemon=True, name="reports").start()
+    return server
 
 
 def cmd_ui(args) -> int:
-    """The Dagster UI (webserver and daemon) on the lake and its instance, bound to loopback."""
-    argv, env, home = ui_command(_lake_root(args), args.host, args.port)
+    """The Dagster UI (webserver and daemon) on the lake and its instance, and its report server, on loopback."""
+    import signal
+    import subprocess
+
+    report_port = args.report_port or args.port + 1
+    argv, env, home = ui_command(_lake_root(args), args.host, args.port, report_port)
+    if args.print_command:
+        lake = env["PROGRESS_PIPELINE_LAKE"]
+        print(f"cd {home} && DAGSTER_HOME={home} PROGRESS_PIPELINE_LAKE={lake} {' '.join(argv)}")
+        return 0
+    reports = serve_reports(Path(env["PROGRESS_PIPELINE_LAKE"]), args.host, report_port)
     print(
-        f"Dagster UI: http://{args.host}:{args.port}  (lake {env['PROGRESS_PIPELINE_LAKE']}, instance {home}); "
-        "Ctrl-C stops it",
+        f"Dagster UI: http://{args.host}:{args.port}   reports: http://{args.host}:{report_port}   "
+        f"(lake {env['PROGRESS_PIPELINE_LAKE']}, instance {home}); Ctrl-C stops both",
         file=sys.stderr,
     )
-    if args.print_command:
-        print(
-            f"cd {home} && DAGSTER_HOME={home} PROGRESS_PIPELINE_LAKE={env['PROGRESS_PIPELINE_LAKE']} {' '.join(argv)}"
-        )
-        return 0
-    os.chdir(home)
-    os.execve(argv[0], argv, env)
-    return 0  # not reached
+    proc = subprocess.Popen(argv, cwd=home, env=env)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        return proc.wait()
+    finally:
+        reports.shutdown()
+        reports.server_close()
 
 
 def cmd_report(args) -> int:
@@ -288,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     ui.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
     ui.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     ui.add_argument("--port", type=int, default=3000)
+    ui.add_argument("--report-port", type=int, help="port of the report server (default: --port + 1)")
     ui.add_argument("--print-command", action="store_true", help="print the dagster dev command instead")
     ui.set_defaults(func=cmd_ui)
     report = sub.add_parser("report", help="open a project's report (index.html) in the browser")

@@ -1,0 +1,98 @@
+"""The instance the command line records into: $DAGSTER_HOME when set, else <lake>/.dagster with the shipped
+dagster.yaml (never overwritten); that configuration loads without a warning and queues runs; `ui` runs
+`dagster dev` from the instance folder on loopback."""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from pathlib import Path
+
+import pytest
+
+from progress_pipeline.errors import InputError
+from progress_pipeline.orchestration import instance as inst
+from progress_pipeline.tools.cli import main, serve_reports, ui_command
+from progress_pipeline_tests.dagster_servers import free_port
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_the_lake_keeps_its_instance_unless_dagster_home_is_set(tmp_path, monkeypatch):
+    monkeypatch.delenv("DAGSTER_HOME", raising=False)
+    assert inst.instance_home(tmp_path / "lake") == (tmp_path / "lake" / ".dagster").absolute()
+    monkeypatch.setenv("DAGSTER_HOME", str(tmp_path / "home"))
+    assert inst.instance_home(tmp_path / "lake") == tmp_path / "home"
+    monkeypatch.delenv("DAGSTER_HOME")
+    with pytest.raises(InputError, match="DAGSTER_HOME"):
+        inst.instance_home("s3://bucket/lake")  # an object-store lake has no folder for it
+
+
+def test_a_new_instance_gets_the_shipped_configuration_and_keeps_an_edited_one(tmp_path, caplog):
+    assert (REPO / "dagster.yaml").resolve() == inst.SHIPPED_CONFIG.resolve()  # the repo root's is the same file
+    home = inst.prepare_home(tmp_path / "lake" / ".dagster")
+    assert (home / "dagster.yaml").read_text() == inst.SHIPPED_CONFIG.read_text()
+    assert "location_name: progress_pipeline" in (home / "workspace.yaml").read_text()
+    with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.WARNING):
+        warnings.simplefilter("always")
+        with inst.open_instance(tmp_path / "lake") as instance:
+            coordinator = instance.run_coordinator
+            assert instance.is_persistent and Path(instance.root_directory) == home
+    assert not caught and not caplog.records  # no "no dagster.yaml found", no deprecated key
+    assert type(coordinator).__name__ == "QueuedRunCoordinator"
+    assert coordinator.get_run_queue_config().max_concurrent_runs == 2
+    (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")  # the operator's own edit
+    inst.prepare_home(home)
+    assert (home / "dagster.yaml").read_text() == "telemetry:\n  enabled: false\n"
+
+
+def test_ui_runs_dagster_dev_from_the_instance_folder_on_loopback(tmp_path, monkeypatch, capsys):
+    monkeypatch.delenv("DAGSTER_HOME", raising=False)
+    argv, env, cwd = ui_command(tmp_path / "lake", port=3111)
+    home = (tmp_path / "lake" / ".dagster").absolute()
+    assert Path(argv[0]).name == "dagster" and argv[1:] == [
+        "dev", "-h", "127.0.0.1", "-p", "3111", "-w", str(home / "workspace.yaml"),
+    ]  # fmt: skip
+    assert cwd == home and env["DAGSTER_HOME"] == str(home)  # no "dagster.yaml in another folder" warning
+    assert env["PROGRESS_PIPELINE_LAKE"] == str((tmp_path / "lake").absolute())
+    assert env["PROGRESS_PIPELINE_REPORT_URL"] == "http://127.0.0.1:3112"  # the report server beside it
+    assert main(["ui", "--lake", str(tmp_path / "lake"), "--print-command"]) == 0
+    assert f"cd {home} && DAGSTER_HOME={home}" in capsys.readouterr().out
+
+
+def test_the_report_server_serves_the_lakes_reports_read_only(tmp_path):
+    import urllib.error
+    import urllib.request
+
+    picture = tmp_path / "lake" / "reports" / "tiny-bridge" / "dagster" / "heat_map.png"
+    picture.parent.mkdir(parents=True)
+    picture.write_bytes(b"\x89PNG not really")
+    port = free_port()
+    server = serve_reports(tmp_path / "lake", "127.0.0.1", port)
+    try:
+        url = f"http://127.0.0.1:{port}/tiny-bridge/dagster/heat_map.png?v=1234"
+        with urllib.request.urlopen(url, timeout=10) as resp:
+            assert resp.read() == picture.read_bytes()
+        with pytest.raises(urllib.error.HTTPError):  # nothing outside reports/
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/../landing/", timeout=10)
+        request = urllib.request.Request(url, data=b"x", method="PUT")
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(request, timeout=10)
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_report_command_names_the_missing_report(tmp_path, capsys):
+    assert main(["report", "no-such-project", "--lake", str(tmp_path), "--print-only"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "no report yet" in err
+
+
+def test_job_origin_matches_the_workspace_location():
+    origin = inst.job_origin("truax_creek_demo_scan_dates_job")
+    assert origin.job_name == "truax_creek_demo_scan_dates_job"
+    assert origin.repository_origin.repository_name == "__repository__"
+    assert origin.repository_origin.code_location_origin.location_name == "progress_pipeline"
+    workspace = (REPO / "workspace.yaml").read_text()
+    assert "location_name: progress_pipeline" in workspace and f"module_name: {inst.DEFINITIONS_MODULE}" in workspace

@@ -8,7 +8,7 @@ as a materialization's parameters, so a result always names the thresholds it wa
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -155,6 +155,11 @@ class AutoRegistrationConfig(Section):
     trajectory_points: int = Field(1_000_000, gt=0, description="a date's drive is recovered from at most this many")
 
 
+# What Dagster accepts as an asset owner (anything else would stop the code location from loading).
+Owner = Annotated[str, Field(pattern=r"^(team:[A-Za-z0-9_-]+|[^@\s]+@[^@\s]+\.[^@\s]+)$")]
+Recipient = Annotated[str, Field(pattern=r"^[^@\s]+@[^@\s]+$")]
+
+
 class MonitoringConfig(Section):
     """What ops staff are told, in the Dagster UI (asset checks) and by alerts (README, "Operating it in
     Dagster"). It changes no result: the checks read it, the method never does."""
@@ -165,7 +170,7 @@ class MonitoringConfig(Section):
     min_confidence: float = Field(
         0.5, ge=0, le=1, description="an element seen on less than this share of its faces is flagged on its date"
     )
-    owners: tuple[str, ...] = Field(
+    owners: tuple[Owner, ...] = Field(
         (), description="asset owners shown in the UI: e-mail addresses or team:name (default: team:ops)"
     )
     alert_webhook: str = Field(
@@ -173,8 +178,18 @@ class MonitoringConfig(Section):
         pattern=r"^(https?://\S+)?$",
         description="URL a JSON alert is POSTed to (with $PROGRESS_PIPELINE_ALERT_WEBHOOK)",
     )
-    alert_email: tuple[str, ...] = Field(
+    alert_email: tuple[Recipient, ...] = Field(
         (), description="addresses every alert is mailed to (with $PROGRESS_PIPELINE_ALERT_EMAIL)"
+    )
+
+
+class ScheduleConfig(Section):
+    """How tasks of a P6 / MS Project schedule name the design element they produce (io/schedules.py)."""
+
+    element_field: str = Field(
+        "",
+        pattern=r"^(\S.*\S|\S)?$",
+        description="activity code / user-defined field (P6) or custom field alias or name (MS Project) holding each task's element",
     )
 
 
@@ -188,6 +203,7 @@ class ProjectConfig(Section):
     scanner: ScannerModel = ScannerModel()
     coverage: CoverageConfig = CoverageConfig()
     auto_registration: AutoRegistrationConfig = AutoRegistrationConfig()
+    schedule: ScheduleConfig = ScheduleConfig()
     monitoring: MonitoringConfig = MonitoringConfig()
 
     @property

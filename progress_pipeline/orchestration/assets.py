@@ -45,7 +45,8 @@ INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_setti
 DESIGN_ASSETS = (*INPUT_ASSETS, "virtual_cloud")  # unpartitioned, upstream of every date
 DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments", "raw_poc", "labelled_cloud")
 REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
-ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report")
+ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report", "owner_exports")
+OWNER_EXPORTS_DIR = "exports"  # under the project's report folder of the lake
 # What each asset is, as the UI's kind tags show it (every asset is stored as Parquet in the lake).
 _CLOUDS = ("virtual_cloud", "as_built_cloud", "registered_cloud", "segments")
 KINDS = {
@@ -55,6 +56,7 @@ KINDS = {
 KINDS["design_elements"] = frozenset({"parquet", "stl"})
 KINDS["labelled_cloud"] = frozenset({"laz", "png"})
 KINDS["progress_report"] = frozenset({"html", "png", "parquet"})
+KINDS["owner_exports"] = frozenset({"ifc", "bcf", "csv"})
 DEFAULT_OWNERS = ("team:ops",)  # project.toml [monitoring] owners replaces it
 UI_PICTURES = "dagster"  # <lake>/reports/<project>/dagster/: the roll-up's pictures as the UI shows them
 REPORT_URL_ENV = "PROGRESS_PIPELINE_REPORT_URL"  # where <lake>/reports/ is served (progress-pipeline ui sets it)
@@ -63,7 +65,7 @@ _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
 # What each asset's result depends on, beyond the core: editing the report or the tools stales nothing else.
 CODE_OF = dict.fromkeys(DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS, _CORE)
-CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = (*_CORE, "report")
+CODE_OF["progress_report"] = CODE_OF["labelled_cloud"] = CODE_OF["owner_exports"] = (*_CORE, "report")
 
 
 @functools.cache
@@ -226,18 +228,38 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             config = pipeline_settings.apply(proj.config)
             virtual = stages.virtual_cloud(proj.elements, config) if config.registration.coarse == "auto" else None
             coarse = stages.coarse_registration(
-                config, proj.control_points, proj.epochs, proj.scan_origin, virtual, landing / "scans"
+                config,
+                proj.control_points,
+                proj.epochs,
+                proj.scan_origin,
+                virtual,
+                landing / "scans",
+                proj.crs_transform,
             )
         sources = _sources(lake.lake, proj.files.values())
+        by_file = {path: lake.lake.hash_source(path) for path in {e.source for e in proj.elements}}  # one IFC: once
         design = codec.DesignElements(
             proj.elements,
             proj.design_origin,
-            tuple(lake.lake.hash_source(e.source) for e in proj.elements),
+            tuple(by_file[e.source] for e in proj.elements),
             sources,
+            design_source=proj.design_source.describe() if proj.design_source.kind == "ifc" else "",
+            warnings=proj.warnings,
         )
-        names = pd.DataFrame({"element": design.names, "file": [f for f, _ in design.files]})
+        names = pd.DataFrame(
+            {
+                "element": design.names,
+                "global_id": [e.global_id or "" for e in design.elements],
+                "file": [f for f, _ in design.files],
+            }
+        )
+        extra = {"design_source": design.design_source} if design.design_source else {}
+        if design.warnings:
+            extra["input_warnings"] = dg.MetadataValue.md("\n".join(f"- {w}" for w in design.warnings))
         yield dg.Output(
-            design, "design_elements", metadata={"elements": table_metadata(names), "element_count": len(names)}
+            design,
+            "design_elements",
+            metadata={"elements": table_metadata(names), "element_count": len(names), **extra},
         )
         sched = proj.schedule.assign(date=proj.schedule["date"].astype(str))
         yield dg.Output(
@@ -551,6 +573,36 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             },
         )
 
+    @dg.asset(
+        **spec(
+            "owner_exports",
+            "What owners' tools read back: progress.ifc (the model with each element's measured progress and "
+            "each task's actual times) and issues.bcf (one topic per element off plan by more than 10 points) for "
+            "an IFC design; schedule_update.csv (actual start, finish, percent complete per task) for a task "
+            "schedule. None for a mesh design with a schedule.csv.",
+        ),
+        ins=ins("poc_table", "design_elements"),
+    )
+    def owner_exports(lake: LakeResource, poc_table, design_elements):
+        from ..report.owners import write_owner_exports
+
+        landing = lake.lake.landing_dir(project)
+        with one_line_failures():
+            proj = load_project(landing)  # the IFC model and the task schedule, as delivered
+            folder = lake.lake.report_dir(project) / OWNER_EXPORTS_DIR
+            files = write_owner_exports(poc_table.table, proj, folder) if len(poc_table.table) else {}
+        listing = pd.DataFrame(
+            [
+                {"name": n, "file": lake.lake.relpath(p), "sha256": lake.lake.hash_source(p)[1]}
+                for n, p in files.items()
+            ],
+            columns=["name", "file", "sha256"],
+        )
+        return dg.Output(
+            dataclasses.replace(codec.Listing(listing), sources=_sources(lake.lake, proj.files.values())),
+            metadata={"files": ", ".join(files) or "none (a mesh design with a schedule.csv)"},
+        )
+
     return ProjectAssets(
         project=project,
         prefix=prefix,
@@ -567,5 +619,6 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             poc_table,
             registration_table,
             progress_report,
+            owner_exports,
         ),
     )

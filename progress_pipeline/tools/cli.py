@@ -29,12 +29,15 @@ def _dates(args) -> list[str] | None:
     return [d.strip() for d in args.dates.split(",") if d.strip()] if args.dates else None
 
 
-def export(result, directory: Path) -> None:
+def export(result, directory: Path, project=None) -> None:
     from ..io.tables import write_csv_atomic
 
     directory.mkdir(parents=True, exist_ok=True)
     poc = result.poc.copy()
     poc["detected"] = poc["detected"].map({True: "true", False: "false"})
+    global_ids = {e.name: e.global_id for e in project.elements if e.global_id} if project is not None else {}
+    if global_ids:  # an IFC design: each element's GlobalId right after the contract columns
+        poc.insert(len(EXPORT_POC_COLUMNS), "global_id", poc["element"].map(global_ids))
     write_csv_atomic(poc, directory / "poc.csv")
     registration = result.registration
     write_csv_atomic(
@@ -43,6 +46,15 @@ def export(result, directory: Path) -> None:
         ],
         directory / "registration.csv",
     )
+
+
+def print_inputs(project, out=None) -> None:
+    """On stderr: where an IFC design was placed, and one line per input that could not be used."""
+    out = out or sys.stderr
+    if project.design_source is not None and project.design_source.kind == "ifc":
+        print(f"progress-pipeline: {project.design_source.describe()}", file=out)
+    for line in project.warnings:
+        print(f"progress-pipeline: warning: {line}", file=out)
 
 
 def print_result(result, out=sys.stdout) -> None:
@@ -59,12 +71,16 @@ def cmd_run(args) -> int:
 
     lake = _lake_root(args)
     project = load_project(Path(args.project_dir))  # input errors surface here, before anything lands
+    print_inputs(project)
     report = not args.no_report
     with DateProgress(len(project.epochs)) as bar:  # silent unless stderr is a terminal
-        result = run_in_lake(Path(args.project_dir), lake, method=args.method, on_date=bar, report=report)
+        result = run_in_lake(
+            Path(args.project_dir), lake, method=args.method, on_date=bar, report=report, reuse=not args.recompute
+        )
     print_result(result)
     if args.export:
-        export(result, Path(args.export))
+        export(result, Path(args.export), project)
+        export_owner_files(project.config.name, Path(args.export), Lake(lake))
         if report:
             export_report(project.config.name, Path(args.export), Lake(lake))
         print(f"\nexported to {args.export}", file=sys.stderr)
@@ -108,6 +124,18 @@ def export_report(project_name: str, directory: Path, lake) -> int:
     from ..report import REPORT_DIR
 
     return clone_tree(lake.report_dir(project_name) / REPORT_DIR, Path(directory) / REPORT_DIR)
+
+
+def export_owner_files(project_name: str, directory: Path, lake) -> int:
+    """progress.ifc, issues.bcf and schedule_update.csv, as the run wrote them in the lake, into DIR/."""
+    from ..io._links import clone
+    from ..orchestration.assets import OWNER_EXPORTS_DIR
+
+    folder = lake.report_dir(project_name) / OWNER_EXPORTS_DIR
+    files = sorted(folder.iterdir()) if folder.is_dir() else []
+    for path in files:
+        clone(path, Path(directory) / path.name)
+    return len(files)
 
 
 def cmd_backfill(args) -> int:
@@ -260,9 +288,9 @@ def cmd_demo(args) -> int:
     from .evaluation import demo_name, run_demo
 
     dates = _dates(args)
-    rc = run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates)
+    rc = run_demo(lake=_lake_root(args), preset=args.preset, method=args.method, dates=dates, design=args.design)
     print()
-    print_where(demo_name(args.preset, dates), Lake(_lake_root(args)), out=sys.stdout)
+    print_where(demo_name(args.preset, dates, args.design), Lake(_lake_root(args)), out=sys.stdout)
     return rc
 
 
@@ -300,10 +328,16 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="compute POC tables for a project folder")
     run.add_argument("project_dir")
     run.add_argument("--lake", help="data lake folder (default $PROGRESS_PIPELINE_LAKE or ./data_lake)")
-    run.add_argument("--export", help="write poc.csv and registration.csv here")
+    run.add_argument(
+        "--export",
+        help="write poc.csv and registration.csv here (and progress.ifc, issues.bcf, schedule_update.csv for an IFC design or a task schedule)",
+    )
     run.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
     run.add_argument(
         "--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds"
+    )
+    run.add_argument(
+        "--recompute", action="store_true", help="compute every date again (default: keep what is unchanged)"
     )
     run.set_defaults(func=cmd_run)
     backfill = sub.add_parser(
@@ -338,6 +372,12 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--preset", default="test", help="scan density preset: test (~0.5 M points/epoch) or report")
     demo.add_argument("--method", help="coverage (the default) or spr811 (the report's method)")
     demo.add_argument("--dates", help="comma-separated subset of the nine scan dates (a quicker look)")
+    demo.add_argument(
+        "--design",
+        default="stl",
+        choices=("stl", "ifc"),
+        help="stl: STL meshes + CSVs (default); ifc: the bridge as one IFC 4.3 model with its work schedule",
+    )
     demo.set_defaults(func=cmd_demo)
     ev = sub.add_parser("evaluate", help="score both methods against the simulator's ground truth (docs/accuracy.md)")
     ev.add_argument(

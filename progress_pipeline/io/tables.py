@@ -65,6 +65,9 @@ def _expected(info) -> str:
             return "must match [a-z0-9-]+ (lower-case letters, digits, '-'; not starting or ending with '-')"
         return "must be a name without leading or trailing spaces"
     if typing.get_origin(kind) is tuple:
+        item = args[0] if args else float
+        if item is str or typing.get_origin(item) is typing.Annotated:  # texts (owners, e-mail addresses)
+            return f"must be a list of {info.description}"
         return "must be a list of positive numbers"
     if "le" in b:
         if b.get("ge") == 0:

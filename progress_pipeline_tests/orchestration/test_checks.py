@@ -130,3 +130,18 @@ def test_registration_quality_reads_the_row_and_the_pose_figures_when_present():
     assert not bare.passed and bare.problems == ("100 matched pairs, fewer than 500", "RMSE 0.060 m above 0.050 m")
     refused = quality.registration_quality(None, 500, 0.05, refusal="only 28 virtual points ...", figures={})
     assert not refused.passed and refused.summary == "only 28 virtual points ..."
+
+
+def test_the_monitoring_section_is_typed_with_bounds():
+    from progress_pipeline.errors import ConfigError
+    from progress_pipeline.io.tables import project_config_from_dict
+
+    config = project_config_from_dict({"name": "x", "monitoring": {"scan_every_days": 7, "owners": ["team:ops"]}})
+    assert config.monitoring.scan_every_days == 7 and config.monitoring.min_confidence == 0.5
+    for bad, says in (
+        ({"scan_every_days": -1}, "monitoring.scan_every_days must be an integer >= 0 and <= 366, got -1"),
+        ({"owners": ["bob"]}, "monitoring.owners must be a list of asset owners"),  # Dagster would refuse it
+        ({"alert_webhook": "ftp://x"}, "monitoring.alert_webhook"),
+    ):
+        with pytest.raises(ConfigError, match=says.replace(".", r"\.")):
+            project_config_from_dict({"name": "x", "monitoring": bad})

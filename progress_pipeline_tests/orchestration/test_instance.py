@@ -96,3 +96,27 @@ def test_job_origin_matches_the_workspace_location():
     assert origin.repository_origin.code_location_origin.location_name == "progress_pipeline"
     workspace = (REPO / "workspace.yaml").read_text()
     assert "location_name: progress_pipeline" in workspace and f"module_name: {inst.DEFINITIONS_MODULE}" in workspace
+
+
+def test_backfill_daemon_submits_a_dagster_backfill_of_inputs_dates_and_roll_ups(tmp_path, monkeypatch, capsys):
+    """`backfill --daemon` files a real Dagster asset backfill (the UI's Backfills tab) for the daemon to run."""
+    import dagster as dg
+
+    from progress_pipeline.io.lake import Lake
+    from progress_pipeline_tests.builders import make_project
+
+    monkeypatch.delenv("DAGSTER_HOME", raising=False)
+    root = make_project(tmp_path / "tiny")
+    lake = tmp_path / "lake"
+    assert main(["backfill", str(root), "--lake", str(lake), "--daemon", "--dates", "2018-07-15"]) == 0
+    assert "submitted to the daemon" in capsys.readouterr().out
+    with inst.open_instance(Lake(lake).root) as instance:
+        (backfill,) = instance.get_backfills()
+        assert backfill.status.value == "REQUESTED"
+        assert backfill.tags["progress_pipeline/project"] == "tiny-bridge"
+        target = backfill.asset_backfill_data.target_subset
+        raw = dg.AssetKey(["tiny_bridge", "raw_poc"])
+        assert set(target.get_partitions_subset(raw).get_partition_keys()) == {"2018-07-15"}
+        unpartitioned = {k.path[-1] for k in target.non_partitioned_asset_keys}
+        assert {"registration_settings", "virtual_cloud", "poc_table", "progress_report"} <= unpartitioned
+        assert instance.get_runs() == []  # nothing ran here: the daemon runs it

@@ -61,15 +61,10 @@ def in_process(lake: Lake, project: str, date: str) -> dict:
     return {"wall_s": wall, "cpu_s": cpu, "load": load()}
 
 
-def _workers(root: psutil.Process) -> list[psutil.Process]:
-    out = []
-    for p in root.children(recursive=True):
-        try:
-            if "execute_run" in " ".join(p.cmdline()) or "execute_step" in " ".join(p.cmdline()):
-                out.append(p)
-        except psutil.NoSuchProcess:
-            pass
-    return out
+def _workers(root: psutil.Process, before: set[int]) -> list[psutil.Process]:
+    """The daemon's descendants started after the launch: the run worker (a multiprocessing child of the code
+    server) and, with the multiprocess executor, its step processes."""
+    return [p for p in root.children(recursive=True) if p.pid not in before]
 
 
 def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: str) -> dict:
@@ -88,23 +83,24 @@ def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: st
         )  # fmt: skip
     try:
         time.sleep(15)  # the daemon loads the code location first
+        root = psutil.Process(daemon.pid)
+        before = {p.pid for p in root.children(recursive=True)}
         launched = time.time()
         subprocess.run(
             [str(bin_dir / "dagster"), "job", "launch", "-w", str(workspace), "-j", job_names(project)["dates"],
              "--tags", json.dumps({"dagster/partition": date})],
             env=env, cwd=home, check=True, capture_output=True,
         )  # fmt: skip
-        root = psutil.Process(daemon.pid)
         cpu, peak, seen, polls = {}, {}, False, 0
         import dagster as dg
 
         ended = (dg.DagsterRunStatus.SUCCESS, dg.DagsterRunStatus.FAILURE)
         with open_instance_at(home) as instance:
             while True:
-                for p in _workers(root):
+                for p in _workers(root, before):
                     try:
                         t = p.cpu_times()
-                        cpu[p.pid] = t.user + t.system + t.children_user + t.children_system
+                        cpu[p.pid] = t.user + t.system  # each process its own: steps are sampled too
                         with open(f"/proc/{p.pid}/status") as f:
                             hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM"))
                         peak[p.pid] = max(peak.get(p.pid, 0), hwm)

@@ -10,6 +10,7 @@ the executor given (``in_process``, the definitions' default since main 8e52c48,
 process per step as before).
 
     .venv/bin/python benchmarks/daemon_vs_inprocess.py --work /tmp/daemon-bench [--date 2018-07-24] [--repeat 2]
+        [--points 6000000] [--executors in_process,multiprocess]
 """
 
 from __future__ import annotations
@@ -62,9 +63,17 @@ def in_process(lake: Lake, project: str, date: str) -> dict:
 
 
 def _workers(root: psutil.Process, before: set[int]) -> list[psutil.Process]:
-    """The daemon's descendants started after the launch: the run worker (a multiprocessing child of the code
-    server) and, with the multiprocess executor, its step processes."""
-    return [p for p in root.children(recursive=True) if p.pid not in before]
+    """The run's own processes: the daemon's descendants started after the launch that are multiprocessing
+    children (the run worker, spawned by the code server, and with the multiprocess executor its step
+    processes). Not a code server the daemon may restart meanwhile, nor the resource tracker."""
+    out = []
+    for p in root.children(recursive=True):
+        try:
+            if p.pid not in before and "spawn_main" in " ".join(p.cmdline()):
+                out.append(p)
+        except psutil.NoSuchProcess:
+            pass
+    return out
 
 
 def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: str) -> dict:
@@ -119,7 +128,9 @@ def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: st
             "run_s": record.end_time - record.start_time,  # what the UI shows as the run's duration
             "launch_to_end_s": record.end_time - launched,  # queue, dequeue, worker start, imports, run
             "worker_cpu_s": sum(cpu.values()),
-            "worker_peak_gb": max(peak.values()) / 1e6 if executor == "in_process" else sum(peak.values()) / 1e6,
+            "processes": len(cpu),
+            "largest_peak_gb": max(peak.values()) / 1e6,  # the run worker's (in_process) or the largest step's
+            "sum_of_peaks_gb": sum(peak.values()) / 1e6,
             "load": load(),
         }
     finally:
@@ -139,6 +150,7 @@ def main() -> int:
     parser.add_argument("--work", default="/tmp/daemon-bench")
     parser.add_argument("--date", default="2018-07-24")
     parser.add_argument("--preset", default="test")
+    parser.add_argument("--points", type=int, default=None, help="points per epoch (default: the preset's)")
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--executors", default="in_process,multiprocess")
     args = parser.parse_args()
@@ -148,7 +160,14 @@ def main() -> int:
     if not (project_dir / "project.toml").is_file():
         from progress_pipeline.simulate import generate_demo_project
 
-        generate_demo_project(project_dir, preset=args.preset, dates=[args.date], overwrite=True, name="daemon-bench")
+        generate_demo_project(
+            project_dir,
+            preset=args.preset,
+            dates=[args.date],
+            points_per_epoch=args.points,
+            overwrite=True,
+            name="daemon-bench",
+        )
     lake = Lake(work / "lake")
     os.environ.pop("DAGSTER_HOME", None)
     project = register_project_folder(project_dir, lake)

@@ -266,7 +266,7 @@ def test_screenshots_of_what_a_person_sees(site, tmp_path):
     pages = {
         "ui_asset_graph.png": f"/locations/progress_pipeline/asset-groups/{PREFIX}/lineage",
         "ui_poc_table.png": f"/assets/{PREFIX}/poc_table?view=events",
-        "ui_registration_partitions.png": f"/assets/{PREFIX}/registration?view=partitions",
+        "ui_registration_partitions.png": f"/assets/{PREFIX}/registration?view=partitions&partition={BROKEN}",
     }
     keep = os.environ.get("PROGRESS_PIPELINE_SCREENSHOTS")
     for name, path in pages.items():

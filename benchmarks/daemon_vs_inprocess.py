@@ -10,7 +10,7 @@ the executor given (``in_process``, the definitions' default since main 8e52c48,
 process per step as before).
 
     .venv/bin/python benchmarks/daemon_vs_inprocess.py --work /tmp/daemon-bench [--date 2018-07-24] [--repeat 2]
-        [--points 6000000] [--executors in_process,multiprocess]
+        [--points 6000000] [--executors in_process,multiprocess]   (--executors "": in-process and start only)
 """
 
 from __future__ import annotations
@@ -60,6 +60,29 @@ def in_process(lake: Lake, project: str, date: str) -> dict:
     assert result.success
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall_s": wall, "cpu_s": cpu, "load": load()}
+
+
+STARTUP = """import resource, sys
+from progress_pipeline.orchestration.definitions import build_definitions
+build_definitions(sys.argv[1]).resolve_job_def(sys.argv[2])
+import laspy, open3d, scipy.spatial  # what the steps import on first use
+r = resource.getrusage(resource.RUSAGE_SELF)
+print(r.ru_utime + r.ru_stime)
+"""
+
+
+def worker_start(lake: Lake, project: str) -> dict:
+    """What a run worker pays before its first step: a fresh Python importing the package, Dagster and the
+    steps' libraries and building the definitions (the code server spawns each run worker; nothing is
+    preloaded)."""
+    from progress_pipeline.orchestration.definitions import job_names
+
+    t0 = time.perf_counter()
+    out = subprocess.run(
+        [sys.executable, "-c", STARTUP, str(lake.root), job_names(project)["dates"]],
+        check=True, capture_output=True, text=True, cwd=REPO,
+    )  # fmt: skip
+    return {"wall_s": time.perf_counter() - t0, "cpu_s": float(out.stdout.split()[-1]), "load": load()}
 
 
 def _workers(root: psutil.Process, before: set[int]) -> list[psutil.Process]:
@@ -178,7 +201,8 @@ def main() -> int:
     rows = []
     for _ in range(args.repeat):
         rows.append({"how": "in-process (CLI)", **in_process(lake, project, args.date)})
-        for executor in args.executors.split(","):
+        rows.append({"how": "a run worker's start (imports, definitions)", **worker_start(lake, project)})
+        for executor in filter(None, args.executors.split(",")):
             rows.append(
                 {"how": f"daemon, {executor} executor", **through_daemon(work, lake, project, args.date, executor)}
             )

@@ -7,9 +7,9 @@ telemetry:
   enabled: false
 
 # Runs wait in a queue; the daemon starts at most max_concurrent_runs at a time. A scan-date run peaked at
-# 1.2 GB resident at 0.5 M points per epoch and 2.0 GB at 6 M (docs/performance.md, "Runs through the daemon"),
-# and uses one core (in-process executor). Size it as min(cores, (RAM - 2 GB) / peak per date): 2 on a
-# 2-core machine; a 16-core 64 GB machine with 6 M-point epochs takes 16.
+# 0.97 GB resident at 0.5 M points per epoch and 1.50 GB at 6 M (docs/performance.md, "Runs through the
+# daemon"), and uses one core (in-process executor). Size it as min(cores, (RAM - 2 GB) / peak per date): 2 on
+# a 2-core 24 GB machine; a 16-core 32 GB machine with 6 M-point epochs takes min(16, 20) = 16.
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator

@@ -254,7 +254,8 @@ def test_dagster_metadata_leads_with_the_pictures_then_the_grid(tmp_path):
     meta = dagster_metadata(poc, heat, diff, heat)
     assert list(meta)[:4] == ["heat_map", "difference_map", "s_curve", "poc_by_date"]
     assert meta["difference_map"].value.startswith("![as-built - planned")
-    assert meta["poc_by_date"].value.splitlines()[0].startswith("| element |")
+    header = [cell.strip() for cell in meta["poc_by_date"].value.splitlines()[0].strip("|").split("|")]
+    assert header == ["element", "07-01", "07-08", "07-15"]  # the compact grid: one column per date
     table = table_metadata(poc, POC_COLUMNS)
     assert type(table).__name__ == "TableMetadataValue"
     assert len(table.records) == len(poc)

@@ -5,7 +5,9 @@ One alert per run: a date whose registration was refused fails its run *and* its
 check; ops staff get one message naming both. Failed WARN checks (low coverage confidence, an overdue scan)
 show in the UI; with ``PROGRESS_PIPELINE_ALERT_WARNINGS=1`` they are sent too. A cancelled run sends nothing.
 An alerted run gets the tag ``progress_pipeline/alert`` (``sent`` or the delivery error), so the run page says
-whether it went out; a delivery is tried once.
+whether it went out; a delivery is tried once. A date that fails again for the same reason (the upload
+sensor's retry, a re-execution) is not alerted again until a run of it succeeds (tag ``repeat``): the cursor
+keeps the last alert per failing date.
 
 Where alerts go (environment of the daemon; a project's ``[monitoring]`` table in project.toml adds its own):
 
@@ -204,7 +206,8 @@ def alert_sensor(projects: Sequence, minimum_interval_seconds: int = 30) -> dg.S
             return dg.SensorResult(
                 cursor=json.dumps({"since": time.time()}), skip_reason="started: alerting from now on"
             )
-        since = json.loads(context.cursor)["since"]
+        state = json.loads(context.cursor)
+        since, failing = state["since"], state.get("failing", {})  # "project|date" -> what was alerted
         import datetime as dt
 
         records = context.instance.get_run_records(
@@ -227,15 +230,24 @@ def alert_sensor(projects: Sequence, minimum_interval_seconds: int = 30) -> dg.S
             if project is None or TAG_ALERT in run.tags:
                 continue
             alert = alert_for_run(context.instance, run, project, ui_url, warnings)
+            date = f"{project}|{run.tags['dagster/partition']}" if "dagster/partition" in run.tags else None
             if alert is None:
+                if date and run.status == dg.DagsterRunStatus.SUCCESS:
+                    failing.pop(date, None)
                 continue
+            said = f"{alert.status}: {alert.reason} {' '.join(alert.failed_checks)}"
+            if date and failing.get(date) == said:
+                context.instance.add_run_tags(run.run_id, {TAG_ALERT: "repeat"})
+                continue
+            if date:
+                failing[date] = said
             to = Destinations.from_env(env, monitoring_of(lake.lake, project))
             errors = send(alert, to) if to else ["no destination configured"]
             for error in errors:
                 context.log.warning(f"alert for run {run.run_id}: {error}")
             context.instance.add_run_tags(run.run_id, {TAG_ALERT: "sent" if not errors else "; ".join(errors)[:200]})
             sent.append(alert.subject)
-        cursor = json.dumps({"since": since})
+        cursor = json.dumps({"since": since, "failing": failing})
         if sent:
             context.log.info("\n".join(sent))
         return dg.SensorResult(cursor=cursor, skip_reason=None if sent else "no failed run or check")

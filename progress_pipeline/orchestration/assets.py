@@ -31,8 +31,10 @@ from dagster import AssetExecutionContext
 
 from .. import __version__, stages
 from ..errors import PipelineError
+from ..io._atomic import is_temp
+from ..io.lake import LANDING, check_partition, sha256_file, to_json
 from ..io.project import load_project
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from ..method import build_method
 from ..report.text import element_date_text
 from . import checks, codec, quality
@@ -168,7 +170,58 @@ def _column_schema(name: str) -> dict:
 
 
 def _sources(lake, paths) -> dict[str, str]:
-    return dict(lake.hash_source(Path(p)) for p in paths)
+    """lake path -> sha256 of the landing files read (a file gone meanwhile is the step's one-line failure)."""
+    try:
+        return dict(lake.hash_source(Path(p)) for p in paths)
+    except OSError as err:
+        raise dg.Failure(description=str(PipelineError(err.filename, f"cannot read: {err.strerror or err}"))) from None
+
+
+def design_key(config, coarse, design_origin, scan_origin, design_files) -> str:
+    """What every date's result depends on besides its scans: the configuration in force (method override
+    included), the coarse transform, both origins and the design files' hashes. Not the schedule or the
+    precedence (only the roll-ups read them), nor the code version (Dagster shows code changes as stale)."""
+    key = {
+        "config": config.to_dict(),
+        "coarse": np.asarray(coarse.transform, dtype=np.float64).ravel(),
+        "origins": [np.asarray(design_origin, dtype=np.float64), np.asarray(scan_origin, dtype=np.float64)],
+        "design": sorted(design_files),
+    }
+    return hashlib.sha256(to_json(key).encode()).hexdigest()[:16]
+
+
+def current_dates(dated: Dated, settings: codec.Settings) -> tuple[list[str], list[str]]:
+    """(dates computed under the current design key, the others): a roll-up never mixes per-date results of
+    an earlier design or configuration with the current one; it lists those dates as stale."""
+    if not settings.design_key:
+        return list(dated), []
+    stale = [d for d in dated if dated.versions.get(d, {}).get("design_key") != settings.design_key]
+    return [d for d in dated if d not in stale], stale
+
+
+def _versions_md(versions: dict) -> dg.MetadataValue:
+    """Which version of each date a roll-up used: file hash, run, design key."""
+    rows = [
+        f"| {d} | `{v['sha256'][:12]}` | `{(v.get('run_id') or '-')[:8]}` | `{v.get('design_key') or '-'}` |"
+        for d, v in versions.items()
+    ]
+    return dg.MetadataValue.md("\n".join(["| date | sha256 | run | design key |", "|---|---|---|---|", *rows]))
+
+
+def retire_if_scans_changed(lake, project: str, date: str, sources: dict[str, str]) -> None:
+    """A date whose scans changed since its outputs were computed (a pass replaced, added or withdrawn) has
+    those outputs retired to the archive before it runs again: if the new run fails, the date is missing
+    from the roll-ups, never shown with the results of scans it no longer has."""
+    scans = f"{LANDING}/{project}/scans/"
+    now = {f: h for f, h in sources.items() if f.startswith(scans)}
+    for asset in DATE_ASSETS:
+        provenance = lake.asset_provenance(lake.asset_rel(project, asset, date))
+        if provenance is None:
+            continue
+        before = {f: h for f, h in provenance.get("sources", {}).items() if f.startswith(scans)}
+        if before != now:
+            lake.retire(project, date, f"scans changed: {', '.join(sorted(Path(f).name for f in now))}", DATE_ASSETS)
+        return
 
 
 def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> ProjectAssets:
@@ -217,7 +270,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         },
         can_subset=False,
     )
-    def project_inputs(lake: LakeResource, pipeline_settings: PipelineSettings):
+    def project_inputs(context: dg.AssetExecutionContext, lake: LakeResource, pipeline_settings: PipelineSettings):
         landing = lake.lake.landing_dir(project)
         with one_line_failures():
             proj = load_project(landing, coarse=pipeline_settings.coarse or None)
@@ -253,6 +306,8 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 "file": [f for f, _ in design.files],
             }
         )
+        for warning in design.warnings:
+            context.log.warning(warning)
         extra = {"design_source": design.design_source} if design.design_source else {}
         if design.warnings:
             extra["input_warnings"] = dg.MetadataValue.md("\n".join(f"- {w}" for w in design.warnings))
@@ -271,9 +326,13 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             "precedence",
             metadata={"edges": len(prec), "acyclic": True, "precedence": table_metadata(prec)},
         )
-        settings = codec.Settings(config, coarse, proj.design_origin, proj.scan_origin, proj.control_points, sources)
+        key = design_key(config, coarse, proj.design_origin, proj.scan_origin, design.files)
+        settings = codec.Settings(
+            config, coarse, proj.design_origin, proj.scan_origin, proj.control_points, sources, design_key=key
+        )
         meta = {
             "method": config.method,
+            "design_key": key,
             "coarse": config.registration.coarse,
             "parameters": dg.MetadataValue.json(config.to_dict()),
             "coarse_transform": _matrix_md(coarse.transform),
@@ -323,12 +382,20 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         date = context.partition_key
         scans = lake.lake.scans_dir(project)
         with one_line_failures():
-            epochs = [e for e in list_epochs(scans) if e.key == date]
+            check_partition(date)
+            listing = scan_listing(scans)
+            for problem in listing.problems_of(date):
+                raise problem
+            for warning in listing.warnings():
+                context.log.warning(warning)
+            epochs = [e for e in listing.epochs if e.key == date]
             if not epochs:
                 raise PipelineError(scans, f"no scan file for {date} (YYYY-MM-DD[_anything].las|.laz|.txt|.xyz|.csv)")
+        sources = _sources(lake.lake, epochs[0].files)
+        retire_if_scans_changed(lake.lake, project, date, sources)
+        with one_line_failures():
             settings = registration_settings
             scan = stages.ingest(epochs[0], settings.config, settings.scan_origin, virtual_cloud.scan_box)
-        sources = _sources(lake.lake, epochs[0].files)
         files = pd.DataFrame(
             [(Path(rel).name, rel, sha) for rel, sha in sources.items()], columns=["file", "lake_path", "sha256"]
         )
@@ -461,7 +528,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         },
     )
     def poc_table(lake: LakeResource, raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
-        dates = list(raw_poc)
+        dates, stale = current_dates(raw_poc, registration_settings)
         if dates:
             raw = pd.concat([raw_poc[d] for d in dates], ignore_index=True)
             poc = stages.roll_up(
@@ -469,8 +536,9 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             )
         else:
             poc = pd.DataFrame({c: pd.Series([], dtype=object) for c in POC_COLUMNS})
+        versions = {d: raw_poc.versions[d] for d in dates}
         return dg.Output(
-            codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing)),
+            codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing), dates_stale=tuple(stale), versions=versions),
             metadata={
                 **_pictures(
                     poc, design_elements, schedule.table, lake.lake, project, os.environ.get(REPORT_URL_ENV, "")
@@ -478,6 +546,8 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 "dates": len(dates),
                 "dates_included": ", ".join(dates) or "none",
                 "dates_missing": ", ".join(raw_poc.missing) or "none",
+                "dates_stale": ", ".join(stale) or "none",
+                "date_versions": _versions_md(versions),
                 "table_5_5_as_built": _text_md(poc, "poc", "As-built POC (%)  [report Table 5.5]"),
                 "table_5_6_difference": _text_md(
                     poc, "difference", "As-built - as-planned (%)  [Table 5.6]", signed=True
@@ -491,10 +561,11 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             "registration_table",
             "Registration per scan date: points in, matched, RMSE, ICP iterations, transform (report Table 5.3).",
         ),
-        ins=ins("registration", all_dates=True),
+        ins={**ins("registration", all_dates=True), **ins("registration_settings")},
     )
-    def registration_table(registration: Dated):
-        rows = [registration[d].row for d in registration]
+    def registration_table(registration: Dated, registration_settings):
+        dates, stale = current_dates(registration, registration_settings)
+        rows = [registration[d].row for d in dates]
         empty = {c: pd.Series([], dtype=object) for c in ("scan_date", "points_in", "points_matched", "rmse_m")}
         table = pd.DataFrame(rows) if rows else pd.DataFrame(empty)
         shown = [
@@ -502,11 +573,16 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             for c in ("scan_date", "points_in", "points_matched", "rmse_m", "icp_iterations", "control_rmse_m")
             if c in table.columns
         ]
+        versions = {d: registration.versions[d] for d in dates}
         return dg.Output(
-            codec.DatedTable(table, tuple(registration), tuple(registration.missing)),
+            codec.DatedTable(
+                table, tuple(dates), tuple(registration.missing), dates_stale=tuple(stale), versions=versions
+            ),
             metadata={
-                "dates": len(registration),
+                "dates": len(dates),
                 "dates_missing": ", ".join(registration.missing) or "none",
+                "dates_stale": ", ".join(stale) or "none",
+                "date_versions": _versions_md(versions),
                 "table_5_3": table_metadata(table, shown),
             },
         )
@@ -535,24 +611,34 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         from ..report import REPORT_DIR, ReportProject, write_reports
 
         result = stages.ProjectResult(poc=poc_table.table, registration=registration_table.table)
-        if result.poc.empty:
-            return dg.Output(pd.DataFrame({"name": [], "file": [], "sha256": []}), metadata={"dates": 0})
-        settings = registration_settings
-        view = ReportProject(
-            settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
-        )
-        with one_line_failures():
-            transforms = {d: registration[d].registration.transform for d in registration}
-            files = write_reports(
-                result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+        files = {}
+        if not result.poc.empty:  # no date left (all withdrawn): nothing drawn, what is there is kept and listed
+            settings = registration_settings
+            view = ReportProject(
+                settings.config, design_elements.elements, schedule.table, settings.design_origin, settings.scan_origin
             )
+            with one_line_failures():
+                transforms = {d: registration[d].registration.transform for d in registration}
+                files = write_reports(
+                    result, view, lake.lake.report_dir(project), transforms=transforms, date_clouds=dict(labelled_cloud)
+                )
+        # every file under the report folder, named ones first (verify checks each against this listing)
+        report_dir = lake.lake.report_dir(project)
+        named = {Path(path).resolve(): name for name, path in files.items()}
+        others = sorted(p for p in report_dir.rglob("*") if p.is_file() and not is_temp(p))  # its cache too
         listing = pd.DataFrame(
             [
                 {"name": name, "file": lake.lake.relpath(Path(path)), "sha256": lake.lake.hash_source(Path(path))[1]}
                 for name, path in sorted(files.items())
             ]
+            + [
+                {"name": p.relative_to(report_dir).as_posix(), "file": lake.lake.relpath(p), "sha256": sha256_file(p)}
+                for p in others
+                if p.resolve() not in named
+            ],
+            columns=["name", "file", "sha256"],
         )
-        index = Path(files["index"]).absolute()
+        index = Path(files.get("index", report_dir / "index.html")).absolute()
         served = os.environ.get(REPORT_URL_ENV, "")
         link = (
             {"report": dg.MetadataValue.url(f"{served.rstrip('/')}/{project}/{REPORT_DIR}/index.html")}
@@ -569,7 +655,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 ),
                 "index": dg.MetadataValue.path(str(index)),
                 "files": len(files),
-                "dates": int(result.poc["scan_date"].nunique()),
+                "dates": int(result.poc["scan_date"].nunique()) if len(result.poc) else 0,
             },
         )
 
@@ -587,10 +673,13 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         from ..report.owners import write_owner_exports
 
         landing = lake.lake.landing_dir(project)
-        with one_line_failures():
-            proj = load_project(landing)  # the IFC model and the task schedule, as delivered
-            folder = lake.lake.report_dir(project) / OWNER_EXPORTS_DIR
-            files = write_owner_exports(poc_table.table, proj, folder) if len(poc_table.table) else {}
+        files, sources = {}, {}
+        if len(poc_table.table):  # no date left (all withdrawn): landing may hold no scan, nothing to export
+            with one_line_failures():
+                proj = load_project(landing)  # the IFC model and the task schedule, as delivered
+                folder = lake.lake.report_dir(project) / OWNER_EXPORTS_DIR
+                files = write_owner_exports(poc_table.table, proj, folder)
+            sources = _sources(lake.lake, proj.files.values())
         listing = pd.DataFrame(
             [
                 {"name": n, "file": lake.lake.relpath(p), "sha256": lake.lake.hash_source(p)[1]}
@@ -599,7 +688,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             columns=["name", "file", "sha256"],
         )
         return dg.Output(
-            dataclasses.replace(codec.Listing(listing), sources=_sources(lake.lake, proj.files.values())),
+            dataclasses.replace(codec.Listing(listing), sources=sources),
             metadata={"files": ", ".join(files) or "none (a mesh design with a schedule.csv)"},
         )
 

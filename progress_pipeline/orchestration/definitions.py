@@ -16,6 +16,7 @@ from .alerts import alert_sensor
 from .assets import DEFAULT_OWNERS, ProjectAssets, project_assets
 from .checks import cadence_checks, monitoring_of, quality_checks
 from .io_manager import LakeIOManager
+from .lineage_checks import lake_checks_schedule, project_checks
 from .partitions import dagster_name
 from .resources import LakeResource, PipelineSettings
 from .rollups import rollup_sensor
@@ -95,9 +96,9 @@ def build_definitions(
         )
     return dg.Definitions(
         assets=[a for pa in projects for a in pa.assets],
-        asset_checks=[c for pa in projects for c in quality_checks(pa)],
+        asset_checks=[c for pa in projects for c in quality_checks(pa) + project_checks(pa)],
         sensors=sensors,
-        schedules=schedules,
+        schedules=schedules + [lake_checks_schedule(pa) for pa in projects],
         jobs=[job for js in jobs.values() for job in js],
         resources={
             "io_manager": LakeIOManager(root=str(root)),

@@ -20,6 +20,7 @@ import os
 import shutil
 import sys
 from collections.abc import Iterator, Mapping
+from collections.abc import Set as AbstractSet
 from pathlib import Path
 
 import dagster as dg
@@ -92,10 +93,12 @@ def execute_job(
     asset_selection: list[dg.AssetKey] | None = None,
     run_config: Mapping | None = None,
     tags: Mapping[str, str] | None = None,
+    leave_out_checks: AbstractSet[str] = frozenset(),
 ):
     """Run ``job_def`` (optionally a subset of its assets, one partition) in this process, recorded in
     ``instance`` as a run of that job of the code location: what ``dagster job execute`` does, plus the origin
-    the UI needs to re-execute it. Returns the run's result (``success``, ``run_id``, ``all_events``)."""
+    the UI needs to re-execute it; the asset checks named in ``leave_out_checks`` do not run. Returns the run's
+    result (``success``, ``run_id``, ``all_events``)."""
     from dagster._core.definitions.job_base import InMemoryJob
     from dagster._core.execution.api import create_execution_plan, execute_run
 
@@ -104,7 +107,12 @@ def execute_job(
         run_tags.update(job_def.get_tags_for_partition_key(partition, selected_asset_keys=asset_selection))
     job = InMemoryJob(job_def)
     selected = frozenset(asset_selection) if asset_selection else None
-    planned = job.get_subset(asset_selection=selected) if selected else job
+    checks = None
+    if leave_out_checks:  # a check subset needs the assets named too (else the subset is the checks alone)
+        selected = selected or frozenset(job_def.asset_layer.executable_asset_keys)
+        every = job_def.asset_layer.asset_graph.asset_check_keys
+        checks = frozenset(k for k in every if k.name not in leave_out_checks and k.asset_key in selected)
+    planned = job.get_subset(asset_selection=selected, asset_check_selection=checks) if selected else job
     ref = instance.get_ref() if instance.is_persistent else None  # tests may pass an ephemeral instance
     plan = create_execution_plan(planned, run_config=dict(run_config or {}), instance_ref=ref, tags=run_tags)
     run = instance.create_run_for_job(
@@ -113,6 +121,7 @@ def execute_job(
         run_config=dict(run_config or {}),
         tags=run_tags,
         asset_selection=selected,
+        asset_check_selection=checks,
         remote_job_origin=job_origin(job_def.name),
         status=dg.DagsterRunStatus.NOT_STARTED,
     )

@@ -6,6 +6,12 @@ that partition's failure), then ``<project>_rollups_job`` over the dates that su
 in the persistent instance of ``instance.open_instance`` ($DAGSTER_HOME, else ``<lake>/.dagster``) under those
 job names, with the lake and the method override in their run config, so the UI shows them and re-executes
 them as they were.
+
+``run`` holds its project's lock in the lake for the whole run (a second one is refused with one line),
+removes the temp files of killed writers first, and writes no roll-up when a date failed: the lake keeps
+the roll-ups of the last complete run, and the error names the user's file, not its landing copy. The
+``matches_lineage`` checks (``lineage_checks.py``) are left out of the command line's runs (they would hash
+what the run just wrote); the UI's runs, the hourly schedule and ``verify`` run them.
 """
 
 from __future__ import annotations
@@ -17,15 +23,17 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 
-from ..errors import InputError, PipelineError
-from ..io.lake import Lake
+from ..errors import InputError, PipelineError, one_line
+from ..io.lake import Lake, contract_files
+from ..io.locks import holding
 from ..io.project import load_project
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from ..stages import ProjectResult
 from . import codec
 from .assets import REPORT_ASSETS, ProjectAssets, project_assets
 from .instance import execute_job, open_instance
 from .io_manager import LakeIOManager
+from .lineage_checks import CHECK as LINEAGE_CHECK
 from .resources import LakeResource, PipelineSettings
 from .reuse import current_dates, inputs_current
 from .sensors import TAG_PROJECT, TAG_TRIGGER
@@ -78,12 +86,13 @@ def first_failure(events) -> str:
     return "the run failed before any step ran"
 
 
-def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None) -> str:
-    """Validate a project folder (input errors surface here, before anything lands), then copy it into the
-    lake's landing area. Returns the project name."""
-    project = load_project(Path(project_dir))
+def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None, project=None) -> str:
+    """Validate a project folder (input errors surface here, before anything lands; ``project``: it loaded
+    already), then copy it into the lake's landing area. Returns the project name."""
+    project = project or load_project(Path(project_dir))
     PipelineSettings(method=method or "").apply(project.config)  # an unknown --method fails here, before landing
-    lake.register_project(Path(project_dir), project.config.name)
+    with holding(lake.lock(project.config.name)):
+        lake.register_project(Path(project_dir), project.config.name)
     return project.config.name
 
 
@@ -110,6 +119,25 @@ def _job_defs(lake: Lake, project: str) -> dict[str, dg.JobDefinition]:
     return {kind: defs.resolve_job_def(name) for kind, name in job_names(project).items()}
 
 
+def user_paths(message: str, lake: Lake, project: str, project_dir: Path | None) -> str:
+    """An error about a landing copy, about the user's file instead (where the project folder has it); a scan
+    only in the landing area says how to take it out."""
+    landing = lake.landing_dir(project)
+    in_folder = set(contract_files(Path(project_dir))) if project_dir else set()
+    for rel in contract_files(landing):
+        copy = one_line(str(landing / rel))
+        if copy not in message:
+            continue
+        if rel in in_folder:
+            message = message.replace(copy, one_line(str(Path(project_dir) / rel)))
+        elif rel.startswith("scans/"):
+            message += (
+                f" (a scan in the lake's landing area, not in the project folder: take it out with"
+                f" progress-pipeline withdraw {project} {one_line(Path(rel).name)} --lake {lake.root})"
+            )
+    return message
+
+
 def run_resources(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
     """The resources of an in-process run on ``lake`` (the same as the code location's)."""
     root = str(lake.root)
@@ -130,16 +158,19 @@ def materialize_project(
     on_date=None,
     tags: dict[str, str] | None = None,
     coarse: str | None = None,
+    rollups_after_failure: bool = True,
     report: bool = True,
     reuse: bool = False,
 ) -> LakeRun:
-    """The project inputs, then one run per scan date, then the roll-ups; ``report=False`` leaves out the
-    report's assets (the labelled clouds and pages). ``reuse``: the project inputs and the dates whose files in
-    the lake are what a new materialization would give (``reuse.py``) are kept, not computed again."""
+    """The project inputs, then one run per scan date (all of landing's, or ``dates``), then the roll-ups;
+    ``report=False`` leaves out the report's assets (the labelled clouds and pages). ``reuse``: the project
+    inputs and the dates whose files in the lake are what a new materialization would give (``reuse.py``) are
+    kept, not computed again. With ``rollups_after_failure`` False no roll-up is written when a date failed
+    (the lake keeps the last ones)."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
     date_assets = [k for k in pa.date_keys if k not in skip]
-    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     if dates:
         unknown = [d for d in dates if d not in landing_dates]
         if unknown:
@@ -157,7 +188,13 @@ def materialize_project(
     def run(kind: str, partition=None):
         keys = _selection(pa, kind, skip)
         return execute_job(
-            instance, jobs[kind], partition=partition, asset_selection=keys, run_config=config, tags=run_tags
+            instance,
+            jobs[kind],
+            partition=partition,
+            asset_selection=keys,
+            run_config=config,
+            tags=run_tags,
+            leave_out_checks={LINEAGE_CHECK},
         )
 
     if not (reuse and inputs_current(lake, project, method, coarse)):
@@ -174,6 +211,8 @@ def materialize_project(
             continue
         r = run("dates", date)
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
+    if not rollups_after_failure and any(not o.ok for o in outcomes):
+        return LakeRun(project, outcomes, None)
     rollups = run("rollups")
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
@@ -196,7 +235,7 @@ def submit_backfill(
     from dagster._core.utils import make_new_backfill_id
 
     pa = project_assets(project)
-    landing_dates = [e.key for e in list_epochs(lake.scans_dir(project))]
+    landing_dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
     unknown = [d for d in dates or [] if d not in landing_dates]
     if unknown:
         raise InputError(lake.scans_dir(project), f"no scan files for {', '.join(unknown)}")
@@ -232,6 +271,28 @@ def _selection(pa: ProjectAssets, kind: str, skip: set) -> list[dg.AssetKey] | N
     keys = {"inputs": pa.design_keys, "dates": pa.date_keys, "rollups": pa.rollup_keys}[kind]
     kept = [k for k in keys if k not in skip]
     return None if len(kept) == len(keys) else kept
+
+
+def refresh_rollups(lake: Lake, project: str) -> str | None:
+    """Re-materialize a project's roll-ups over its landing dates (after ``withdraw``): a run of its roll-ups
+    job in the persistent instance; the failure, if any. Nothing to do before the project's inputs are in
+    the lake."""
+    if not lake.has_asset(lake.asset_rel(project, "registration_settings")):
+        return None
+    pa = project_assets(project)
+    with open_instance(lake.root) as instance:
+        dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
+        known = set(instance.get_dynamic_partitions(pa.partitions_def.name))
+        if new := [d for d in dates if d not in known]:
+            instance.add_dynamic_partitions(pa.partitions_def.name, new)
+        result = execute_job(
+            instance,
+            _job_defs(lake, project)["rollups"],
+            run_config=run_config(lake),
+            tags={TAG_TRIGGER: "cli-withdraw"},
+            leave_out_checks={LINEAGE_CHECK},
+        )
+    return None if result.success else failure_message(result)
 
 
 def _read(lake: Lake, project: str, asset: str, partition: str | None = None):
@@ -283,19 +344,32 @@ def run_in_lake(
     coarse: str | None = None,
     report: bool = True,
     reuse: bool = True,
+    project=None,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process into
     the persistent instance (``instance.open_instance``), return the tables built from the lake. Any failed
     date raises its reason. ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the
     lake already holds for unchanged inputs and code is kept (``reuse.py``)."""
     lake = Lake(lake_root)
-    name = register_project_folder(project_dir, lake, method)
-    with open_instance(lake.root) as instance:
-        out = materialize_project(
-            lake, name, instance, method=method, on_date=on_date, coarse=coarse, report=report, reuse=reuse
-        )
-    if out.failed:
-        raise RunFailed(None, out.failed[0].error)
-    if out.rollup_error:
-        raise RunFailed(None, out.rollup_error)
-    return read_result(lake, name)
+    project = project or load_project(Path(project_dir))  # input errors surface here, before anything lands
+    name = project.config.name
+    with holding(lake.lock(name)):  # a second run of this project on this lake is refused with one line
+        lake.reap_stale_temps()  # left by a writer killed mid-write
+        register_project_folder(project_dir, lake, method, project)
+        with open_instance(lake.root) as instance:
+            out = materialize_project(
+                lake,
+                name,
+                instance,
+                method=method,
+                on_date=on_date,
+                coarse=coarse,
+                rollups_after_failure=False,
+                report=report,
+                reuse=reuse,
+            )
+        if out.failed:
+            raise RunFailed(None, user_paths(out.failed[0].error, lake, name, project_dir))
+        if out.rollup_error:
+            raise RunFailed(None, user_paths(out.rollup_error, lake, name, project_dir))
+        return read_result(lake, name)

@@ -181,6 +181,7 @@ def run_demo(
 
 # ------------------------------------------------------------------------------------------ evaluate
 
+
 SCENARIOS = {
     # name: generate_demo_project keyword arguments (beyond preset/seed)
     "demo": {},
@@ -269,3 +270,245 @@ def transform_gaps(reference: Project, reference_result, other: Project, other_r
 def markdown_table(df: pd.DataFrame) -> str:
     """The table as markdown (docs/accuracy.md), empty cells where a value is missing."""
     return df.to_markdown(index=False, missingval="", floatfmt="g")
+
+
+# ------------------------------------------------------------------------------------------ the bridge family (issue 13)
+
+FAMILY_CELL_COLUMNS = ["kind", "direction", "category", "screened_share", "top_share"]
+
+
+def family_folder(work: Path, seed: int, points_per_epoch: int | None = None) -> Path:
+    """A family bridge's project folder under ``work``: named by seed, generator version and (when not the
+    generator's own) point count, so that another generator or density never scores an old folder."""
+    from ..simulate.family import GENERATOR_VERSION
+
+    suffix = "" if points_per_epoch is None else f"-p{int(points_per_epoch)}"
+    return Path(work) / f"family-{seed}-v{GENERATOR_VERSION}{suffix}"
+
+
+def ensure_family_project(work: Path, seed: int, log=None, points_per_epoch: int | None = None) -> tuple[Path, float]:
+    """The bridge's folder, generated if missing (into a temporary sibling, then moved into place, so that an
+    interrupted run never leaves a half-written folder to be scored). Returns (folder, seconds spent)."""
+    import shutil
+
+    from ..simulate.family import generate_family_project
+
+    folder = family_folder(work, seed, points_per_epoch)
+    if (folder / "truth" / "scenario.json").is_file():
+        return folder, 0.0
+    partial = folder.with_name(folder.name + ".partial")
+    if partial.exists():
+        shutil.rmtree(partial)
+    started = time.perf_counter()
+    generate_family_project(partial, seed, points_per_epoch=points_per_epoch)
+    if folder.exists():
+        shutil.rmtree(folder)
+    partial.rename(folder)
+    seconds = time.perf_counter() - started
+    if log:
+        log(json.dumps({"generated": folder.name, "seconds": round(seconds, 1)}))
+    return folder, seconds
+
+
+def read_family_truth(project_dir: Path) -> pd.DataFrame:
+    truth = pd.read_csv(Path(project_dir) / "truth" / "truth.csv", dtype={"date": str})
+    return truth.rename(columns={"date": "scan_date"})
+
+
+def _bridge_facts(project_dir: Path) -> dict:
+    scenario = json.loads((Path(project_dir) / "truth" / "scenario.json").read_text())
+    p = scenario["params"]
+    passes = scenario["passes"]
+    return {
+        "spans": len(p["spans"]),
+        "length_m": round(sum(p["spans"]), 1),
+        "width_m": p["width"],
+        "skew_deg": p["skew_deg"],
+        "superstructure": p["superstructure"],
+        "abutment": p["abutment"],
+        "wingwalls": p["wingwalls"],
+        "pier": p["pier"] if len(p["spans"]) > 1 else "",
+        "staged": p["staged"],
+        "elements": len(scenario["elements"]),
+        "units": p["units"],
+        "crs": p["crs"],
+        "coarse": p["coarse"],
+        "dates": len(scenario["dates"]),
+        "points_per_epoch": scenario["points_per_epoch"],
+        "passes": f"{len(passes) / len(scenario['dates']):.1f}",
+        "drives": " ".join(sorted({f"{q['line']}-{q['side']}" for q in passes})),
+        "noise_m": p["noise"],
+    }
+
+
+def evaluate_family(
+    work: Path,
+    set_name: str,
+    methods: list[str],
+    seeds: list[int] | None = None,
+    log=None,
+    coarse: str | None = None,
+    points_per_epoch: int | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Generate (or reuse) every bridge of a family set and score each method on it (``points_per_epoch``:
+    another density than the generator's, for a quicker look; the documented baseline uses the default).
+
+    Returns (cells, bridges): one row per element, date and method (POC, truth, error, category, status, the
+    date's registration error), and one per bridge and method (its facts, the summary against truth, seconds)."""
+    from ..errors import InputError
+    from ..orchestration.runner import run_in_lake
+    from ..simulate.family import SETS, patterns_present
+
+    if set_name not in SETS:
+        raise InputError("--set", f"unknown set '{set_name}'; choose one of {', '.join(SETS)}")
+    chosen = list(SETS[set_name]) if not seeds else list(seeds)
+    cells, bridges = [], []
+    for seed in chosen:
+        folder, gen_seconds = ensure_family_project(work, seed, log, points_per_epoch)
+        truth = read_family_truth(folder)
+        facts = _bridge_facts(folder)
+        present = [k for k, v in patterns_present(truth.rename(columns={"scan_date": "date"})).items() if v]
+        for method in methods:
+            project = load_project(folder, coarse=coarse)
+            started = time.perf_counter()
+            row = {"set": set_name, "seed": seed, "method": method, **facts, "patterns": " ".join(present)}
+            try:
+                lake = Path(work) / "lakes" / f"{folder.name}-{method}-{project.config.registration.coarse}"
+                result = run_in_lake(folder, lake, method=method, coarse=coarse, report=False)
+            except PipelineError as err:  # a refused date is a result too: its cells count as unknown
+                row.update({"failed": str(err), "seconds": round(time.perf_counter() - started, 1)})
+                bridges.append(row)
+                part = truth[["element", "scan_date", "true_poc", *FAMILY_CELL_COLUMNS]].copy()
+                part["poc"], part["error"] = np.nan, np.nan
+                part.insert(0, "method", method)
+                part.insert(0, "seed", seed)
+                cells.append(part)
+                if log:
+                    log(json.dumps(row))
+                continue
+            seconds = time.perf_counter() - started
+            compared = compare(result.poc, truth[["element", "scan_date", "true_poc"]])
+            compared = compared.merge(
+                truth[["element", "scan_date", *FAMILY_CELL_COLUMNS]], on=["element", "scan_date"]
+            )
+            keep = ["element", "scan_date", "poc", "poc_raw", "true_poc", "error", *FAMILY_CELL_COLUMNS]
+            keep += [c for c in ("status", "confidence") if c in compared.columns]
+            reg = registration_errors(project, result.registration)
+            part = compared[keep].merge(reg[["scan_date", "registration_error_m"]], on="scan_date", how="left")
+            part.insert(0, "method", method)
+            part.insert(0, "seed", seed)
+            cells.append(part)
+            stats = summary(compared, reg)
+            row.update({**stats, "seconds": round(seconds, 1), "generate_seconds": round(gen_seconds, 1)})
+            bridges.append(row)
+            if log:
+                log(json.dumps(row))
+    return (pd.concat(cells, ignore_index=True) if cells else pd.DataFrame()), pd.DataFrame(bridges)
+
+
+def cell_stats(cells: pd.DataFrame) -> dict:
+    """mean |POC - truth| over the cells with a value, max, cells beyond 10 points, unknown share."""
+    err = cells["error"].abs()
+    unknown = cells["poc"].isna()
+    n = len(cells)
+    return {
+        "cells": n,
+        "mean_abs_error": round(float(err.mean()), 2) if (~unknown).any() else float("nan"),
+        "max_abs_error": round(float(err.max()), 1) if (~unknown).any() else float("nan"),
+        "cells_over_10": int((err > 10).sum()),
+        "share_over_10_pct": round(100.0 * float((err > 10).sum()) / max(n, 1), 1),
+        "unknown": int(unknown.sum()),
+        "unknown_pct": round(100.0 * float(unknown.sum()) / max(n, 1), 1),
+    }
+
+
+def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.DataFrame]:
+    """The tables of docs/accuracy.md's family section: per bridge, aggregated, per category (per method)."""
+    from ..simulate.family import CATEGORIES, PATTERNS
+    from ..simulate.family.truth import pattern_masks
+
+    composition_cols = ["seed", "spans", "length_m", "width_m", "skew_deg", "superstructure", "abutment", "wingwalls"]
+    composition_cols += ["pier", "staged", "elements", "units", "crs", "coarse", "dates", "points_per_epoch"]
+    composition_cols += ["passes", "drives", "noise_m", "patterns"]
+    composition = bridges.drop_duplicates("seed")[[c for c in composition_cols if c in bridges.columns]]
+    per_bridge_cols = ["seed", "method", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
+    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds", "failed"]
+    per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]].copy()
+    for c in ("cells", "cells_unknown", "cells_over_10"):
+        if c in per_bridge.columns:
+            per_bridge[c] = per_bridge[c].astype("Int64")
+    if "failed" in per_bridge.columns:  # the reason, short: the first clause of the one-line error
+        per_bridge["failed"] = per_bridge["failed"].map(lambda v: v.split(";")[0] if isinstance(v, str) else v)
+    aggregate = pd.DataFrame([{"method": m, **cell_stats(group)} for m, group in cells.groupby("method", sort=False)])
+    failed = set(bridges.loc[bridges["failed"].notna(), "seed"]) if "failed" in bridges.columns else set()
+    common = cells[~cells["seed"].isin(failed)]
+    aggregate_common = pd.DataFrame(
+        [{"method": m, **cell_stats(group)} for m, group in common.groupby("method", sort=False)]
+    )
+    by_category = []
+    for category in CATEGORIES:
+        for method, group in cells[cells["category"] == category].groupby("method", sort=False):
+            by_category.append({"category": category, "method": method, **cell_stats(group)})
+    by_pattern = []
+    masks = {}
+    for (_, _), group in cells.groupby(["seed", "method"], sort=False):
+        for name, mask in pattern_masks(group.rename(columns={"scan_date": "date"})).items():
+            masks.setdefault(name, []).append(group[mask])
+    for name in PATTERNS:
+        chosen = pd.concat(masks.get(name, []) or [cells.iloc[0:0]])
+        for method, group in chosen.groupby("method", sort=False):
+            by_pattern.append({"pattern": name, "method": method, **cell_stats(group)})
+    return {
+        "aggregate_common": aggregate_common if failed else aggregate.iloc[0:0],
+        "patterns": pd.DataFrame(by_pattern),
+        "composition": composition,
+        "bridges": per_bridge,
+        "aggregate": aggregate,
+        "categories": pd.DataFrame(by_category),
+    }
+
+
+def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.DataFrame) -> str:
+    seconds = bridges.groupby("method")["seconds"].sum() if "seconds" in bridges else pd.Series(dtype=float)
+    timing = ", ".join(f"{m} {s / 60:.1f} min" for m, s in seconds.items())
+    failed = bridges[bridges["failed"].notna()] if "failed" in bridges.columns else bridges.iloc[0:0]
+    lines = [
+        f"### Set `{set_name}`: {bridges['seed'].nunique()} bridges",
+        "",
+        "Aggregated over every cell (element x date):",
+        "",
+        markdown_table(tables["aggregate"]),
+        "",
+    ]
+    if len(tables["aggregate_common"]):
+        lines += [
+            "A refused date fails a method's whole run on a bridge, whose cells then count as unknown; over the "
+            "bridges every method scored:",
+            "",
+            markdown_table(tables["aggregate_common"]),
+            "",
+        ]
+    lines += [
+        "Per category (truth.csv's `category`; simulate/family/truth.py):",
+        "",
+        markdown_table(tables["categories"]),
+        "",
+        "Per pattern of issue 13 (the cells showing it, simulate/family/truth.PATTERNS):",
+        "",
+        markdown_table(tables["patterns"]),
+        "",
+        "Per bridge:",
+        "",
+        markdown_table(tables["bridges"]),
+        "",
+        "The bridges (patterns: issue 13's situations present in the truth, simulate/family/truth.PATTERNS):",
+        "",
+        markdown_table(tables["composition"]),
+        "",
+        f"Scoring time (sum over bridges): {timing}.",
+    ]
+    if len(failed):
+        lines += ["", "Failed runs:", ""] + [
+            f"- {r['seed']} {r['method']}: {r['failed']}" for _, r in failed.iterrows()
+        ]
+    return "\n".join(lines) + "\n"

@@ -2,7 +2,8 @@
 `progress-pipeline run` on the tiny project first, then dagster-webserver and dagster-daemon on 127.0.0.1 and
 GraphQL: every date partition materialized, every run under a job name of the project. A new scan copied into
 landing: exactly one date run and one run of each roll-up follow. A broken scan: its partition red, its
-registration_quality check failed, poc_table's dates_missing lists it, the local webhook receives one alert.
+registration_quality check failed, poc_table's dates_missing lists it, the local webhook receives one alert
+(the upload sensor's retry fails for the same reason and is not alerted again).
 Headless Chromium takes the README's screenshots of what a person sees (``PROGRESS_PIPELINE_SCREENSHOTS=DIR``
 keeps them there, e.g. docs/images)."""
 
@@ -23,6 +24,7 @@ import pytest
 
 from progress_pipeline.io.scans import write_las
 from progress_pipeline.orchestration.instance import prepare_home
+from progress_pipeline.orchestration.uploads import Limits
 from progress_pipeline.tools.cli import main, serve_reports
 from progress_pipeline_tests.builders import GEOREF, make_project
 from progress_pipeline_tests.dagster_servers import free_port, graphql, start, stop, wait_for
@@ -227,22 +229,33 @@ def test_a_broken_scan_turns_red_fails_its_check_is_missing_from_the_roll_up_and
         GEOREF[:3, 3],
     )
 
+    tries = 1 + Limits().max_retries  # the upload sensor retries a failed date (a killed worker, a full disk)
+
     def settled():
         new = [r for r in runs(port) if r["runId"] not in before]
-        done = [r for r in new if r["jobName"] == f"{PREFIX}_rollups_job" and r["status"] == "SUCCESS"]
-        return new if done and all(r["status"] in ("SUCCESS", "FAILURE") for r in new) else None
+        dated = [r for r in new if r["tags"].get("dagster/partition") == BROKEN]
+        last = max((float(r["startTime"] or 0) for r in dated), default=0)
+        done = [
+            r for r in new
+            if r["jobName"] == f"{PREFIX}_rollups_job" and r["status"] == "SUCCESS" and float(r["startTime"]) > last
+        ]  # fmt: skip
+        ended = all(r["status"] in ("SUCCESS", "FAILURE") for r in new)
+        return new if len(dated) == tries and done and ended else None
 
-    wait_for(settled, WAIT, f"the {BROKEN} date run and the roll-ups", alive=alive)
+    wait_for(settled, WAIT, f"the {BROKEN} date run, its retry and the roll-ups", alive=alive)
     time.sleep(QUIET_TICKS)
     new = [r for r in runs(port) if r["runId"] not in before]
-    (failed,) = [r for r in new if r["tags"].get("dagster/partition") == BROKEN]
-    assert failed["status"] == "FAILURE" and len(new) == 2
+    dated = sorted((r for r in new if r["tags"].get("dagster/partition") == BROKEN), key=lambda r: r["startTime"])
+    assert [r["status"] for r in dated] == ["FAILURE"] * tries, new
+    failed = dated[0]
+    rollups = [r for r in new if r["jobName"] == f"{PREFIX}_rollups_job"]
+    assert 1 <= len(rollups) <= tries and len(new) == tries + len(rollups), new  # once per settled change
     assert partitions(port, "registration")["failedPartitions"] == [BROKEN]
     assert BROKEN not in partitions(port, "raw_poc")["materializedPartitions"]
     (check, *_) = graphql(
         port, CHECK, {"path": [PREFIX, "registration"], "name": "registration_quality", "partition": BROKEN}
     )["assetCheckExecutions"]
-    assert check["status"] == "FAILED" and check["runId"] == failed["runId"]
+    assert check["status"] == "FAILED" and check["runId"] == dated[-1]["runId"]  # the newest try's
     assert check["evaluation"]["severity"] == "ERROR"
     latest = materializations(port, "poc_table")[0]
     assert metadata_text(latest, "dates_missing") == BROKEN

@@ -121,7 +121,6 @@ def execute_job(
         run_config=dict(run_config or {}),
         tags=run_tags,
         asset_selection=selected,
-        asset_check_selection=checks,
         remote_job_origin=job_origin(job_def.name),
         status=dg.DagsterRunStatus.NOT_STARTED,
     )

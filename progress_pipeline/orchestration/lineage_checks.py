@@ -67,7 +67,8 @@ def lake_checks_job(pa: ProjectAssets):
     keys = [pa.key(n) for n in DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS]
     return dg.define_asset_job(
         f"{pa.prefix}_lake_checks_job",
-        selection=dg.AssetSelection.checks_for_assets(*keys),
+        # these checks only: registration_quality is emitted by the registration step itself (checks.py)
+        selection=dg.AssetSelection.checks(*[dg.AssetCheckKey(k, CHECK) for k in keys]),
         description=f"Re-hash {pa.project}'s lake files against their lineage (the checks of every asset).",
     )
 

@@ -47,7 +47,11 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
         "progress_pipeline_alerts",
     }
     assert all(s.default_status == dg.DefaultSensorStatus.RUNNING for s in sensors.values())
-    assert [s.name for s in defs.schedules] == ["progress_pipeline_scan_cadence"]
+    assert sorted(s.name for s in defs.schedules) == [
+        "bridge_2_lake_checks_schedule",
+        "progress_pipeline_scan_cadence",
+        "truax_creek_lake_checks_schedule",
+    ]
     jobs = {j.name for j in defs.jobs}
     for prefix in ("truax_creek", "bridge_2"):
         assert {f"{prefix}_scan_dates_job", f"{prefix}_project_inputs_job", f"{prefix}_rollups_job"} <= jobs

@@ -96,15 +96,15 @@ def test_new_complete_upload_adds_its_partition_and_requests_its_date_assets(lan
     assert landing.partitions == ["2018-06-08"]
 
 
-def test_a_failed_run_in_the_instance_is_retried_and_the_roll_ups_follow_at_once(landing):
+def test_a_failed_run_in_the_instance_is_retried_and_its_roll_ups_are_left_to_the_roll_up_sensor(landing):
     landing.write("2018-06-08.las", b"a")
     landing.tick()
     (request,) = landing.tick().run_requests
     landing.finish(request, ok=False)
     retry = landing.tick()
     assert dates(retry) == ["2018-06-08"]
-    rollups = [r for r in retry.run_requests if not r.partition_key]
-    assert [set(r.asset_selection) for r in rollups] == [set(landing.pa.rollup_keys)]
+    # uploads.decide asks for the roll-ups at once; rollups.py's sensor runs them once the retry has ended too
+    assert [r for r in retry.run_requests if not r.partition_key] == []
 
 
 def test_a_stray_readme_is_a_warning_and_the_dates_still_run(landing):

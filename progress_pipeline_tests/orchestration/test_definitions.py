@@ -58,12 +58,14 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
     assert defs.resolve_job_def("truax_creek_scan_dates_job").partitions_def.name == "truax_creek_scan_dates"
     assert defs.resources["lake"].root == str(lake.absolute())
     checks = {(k.asset_key.path[-1], k.name) for k in graph.asset_check_keys if k.asset_key.path[0] == "truax_creek"}
-    assert checks == {
+    lineage = {(k.path[-1], "matches_lineage") for k in graph.get_all_asset_keys() if k.path[0] == "truax_creek"}
+    assert checks - lineage == {
         ("registration", "registration_quality"),
         ("raw_poc", "coverage_confidence"),
         ("poc_table", "rules_consistency"),
         ("poc_table", "scan_cadence"),
     }
+    assert lineage <= checks  # every asset's files against their lineage (lineage_checks.py)
 
 
 def test_assets_carry_owners_kinds_and_column_schemas(tmp_path):

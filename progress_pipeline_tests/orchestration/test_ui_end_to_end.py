@@ -76,7 +76,9 @@ class Webhook:
 
 
 def runs(port: int) -> list[dict]:
-    out = graphql(port, RUNS)["runsOrError"]["results"]
+    """The instance's runs, less the hourly lake checks' (``<project>_lake_checks_schedule``, which may fire in
+    the middle of the test; they materialize nothing and trigger nothing)."""
+    out = [r for r in graphql(port, RUNS)["runsOrError"]["results"] if not r["jobName"].endswith("_lake_checks_job")]
     for r in out:
         r["tags"] = {t["key"]: t["value"] for t in r["tags"]}
     return out
@@ -169,7 +171,8 @@ def _upload_sensor_ticked(port: int) -> bool:
     query = """{ sensorOrError(sensorSelector: {repositoryName: "__repository__", repositoryLocationName:
       "progress_pipeline", sensorName: "tiny_bridge_scan_upload_sensor"}) { ... on Sensor { sensorState {
       ticks(limit: 1) { status } } } } }"""
-    return bool(graphql(port, query)["sensorOrError"]["sensorState"]["ticks"])
+    ticks = graphql(port, query)["sensorOrError"]["sensorState"]["ticks"]
+    return bool(ticks) and ticks[0]["status"] in ("SKIPPED", "SUCCESS")  # ended: its listing is taken
 
 
 def test_the_command_lines_runs_show_in_the_ui_under_the_projects_jobs(site):

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import dagster as dg
 
-from ..io.scans import list_epochs
+from ..io.scans import scan_listing
 from . import quality
 from .resources import LakeResource
 
@@ -126,7 +126,9 @@ def quality_checks(pa: ProjectAssets) -> list[dg.AssetChecksDefinition]:
     @dg.asset_check(asset=pa.key("poc_table"), name=SCAN_CADENCE, description=DESCRIPTIONS[SCAN_CADENCE])
     def scan_cadence(lake: LakeResource) -> dg.AssetCheckResult:
         lk = lake.lake
-        dates = [e.key for e in list_epochs(lk.scans_dir(pa.project))]
+        dates = [
+            e.key for e in scan_listing(lk.scans_dir(pa.project)).epochs
+        ]  # none: overdue by the rule, not an error
         every = monitoring_of(lk, pa.project).scan_every_days
         return check_result(quality.scan_cadence(dates, dt.date.today(), every), dg.AssetCheckSeverity.WARN)
 

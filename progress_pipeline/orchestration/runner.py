@@ -285,6 +285,8 @@ def refresh_rollups(lake: Lake, project: str) -> str | None:
         known = set(instance.get_dynamic_partitions(pa.partitions_def.name))
         if new := [d for d in dates if d not in known]:
             instance.add_dynamic_partitions(pa.partitions_def.name, new)
+        for gone in sorted(known - set(dates)):  # withdrawn: the date leaves the partitions and the roll-ups
+            instance.delete_dynamic_partition(pa.partitions_def.name, gone)
         result = execute_job(
             instance,
             _job_defs(lake, project)["rollups"],

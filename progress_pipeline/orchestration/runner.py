@@ -86,6 +86,9 @@ def first_failure(events) -> str:
     return "the run failed before any step ran"
 
 
+GONE_FROM_LANDING = "its scans are no longer in landing (deleted)"
+
+
 def register_project_folder(project_dir: Path, lake: Lake, method: str | None = None, project=None) -> str:
     """Validate a project folder (input errors surface here, before anything lands; ``project``: it loaded
     already), then copy it into the lake's landing area. Returns the project name."""
@@ -213,6 +216,7 @@ def materialize_project(
         outcomes.append(DateOutcome(date, r.success, None if r.success else failure_message(r), r.run_id))
     if not rollups_after_failure and any(not o.ok for o in outcomes):
         return LakeRun(project, outcomes, None)
+    lake.retire_dates_not_in(project, landing_dates, GONE_FROM_LANDING)
     rollups = run("rollups")
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 
@@ -282,6 +286,7 @@ def refresh_rollups(lake: Lake, project: str) -> str | None:
     pa = project_assets(project)
     with open_instance(lake.root) as instance:
         dates = [e.key for e in scan_listing(lake.scans_dir(project)).epochs]
+        lake.retire_dates_not_in(project, dates, GONE_FROM_LANDING)
         known = set(instance.get_dynamic_partitions(pa.partitions_def.name))
         if new := [d for d in dates if d not in known]:
             instance.add_dynamic_partitions(pa.partitions_def.name, new)

@@ -3,8 +3,8 @@ materialization would read — the same code version, the same lake files (by sh
 is what that materialization would write again (the steps are deterministic), so a rerun of a project with one
 new scan date computes that date and the roll-ups, not every date again.
 
-Dagster tracks staleness in its instance; ``run`` uses an instance of its own per call, so it reads the same
-facts from the lake's provenance, which every asset file carries in its Parquet footer.
+Dagster tracks staleness in its instance; ``run`` reads the same facts from the lake (which other instances may
+have written): the provenance every asset file carries in its Parquet footer.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The upload sensor (one per project, running by default) and the roll-up automation sensor.
+"""The upload sensor (one per project, running by default); the roll-ups are ``rollups.py``'s sensor.
 
 The upload sensor watches ``<lake>/landing/<project>/scans/``; what it decides is ``uploads.decide`` (the
 rules are there, tested without Dagster). This wrapper only gathers what the decision needs: the listing,
@@ -20,6 +20,9 @@ TAG_PROJECT = "progress_pipeline/project"
 TAG_TRIGGER = "progress_pipeline/trigger"
 _ENDED = {dg.DagsterRunStatus.SUCCESS: uploads.SUCCESS, dg.DagsterRunStatus.FAILURE: uploads.FAILURE}
 _ENDED[dg.DagsterRunStatus.CANCELED] = uploads.FAILURE
+# The roll-ups after a failed date are the roll-up sensor's (rollups.py: once every run of the project has ended,
+# so a retry and the failure it follows give one roll-up run); those after removed dates stay this sensor's.
+FAILED_ROLLUPS = "rollups:failed:"
 
 
 def run_outcomes(instance: dg.DagsterInstance, run_keys, sensor_name: str) -> dict[str, str]:
@@ -71,6 +74,7 @@ def scan_upload_sensor(
         runs = [
             dg.RunRequest(run_key=r.run_key, partition_key=r.partition, asset_selection=selection[r.what], tags=tags)
             for r in decision.requests
+            if not (r.what == uploads.ROLLUPS and r.run_key.startswith(FAILED_ROLLUPS))
         ]
         parts = [pa.partitions_def.build_add_request(list(decision.add_partitions))] if decision.add_partitions else []
         if decision.remove_partitions:
@@ -86,17 +90,3 @@ def scan_upload_sensor(
         )
 
     return upload_sensor
-
-
-def rollup_automation_sensor(
-    projects: list[ProjectAssets], minimum_interval_seconds: int = 30
-) -> dg.AutomationConditionSensorDefinition:
-    """Evaluates the roll-ups' automation condition (running by default, so ``dagster dev`` refreshes them)."""
-    keys = [k for pa in projects for k in pa.rollup_keys]
-    return dg.AutomationConditionSensorDefinition(
-        "progress_pipeline_rollups",
-        target=dg.AssetSelection.assets(*keys),
-        default_status=dg.DefaultSensorStatus.RUNNING,
-        minimum_interval_seconds=minimum_interval_seconds,
-        description="Refreshes every project's poc_table and registration_table when a scan date's output lands.",
-    )

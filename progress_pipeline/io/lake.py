@@ -414,25 +414,35 @@ class Lake:
         """sha256 of a lake file's bytes (from S3: of the cache's copy; remembered as ``sha256`` does)."""
         return self.sha256(self.storage.fetch(rel))
 
-    def register_project(self, source: Path, name: str) -> list[str]:
+    def register_project(self, source: Path, name: str, on_revised=None) -> list[str]:
         """Put a project folder's input-contract files into landing/<name>/; return the files added.
 
-        Each file lands as a hard link where source and lake share a file system (no bytes copied), else as
-        a reflink or a copy (``_links.link_or_clone``), or an upload to S3. Landing files are never modified: a
-        file already in the landing copy with the same name and the same bytes is skipped; one with different
-        bytes is refused (InputError naming it) before anything lands. Files only in the landing copy (e.g.
-        scans uploaded there directly) stay: landing only grows. A scan withdrawn from the lake (``withdraw``)
-        is not registered again while it has the same bytes. It is all or nothing: when one file cannot be
-        written (a full disk), the files this call added are removed again and the error is one line.
+        Each scan lands as a hard link where source and lake share a file system (no bytes copied), else as
+        a reflink or a copy (``_links.link_or_clone``), or an upload to S3; the other inputs as a reflink or a
+        copy (or an upload). Landing files are never modified. Scans only grow: a scan already in the landing
+        copy with the same name and the same bytes is skipped; one with different bytes is refused (InputError
+        naming it) before anything lands; scans only in the landing copy (uploaded there directly) stay. A scan
+        withdrawn from the lake (``withdraw``) is not registered again while it has the same bytes. The
+        project's other inputs (design, schedule, control points, project.toml) are the folder's: a revised one
+        replaces the landing copy, and a landing one the folder no longer has leaves it — the earlier file is
+        moved, unmodified, to ``withdrawn/<time>/<its path>`` (on S3: copied, then deleted) with a lineage row (a
+        design revision re-materializes what derives from it; ``on_revised(rel, why, kept_at)`` hears of each).
+        It is all or nothing: when one file cannot be moved or written (a full disk), what this call moved and
+        added is put back and the error is one line.
         """
         source = Path(source)
         base = f"{LANDING}/{name}"
         withdrawn = set(self.withdrawals(name).values())
+        in_folder = contract_files(source)
         pairs: list[tuple[Path, str]] = []
-        for rel in contract_files(source):
+        revised: list[tuple[str, str]] = []  # (landing rel of a project input, why it leaves)
+        for rel in in_folder:
             src, dest = source / rel, f"{base}/{rel}"
-            if self.storage.exists(dest) or self.storage.list_dirs(dest):
-                if not self.storage.same_content(src, dest):
+            is_dir = not self.storage.exists(dest) and bool(self.storage.list_dirs(dest))
+            if self.storage.exists(dest) or is_dir:
+                if not is_dir and self.storage.same_content(src, dest):
+                    continue
+                if rel.startswith("scans/") or is_dir:
                     fix = (
                         f"to replace it: progress-pipeline withdraw {name} {Path(rel).name} --lake {self.location},"
                         " then run again; or give the new file another name"
@@ -444,24 +454,69 @@ class Lake:
                         f"differs from {self.uri(dest)}, already in the lake's landing area; landing files are never"
                         f" modified ({fix})",
                     )
-                continue
-            if rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
+                revised.append((rel, f"revised: replaced by {src}"))
+            elif rel.startswith("scans/") and withdrawn and sha256_file(src) in withdrawn:
                 continue
             pairs.append((src, rel))
+        if not (self.storage.is_local and source.resolve() == Path(self.storage.path(base)).resolve()):
+            keep = set(in_folder)
+            revised += [
+                (rel, f"not in the project folder {source} any more")
+                for rel in self._landing_inputs(base)
+                if rel not in keep
+            ]
+        stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+        moved: list[tuple[str, str, str | None]] = []
         added: list[str] = []
+        src = source
         try:
+            for rel, _ in revised:
+                old, kept = f"{base}/{rel}", f"{base}/{WITHDRAWN}/{stamp}/{rel}"
+                sha = sha256_file(self.storage.fetch(old)) if self.storage.exists(old) else None
+                self.storage.move(old, kept)
+                moved.append((old, kept, sha))
             for src, rel in pairs:
-                self.storage.put_file(src, f"{base}/{rel}", link=True)
+                # scans (large; LAS writers write new files) as hard links; the small inputs people edit in place
+                # (a CSV, project.toml, an IFC saved over) as copies, so an edit cannot change the lake's copy
+                self.storage.put_file(src, f"{base}/{rel}", link=rel.startswith("scans/"))
                 added.append(rel)
         except OSError as err:
             for rel in added:
                 self.storage.delete(f"{base}/{rel}")
+            for old, kept, _ in reversed(moved):
+                with contextlib.suppress(OSError):
+                    self.storage.move(kept, old)
             raise LakeError(
                 src,
                 f"cannot put it into the lake's landing area {self.uri(base)}: {err.strerror or err}; nothing was"
                 " added",
             ) from None
+        for (rel, why), (old, kept, sha) in zip(revised, moved):
+            self.append_lineage(
+                {
+                    "asset_key": f"{name}/{WITHDRAWN_ASSET}",
+                    "project": name,
+                    "asset": WITHDRAWN_ASSET,
+                    "partition": None,
+                    "parameters": to_json({"reason": why, "target": rel}),
+                    "source_files": [old],
+                    "source_hashes": [sha],
+                    "output_file": kept,
+                    "output_hash": sha,
+                }
+            )
+            if on_revised is not None:
+                on_revised(rel, why, kept)
         return added
+
+    def _landing_inputs(self, base: str) -> list[str]:
+        """The project inputs (not scans) in landing ``base``: what ``contract_files`` finds in a folder."""
+        listed = self.storage.list(base)
+        out = [n for n in PROJECT_FILES if n in listed]
+        for folder in PROJECT_DIRS:
+            if folder != "scans":
+                out += [f"{folder}/{n}" for n in self.storage.list(f"{base}/{folder}") if not is_ignored(Path(n))]
+        return out
 
     # ----------------------------------------------------------------------------------------- assets
 

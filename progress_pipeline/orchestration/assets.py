@@ -12,13 +12,15 @@ as underscores):
 Asset bodies only compute: their inputs arrive decoded and their values leave through the lake IO manager
 (``io_manager.LakeIOManager``), which owns paths, Parquet, provenance and lineage. So steps run alike in one
 process (the CLI, the daemon's in-process runs) or one process per step. The roll-ups read the dates whose
-upstream file exists, so a failed or missing date does not block them; they refresh by an automation condition.
+upstream file exists, so a failed or missing date does not block them; the roll-up sensor (``rollups.py``) runs
+them once a project's date runs settle.
 """
 
 import contextlib
 import dataclasses
 import functools
 import hashlib
+import os
 import tempfile
 from pathlib import Path
 
@@ -34,9 +36,9 @@ from ..io.lake import LANDING, check_partition, sha256_file, to_json
 from ..io.project import load_project
 from ..method import build_method
 from ..report.text import element_date_text
-from . import codec
+from . import checks, codec, quality
 from .io_manager import PROJECT_KEY, Dated
-from .metadata import POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
+from .metadata import COLUMN_SCHEMAS, POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
 from .partitions import DATE_POOL, dagster_name, scan_dates
 from .resources import LakeResource, PipelineSettings
 
@@ -46,7 +48,19 @@ DATE_ASSETS = ("as_built_cloud", "registration", "registered_cloud", "segments",
 REPORT_ASSETS = ("labelled_cloud", "progress_report")  # what `run --no-report` leaves out
 ROLLUP_ASSETS = ("poc_table", "registration_table", "progress_report", "owner_exports")
 OWNER_EXPORTS_DIR = "exports"  # under the project's report folder of the lake
-KINDS = {"parquet"}
+# What each asset is, as the UI's kind tags show it (every asset is stored as Parquet in the lake).
+_CLOUDS = ("virtual_cloud", "as_built_cloud", "registered_cloud", "segments")
+KINDS = {
+    n: frozenset({"parquet", "numpy" if n in _CLOUDS else "pandas"})
+    for n in DESIGN_ASSETS + DATE_ASSETS + ROLLUP_ASSETS
+}
+KINDS["design_elements"] = frozenset({"parquet", "stl"})
+KINDS["labelled_cloud"] = frozenset({"laz", "png"})
+KINDS["progress_report"] = frozenset({"html", "png", "parquet"})
+KINDS["owner_exports"] = frozenset({"ifc", "bcf", "csv"})
+DEFAULT_OWNERS = ("team:ops",)  # project.toml [monitoring] owners replaces it
+UI_PICTURES = "dagster"  # <lake>/reports/<project>/dagster/: the roll-up's pictures as the UI shows them
+REPORT_URL_ENV = "PROGRESS_PIPELINE_REPORT_URL"  # where <lake>/reports/ is served (progress-pipeline ui sets it)
 
 _PACKAGE = Path(__file__).resolve().parents[1]
 _CORE = ("config.py", "model.py", "errors.py", "stages.py", "io", "method", "orchestration/codec.py")
@@ -103,19 +117,6 @@ def one_line_failures():
         ) from None
 
 
-def rollup_condition(partitioned: list[dg.AssetKey]) -> dg.AutomationCondition:
-    """Refresh when any dependency (a date's partition included) has updated since the roll-up was last
-    requested, once nothing upstream is in progress; never wait for missing or failed date partitions
-    (AutomationCondition.eager() would: its ~any_deps_missing sees every unmaterialized date)."""
-    AC = dg.AutomationCondition
-    return (
-        AC.any_deps_updated().since_last_handled()
-        & ~AC.any_deps_missing().ignore(dg.AssetSelection.assets(*partitioned))
-        & ~AC.any_deps_in_progress()
-        & ~AC.in_progress()
-    ).with_label("refresh when a date lands")
-
-
 def _matrix_md(values) -> dg.MetadataValue:
     m = np.asarray(values, dtype=np.float64).reshape(4, 4)
     return dg.MetadataValue.md("```\n" + "\n".join(" ".join(f"{v:14.6f}" for v in row) for row in m) + "\n```")
@@ -127,20 +128,44 @@ def _text_md(poc: pd.DataFrame, column: str, title: str, signed: bool = False) -
     return dg.MetadataValue.md("```\n" + element_date_text(poc, column, title, signed=signed) + "\n```")
 
 
-def _pictures(poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.DataFrame) -> dict:
-    """Heat map and S-curve as images in the UI (rendered in a scratch folder, embedded in the metadata)."""
+def _pictures(
+    poc: pd.DataFrame, design: codec.DesignElements, schedule: pd.DataFrame, lake, project: str, report_url: str
+) -> dict:
+    """Heat map, difference map and S-curve for the UI, with the element x date grid after them: written to
+    ``<lake>/reports/<project>/dagster/`` (served with the report by ``progress-pipeline ui``: shown in place
+    when ``report_url`` is set) and embedded in the metadata."""
     if poc.empty:
         return {}
+    from ..io._atomic import atomic_output
     from ..report import element_table, plots
 
     table = element_table(poc, schedule)
     weights = plots.element_weights(design.elements, by="area")
+    out = lake.report_dir(project) / UI_PICTURES
+    out.mkdir(parents=True, exist_ok=True)
+    pngs, links = {}, {}
     with tempfile.TemporaryDirectory() as scratch:
-        heat_map = plots.heat_map_png(table, Path(scratch) / "heat_map.png")
-        s_curve = plots.s_curve_png(
-            table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
-        )
-        return dagster_metadata(table, heat_map.read_bytes(), s_curve.read_bytes())
+        rendered = {
+            "heat_map": plots.heat_map_png(table, Path(scratch) / "heat_map.png"),
+            "difference_map": plots.difference_map_png(table, Path(scratch) / "difference_map.png"),
+            "s_curve": plots.s_curve_png(
+                table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
+            ),
+        }
+        for name, path in rendered.items():
+            pngs[name] = path.read_bytes()
+            with atomic_output(out / path.name) as f:
+                f.write(pngs[name])
+            version = hashlib.sha256(pngs[name]).hexdigest()[:8]  # a new picture is never an old cached one
+            links[name] = f"{report_url.rstrip('/')}/{project}/{UI_PICTURES}/{path.name}?v={version}"
+    return dagster_metadata(
+        table, pngs["heat_map"], pngs["difference_map"], pngs["s_curve"], links if report_url else None
+    )
+
+
+def _column_schema(name: str) -> dict:
+    schema = COLUMN_SCHEMAS.get(name)
+    return {"dagster/column_schema": schema} if schema else {}
 
 
 def _sources(lake, paths) -> dict[str, str]:
@@ -198,7 +223,7 @@ def retire_if_scans_changed(lake, project: str, date: str, sources: dict[str, st
         return
 
 
-def project_assets(project: str) -> ProjectAssets:
+def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> ProjectAssets:
     """The asset definitions of one landing project (``project`` is its landing folder name)."""
     prefix = dagster_name(project)
     parts = scan_dates(project)
@@ -212,8 +237,9 @@ def project_assets(project: str) -> ProjectAssets:
             description=description,
             group_name=prefix,
             code_version=code_version(CODE_OF[name]),
-            kinds=KINDS,
-            metadata={PROJECT_KEY: project},
+            kinds=set(KINDS[name]),
+            owners=list(owners or DEFAULT_OWNERS),
+            metadata={PROJECT_KEY: project, **_column_schema(name)},
             **extra,
         )
 
@@ -396,15 +422,24 @@ def project_assets(project: str) -> ProjectAssets:
             **dated,
         ),
         ins=ins("registration_settings", "virtual_cloud", "as_built_cloud"),
+        check_specs=[checks.registration_check_spec(key("registration"), parts)],
     )
     def registration(registration_settings: codec.Settings, virtual_cloud: codec.StoredVirtualCloud, as_built_cloud):
         settings = registration_settings
-        with one_line_failures():
+        limits = (settings.config.thresholds.min_matches, settings.config.thresholds.max_rmse)
+        check = dict(asset_key=key("registration"), check_name=checks.REGISTRATION_QUALITY)
+        try:
             reg = stages.register(build_method(settings.config), virtual_cloud.cloud, as_built_cloud, settings.coarse)
+        except PipelineError as err:  # refused: the check says so on the date's partition, then the step fails
+            refused = quality.registration_quality(None, *limits, refusal=str(err), figures=getattr(err, "figures", {}))
+            yield checks.check_result(refused, dg.AssetCheckSeverity.ERROR, **check)
+            with one_line_failures():
+                raise
         row = stages.registration_row(as_built_cloud, reg, settings.coarse)
-        return dg.Output(
+        yield dg.Output(
             codec.DateRegistration(reg, row), metadata={**registration_metadata(row), "method": settings.config.method}
         )
+        yield checks.check_result(quality.registration_quality(row, *limits), dg.AssetCheckSeverity.ERROR, **check)
 
     @dg.asset(
         **spec(
@@ -493,14 +528,13 @@ def project_assets(project: str) -> ProjectAssets:
             "POC per element and scan date after the rules (never decreasing, precedence, not detected keeps its "
             "value), with planned POC and the difference (report Tables 5.5, 5.6). Covers every date whose raw "
             "POC is in the lake.",
-            automation_condition=rollup_condition([key("raw_poc")]),
         ),
         ins={
             **ins("raw_poc", all_dates=True),
             **ins("design_elements", "schedule", "precedence", "registration_settings"),
         },
     )
-    def poc_table(raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
+    def poc_table(lake: LakeResource, raw_poc: Dated, design_elements, schedule, precedence, registration_settings):
         dates, stale = current_dates(raw_poc, registration_settings)
         if dates:
             raw = pd.concat([raw_poc[d] for d in dates], ignore_index=True)
@@ -513,7 +547,9 @@ def project_assets(project: str) -> ProjectAssets:
         return dg.Output(
             codec.DatedTable(poc, tuple(dates), tuple(raw_poc.missing), dates_stale=tuple(stale), versions=versions),
             metadata={
-                **_pictures(poc, design_elements, schedule.table),
+                **_pictures(
+                    poc, design_elements, schedule.table, lake.lake, project, os.environ.get(REPORT_URL_ENV, "")
+                ),
                 "dates": len(dates),
                 "dates_included": ", ".join(dates) or "none",
                 "dates_missing": ", ".join(raw_poc.missing) or "none",
@@ -531,7 +567,6 @@ def project_assets(project: str) -> ProjectAssets:
         **spec(
             "registration_table",
             "Registration per scan date: points in, matched, RMSE, ICP iterations, transform (report Table 5.3).",
-            automation_condition=rollup_condition([key("registration")]),
         ),
         ins={**ins("registration", all_dates=True), **ins("registration_settings")},
     )
@@ -564,7 +599,6 @@ def project_assets(project: str) -> ProjectAssets:
             "progress_report",
             "What ops staff open: heat map, difference map, S-curve, schedule variance and one HTML page per scan "
             "date with an index (report/index.html under the lake's reports/ folder for this project).",
-            automation_condition=rollup_condition([key("labelled_cloud"), key("registration")]),
         ),
         ins={
             **ins("poc_table", "registration_table", "design_elements", "schedule", "registration_settings"),
@@ -581,7 +615,7 @@ def project_assets(project: str) -> ProjectAssets:
         labelled_cloud: Dated,
         registration: Dated,
     ):
-        from ..report import ReportProject, write_reports
+        from ..report import REPORT_DIR, ReportProject, write_reports
 
         result = stages.ProjectResult(poc=poc_table.table, registration=registration_table.table)
         files = {}
@@ -617,9 +651,20 @@ def project_assets(project: str) -> ProjectAssets:
                 columns=["name", "file", "sha256"],
             )
         index = files.get("index", report_dir / "index.html")
+        served = os.environ.get(REPORT_URL_ENV, "")
+        link = (
+            {"report": dg.MetadataValue.url(f"{served.rstrip('/')}/{project}/{REPORT_DIR}/index.html")}
+            if served
+            else {}
+        )
         return dg.Output(
             listing,
             metadata={
+                **link,
+                "open_the_report": dg.MetadataValue.md(
+                    f"`progress-pipeline report {project} --lake {lk.location}` opens it in the browser; "
+                    "`progress-pipeline ui` serves it, linked here as `report`."
+                ),
                 "index": dg.MetadataValue.path(lk.uri(lk.relpath(Path(index)))),
                 "files": len(files),
                 "dates": int(result.poc["scan_date"].nunique()) if len(result.poc) else 0,
@@ -633,7 +678,6 @@ def project_assets(project: str) -> ProjectAssets:
             "each task's actual times) and issues.bcf (one topic per element off plan by more than 10 points) for "
             "an IFC design; schedule_update.csv (actual start, finish, percent complete per task) for a task "
             "schedule. None for a mesh design with a schedule.csv.",
-            automation_condition=rollup_condition([]),
         ),
         ins=ins("poc_table", "design_elements"),
     )

@@ -253,6 +253,7 @@ def generate_demo_project(
     overwrite: bool = False,
     scanner: ScannerConfig | None = None,
     design: str = "stl",
+    name: str | None = None,
 ) -> Path:
     """Write a demo project folder at ``dest`` and return its path.
 
@@ -269,6 +270,7 @@ def generate_demo_project(
     design            "stl": one STL per element plus schedule.csv, precedence.csv, control_points.csv (the SPEC
                       contract); "ifc": one IFC 4.3 model (design/<project>.ifc: tessellated elements, a map
                       conversion to the scans' CRS, the plan as a work schedule) and nothing else, coarse = none
+    name              the project's name (default truax-creek-demo, or <layout>-demo; -ifc appended for an IFC)
     """
     dest = Path(dest)
     L = get_layout(layout)
@@ -289,7 +291,7 @@ def generate_demo_project(
     if design not in DESIGNS:
         raise ValueError(f"unknown design format {design!r}; expected one of {', '.join(DESIGNS)}")
     _prepare_dest(dest, overwrite)
-    name = _project_name(L) + ("-ifc" if design == "ifc" else "")  # its own landing folder in a shared lake
+    name = name or _project_name(L) + ("-ifc" if design == "ifc" else "")  # its own landing folder in a shared lake
     _atomic_text(dest / "project.toml", _project_toml(name, "none" if design == "ifc" else "control-points"))
 
     if design == "ifc":  # the design, its georeference, the plan and the precedence all in one model

@@ -121,9 +121,26 @@ def _scenario_name(base: str, preset: str, dates: list[str] | None) -> str:
     return f"{base}-{preset}{suffix}"
 
 
+DEMO_NAME = "truax-creek-demo"
+
+
+def demo_name(preset: str, dates: list[str] | None = None, design: str = "stl") -> str:
+    """The demo project's one name: its folder, its project.toml name, its Dagster group (as underscores).
+    The default demo is ``truax-creek-demo``; another preset, a subset of dates or the IFC design is another
+    project (``truax-creek-demo-ifc``, ``truax-creek-demo-report``, ...)."""
+    base = DEMO_NAME if design == "stl" else f"{DEMO_NAME}-{design}"
+    if preset == "test" and not dates:
+        return base
+    name = _scenario_name(base, preset, dates)
+    if len(name) > 63:  # project names are at most 63 characters: many dates are named by their hash
+        import hashlib
+
+        name = f"{base}-{preset}-{hashlib.sha256(','.join(dates).encode()).hexdigest()[:8]}"
+    return name
+
+
 def demo_folder(lake: Path, preset: str, dates: list[str] | None = None, design: str = "stl") -> Path:
-    base = "truax-creek" if design == "stl" else f"truax-creek-{design}"
-    return Path(lake) / "demo" / _scenario_name(base, preset, dates)
+    return Path(lake) / "demo" / demo_name(preset, dates, design)
 
 
 def run_demo(
@@ -152,7 +169,7 @@ def run_demo(
     folder = demo_folder(Lake(lake).root, preset, dates, design)  # on disk: the lake folder, or an S3 lake's cache
     if not (folder / "project.toml").is_file():
         started = time.perf_counter()
-        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design)
+        generate_demo_project(folder, preset=preset, overwrite=True, dates=dates, design=design, name=folder.name)
         print(f"generated the demo project in {folder} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
     from .cli import print_inputs
 

@@ -1,11 +1,12 @@
 """The Dagster assets, materialized in-process (ephemeral instances) against temp lakes: the CLI's `run` path,
-the Parquet files and their key-value metadata, lineage rows, failed dates, the roll-up's automation."""
+the Parquet files and their key-value metadata, lineage rows, failed dates, the runs and checks in the instance."""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import shutil
+from pathlib import Path
 
 import dagster as dg
 import numpy as np
@@ -16,7 +17,7 @@ import pytest
 from progress_pipeline.config import DEFAULT_METHOD
 from progress_pipeline.io.lake import LINEAGE_SCHEMA, Lake
 from progress_pipeline.io.project import load_project
-from progress_pipeline.io.scans import write_las
+from progress_pipeline.io.scans import read_scan, write_las
 from progress_pipeline.orchestration.assets import (
     DATE_ASSETS,
     DESIGN_ASSETS,
@@ -24,6 +25,7 @@ from progress_pipeline.orchestration.assets import (
     code_version,
     project_assets,
 )
+from progress_pipeline.orchestration.instance import SHIPPED_CONFIG, open_instance
 from progress_pipeline.orchestration.resources import PipelineSettings
 from progress_pipeline.orchestration.runner import (
     QUIET,
@@ -63,6 +65,13 @@ def lake_copy(ran, tmp_path):
     return Lake(tmp_path / "lake")
 
 
+@pytest.fixture
+def root_copy(ran, tmp_path):
+    """A private copy of the module's project folder (new files, not links into the lake)."""
+    root, _, _ = ran
+    return Path(shutil.copytree(root, tmp_path / "project"))
+
+
 def test_cli_output_comes_from_the_lakes_roll_ups(ran):
     _root, lake, out = ran
     from_lake = read_result(lake, NAME)
@@ -80,6 +89,8 @@ def test_landing_copy_is_byte_identical_and_every_asset_is_in_the_lake(ran):
     landing = lake.landing_dir(NAME)
     for src in [p for p in root.rglob("*") if p.is_file()]:
         assert sha256(landing / src.relative_to(root)) == sha256(src)
+        # scans as hard links (no bytes copied); the inputs people edit in place as copies
+        assert (landing / src.relative_to(root)).samefile(src) == (src.parent.name == "scans")
     for asset in DESIGN_ASSETS + ROLLUP_ASSETS:
         assert lake.has_asset(lake.asset_rel(NAME, asset)), asset
     for asset in DATE_ASSETS:
@@ -152,17 +163,44 @@ def test_lineage_has_one_row_per_materialization_and_answers_who_produced_the_po
         assert written[f] == h
 
 
-def test_landing_conflict_is_refused_with_one_line_and_landing_is_untouched(ran, tmp_path, capsys):
+def test_a_changed_scan_is_refused_with_one_line_and_landing_is_untouched(ran, tmp_path, capsys):
     root, lake, _ = ran
     other = tmp_path / "changed"
     shutil.copytree(root, other)
-    (other / "schedule.csv").write_text((root / "schedule.csv").read_text().replace(",50", ",60"))
-    before = sha256(lake.landing_dir(NAME) / "schedule.csv")
+    scan = other / "scans" / f"{DATES[0]}_pass1.las"
+    points = read_scan(scan, 1.0, GEOREF[:3, 3])[1000:]
+    scan.unlink()  # the folder's file is a hard link into the lake's landing area: write a new file
+    write_las(scan, points, GEOREF[:3, 3])
+    before = sha256(lake.landing_dir(NAME) / "scans" / scan.name)
     assert main(["run", str(other), "--lake", str(lake.root)]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "schedule.csv" in err and "never modified" in err
-    assert sha256(lake.landing_dir(NAME) / "schedule.csv") == before
+    assert len(err.splitlines()) == 1 and scan.name in err and "never modified" in err and "withdraw" in err
+    assert sha256(lake.landing_dir(NAME) / "scans" / scan.name) == before
     assert lake.register_project(root, NAME) == []  # the same folder again adds nothing
+
+
+def test_a_revised_schedule_replans_and_the_lake_keeps_the_earlier_one(lake_copy, root_copy, capsys):
+    """Project inputs other than scans are the folder's: a revised schedule.csv replaces the landing copy (the
+    earlier one moved, unmodified, under withdrawn/ with a lineage row), and the plan is computed again."""
+    lake, root = lake_copy, root_copy
+    old_schedule = sha256(lake.landing_dir(NAME) / "schedule.csv")
+    planned_before = read_result(lake, NAME).poc.set_index(["element", "scan_date"])["planned_poc"]
+    schedule = pd.read_csv(root / "schedule.csv")
+    (root / "schedule.csv").unlink()  # a new file, as an editor saving it writes one
+    schedule.loc[(schedule["element"] == "Deck") & (schedule["date"] == "2018-07-01"), "planned_poc"] = 30
+    schedule.to_csv(root / "schedule.csv", index=False)
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0
+    err = capsys.readouterr().err
+    assert "schedule.csv revised" in err and "withdrawn/" in err
+    kept = list((lake.landing_dir(NAME) / "withdrawn").rglob("schedule.csv"))
+    assert len(kept) == 1 and sha256(kept[0]) == old_schedule
+    assert sha256(lake.landing_dir(NAME) / "schedule.csv") == sha256(root / "schedule.csv")
+    planned_after = read_result(lake, NAME).poc.set_index(["element", "scan_date"])["planned_poc"]
+    assert planned_before["Deck", "2018-07-01"] == 50 and planned_after["Deck", "2018-07-01"] == 30
+    assert planned_after.drop(("Deck", "2018-07-01")).equals(planned_before.drop(("Deck", "2018-07-01")))
+    rows = lake.read_lineage(NAME, assets=["withdrawn"])
+    assert list(rows["source_hashes"].iloc[-1]) == [old_schedule]
+    assert lake.verify(NAME) == []  # the kept file checks against its row
 
 
 def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
@@ -185,45 +223,39 @@ def test_a_failed_date_stays_visible_and_does_not_block_the_roll_up(lake_copy):
     assert not lake.has_asset(lake.asset_rel(NAME, "as_built_cloud", "2018-07-20"))
 
 
-def test_roll_up_refreshes_by_automation_when_a_date_lands_despite_a_failed_date(lake_copy):
-    lake = lake_copy
-    pa = project_assets(NAME)
-    defs = dg.Definitions(
-        assets=list(pa.assets),
-        resources=run_resources(lake),
-    )
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, DATES + ["2018-07-20"])
-    resources = run_resources(lake)
-    assert dg.materialize(
-        pa.assets, selection=pa.design_keys, instance=instance, resources=resources, run_config=QUIET
-    ).success
-    first = dg.evaluate_automation_conditions(defs=defs, instance=instance)
-    assert first.total_requested == 0  # the condition only reacts to updates after it starts being evaluated
-    failed = dg.materialize(
-        pa.assets,
-        selection=[pa.key("as_built_cloud")],
-        partition_key="2018-07-20",
-        instance=instance,
-        resources=resources,
-        raise_on_error=False,
-        run_config=QUIET,
-    )
-    assert not failed.success  # no scan file for that date
-    second = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=first.cursor)
-    assert second.total_requested == 0
-    ok = dg.materialize(
-        pa.assets,
-        selection=[pa.key("raw_poc")],
-        partition_key=DATES[0],
-        instance=instance,
-        resources=resources,
-        run_config=QUIET,
-    )
-    assert ok.success
-    after = dg.evaluate_automation_conditions(defs=defs, instance=instance, cursor=second.cursor)
-    assert after.get_requested_partitions(pa.key("poc_table")) == {None}
-    assert after.get_num_requested(pa.key("registration_table")) == 0  # its dependency did not update
+def test_cli_runs_are_recorded_in_the_lakes_instance_under_the_projects_jobs_with_their_checks(ran):
+    """`run` records into <lake>/.dagster (no DAGSTER_HOME in tests): one run per job, with the code location's
+    origin (the UI files them under their job and re-executes them) and the lake in their run config; the asset
+    checks ran with them."""
+    _, lake, _ = ran
+    with open_instance(lake.root) as instance:
+        runs = instance.get_runs()
+        jobs = sorted((r.job_name, r.tags.get("dagster/partition")) for r in runs)
+        assert jobs == [
+            ("tiny_bridge_project_inputs_job", None),
+            ("tiny_bridge_rollups_job", None),
+            ("tiny_bridge_scan_dates_job", DATES[0]),
+            ("tiny_bridge_scan_dates_job", DATES[1]),
+        ]
+        for r in runs:
+            assert r.status == dg.DagsterRunStatus.SUCCESS
+            assert r.remote_job_origin.repository_origin.code_location_origin.location_name == "progress_pipeline"
+            assert r.run_config["resources"]["lake"]["config"]["root"] == str(lake.root.absolute())
+        evaluations = {}
+        for r in runs:
+            for entry in instance.all_logs(r.run_id, of_type=dg.DagsterEventType.ASSET_CHECK_EVALUATION):
+                ev = entry.dagster_event.event_specific_data
+                evaluations[(ev.check_name, r.tags.get("dagster/partition"))] = ev
+    assert (lake.root / ".dagster" / "dagster.yaml").read_text() == SHIPPED_CONFIG.read_text()
+    for date in DATES:
+        reg = evaluations[("registration_quality", date)]
+        assert reg.passed and reg.metadata["rmse_m"].value < 0.02 and reg.metadata["points_matched"].value > 500
+        # the tiny bridge's parapet is never built nor seen: occluded, confidence 0, flagged (a warning)
+        confidence = evaluations[("coverage_confidence", date)]
+        assert not confidence.passed and confidence.severity == dg.AssetCheckSeverity.WARN
+        assert "Parapet_W: 0.00 of its faces seen (occluded)" in confidence.metadata["problems"].value
+    assert evaluations[("rules_consistency", None)].passed
+    assert evaluations[("scan_cadence", None)].passed  # no cadence in the tiny project.toml
 
 
 def test_method_override_is_captured_by_registration_settings(lake_copy):

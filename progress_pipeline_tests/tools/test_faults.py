@@ -32,8 +32,8 @@ from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import read_epoch, read_scan, write_las
 from progress_pipeline.io.verify import verify
 from progress_pipeline.orchestration.assets import project_assets
-from progress_pipeline.orchestration.checks import project_checks
 from progress_pipeline.orchestration.io_manager import LakeIOManager
+from progress_pipeline.orchestration.lineage_checks import project_checks
 from progress_pipeline.orchestration.resources import PipelineSettings
 from progress_pipeline.orchestration.runner import (
     QUIET,

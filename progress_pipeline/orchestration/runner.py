@@ -111,7 +111,7 @@ def _say_revised(rel: str, why: str, kept_at: str) -> None:
 def run_config(lake: Lake, method: str | None = None, coarse: str | None = None) -> dict:
     """A CLI run's config: the lake and the method / coarse override as resource config (the UI shows them in
     the run's config and a re-execution keeps them), console logs off."""
-    root = str(lake.root.absolute())
+    root = str(lake.location)  # the folder made absolute, or the s3:// URL
     settings = {"method": method or "", "coarse": coarse or ""}
     return {
         "resources": {
@@ -127,7 +127,7 @@ def _job_defs(lake: Lake, project: str) -> dict[str, dg.JobDefinition]:
     """The project's jobs as the code location on ``lake`` defines them: inputs, dates, roll-ups."""
     from .definitions import build_definitions, job_names
 
-    defs = build_definitions(lake.root.absolute())
+    defs = build_definitions(lake.location)
     return {kind: defs.resolve_job_def(name) for kind, name in job_names(project).items()}
 
 

@@ -118,7 +118,9 @@ def print_where(project: str, lake, report: bool = True, out=None) -> None:
 
     out = out or sys.stderr
     me = command_name()
-    lake_arg = "" if Path(lake.root).absolute() == default_lake_root().absolute() else f" --lake {lake.root}"
+    default = default_lake_root()
+    default = default if isinstance(default, str) else default.absolute()
+    lake_arg = "" if str(lake.location) == str(default) else f" --lake {lake.location}"
     index = lake.report_dir(project) / REPORT_DIR / "index.html"
     if report and index.is_file():
         print(f"report:    {index.absolute()}  (open it: {me} report {project}{lake_arg})", file=out)
@@ -181,7 +183,7 @@ def cmd_backfill(args) -> int:
             backfill_id, count = submit_backfill(lake, name, instance, dates=dates, method=args.method)
         print(
             f"backfill {backfill_id} of {name}: {count} scan dates submitted to the daemon of {instance_home(lake.root)}"
-            f"; follow it in the UI's Backfills tab (progress-pipeline ui --lake {lake.root})"
+            f"; follow it in the UI's Backfills tab (progress-pipeline ui --lake {lake.location})"
         )
         return 0
     backfill_id = uuid.uuid4().hex[:8]

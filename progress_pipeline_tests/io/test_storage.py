@@ -96,15 +96,16 @@ def test_s3_report_folder_pulls_then_pushes_only_what_changed(s3_env):
 
 
 @pytest.mark.parametrize("where", ["local", "s3"])
-def test_landing_registration_skips_the_same_bytes_and_refuses_changed_ones(where, tmp_path, request):
+def test_landing_registration_skips_the_same_bytes_revises_inputs_and_refuses_changed_scans(where, tmp_path, request):
     if where == "s3":
         request.getfixturevalue("s3_env")
     lake = Lake(tmp_path / "lake" if where == "local" else "s3://lake/landing-test")
     project = tmp_path / "project"
     (project / "scans").mkdir(parents=True)
     (project / "project.toml").write_text('name = "p"\n')
+    (project / "schedule.csv").write_text("task\n")
     (project / "scans" / "2018-07-01.las").write_bytes(os.urandom(3000))
-    assert lake.register_project(project, "p") == ["project.toml", "scans/2018-07-01.las"]
+    assert lake.register_project(project, "p") == ["project.toml", "schedule.csv", "scans/2018-07-01.las"]
     assert lake.register_project(project, "p") == []  # the same bytes: nothing to do
     assert lake.landing_projects() == ["p"]
     assert [e.key for e in lake.epochs("p")] == ["2018-07-01"]
@@ -112,8 +113,25 @@ def test_landing_registration_skips_the_same_bytes_and_refuses_changed_ones(wher
     changed = tmp_path / "project.toml.new"  # a new file in its place (the landing copy may be a hard link)
     changed.write_text('name = "p"\nunits = "ft"\n')
     changed.replace(project / "project.toml")
+    (project / "schedule.csv").unlink()
+    heard = []
+    assert lake.register_project(project, "p", on_revised=lambda *a: heard.append(a)) == ["project.toml"]
+    assert lake.storage.read_bytes("landing/p/project.toml") == changed_bytes(project)
+    assert not lake.storage.exists("landing/p/schedule.csv")
+    kept = {rel: at for rel, _, at in heard}
+    assert sorted(kept) == ["project.toml", "schedule.csv"]
+    assert lake.storage.read_bytes(kept["project.toml"]) == b'name = "p"\n'  # the earlier file, unmodified
+    assert lake.storage.read_bytes(kept["schedule.csv"]) == b"task\n"
+    assert sorted(lake.read_lineage("p", assets=["withdrawn"])["output_file"]) == sorted(kept.values())
+    rewritten = tmp_path / "scan.new"  # a scan written anew (a LAS writer writes a new file)
+    rewritten.write_bytes(os.urandom(3000))
+    rewritten.replace(project / "scans" / "2018-07-01.las")
     with pytest.raises(InputError, match="differs from .*landing"):
         lake.register_project(project, "p")
+
+
+def changed_bytes(project):
+    return (project / "project.toml").read_bytes()
 
 
 def test_same_content_on_a_multipart_object_compares_the_bytes(s3_env, tmp_path):

@@ -56,6 +56,7 @@ ARCHIVE = "archive"
 LOCKS = "locks"
 WITHDRAWN = "withdrawn"  # landing/<project>/withdrawn/<time>/<file>
 WITHDRAWN_ASSET = "withdrawn"  # the lineage rows of withdrawals
+UI_PICTURES = "dagster"  # reports/<project>/dagster/: the poc_table roll-up's pictures as the UI shows them
 
 # Parquet key-value metadata: provenance (what produced the file) and stage data (what a reader needs).
 PROVENANCE_KEY = b"progress_pipeline.provenance"

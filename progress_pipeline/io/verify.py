@@ -37,6 +37,7 @@ from .lake import (
     LINEAGE_SCHEMA,
     PREVIOUS_KEY,
     REPORTS,
+    UI_PICTURES,
     WITHDRAWN_ASSET,
     Lake,
     head_record,
@@ -279,6 +280,12 @@ def _verify_reports(lake: Lake, project: str, latest: dict, sha: _Hashes) -> lis
     newest: dict[str, tuple[float, str | None]] = {}  # report file -> (when listed, sha256 or None)
     by_suffix: list[tuple[str, float]] = []  # labelled clouds: paths relative to the report's own folder
     listed_until = 0.0
+    # poc_table redraws the UI's pictures whenever it runs, a report listing names them only when the report is
+    # rendered too (not after a --no-report run): drawn after the newest listing naming them, they wait for it
+    pictures_drawn = max(
+        (r["materialized_at"].timestamp() for r in latest.values() if r["asset"] == "poc_table" and r["output_hash"]),
+        default=-1.0,
+    )
     for rel, row in latest.items():
         if row["asset"] not in LISTING_ASSETS or row["output_hash"] is None or sha(rel) != row["output_hash"]:
             continue  # none, retired, or the listing itself is off (reported above)
@@ -300,6 +307,8 @@ def _verify_reports(lake: Lake, project: str, latest: dict, sha: _Hashes) -> lis
         for suffix, cloud_when in by_suffix:
             if rel.endswith(suffix) and cloud_when > when:
                 when, expected = cloud_when, None  # rewritten by a newer labelled cloud: not listed yet
+        if rel.startswith(f"{REPORTS}/{project}/{UI_PICTURES}/") and pictures_drawn > when:
+            when, expected = pictures_drawn, None  # redrawn by a newer poc_table: not listed yet
         if when < 0:
             if path.stat().st_mtime <= listed_until:
                 out.append(Mismatch(rel, "no report listing names this file"))

@@ -32,7 +32,7 @@ from dagster import AssetExecutionContext
 from .. import __version__, stages
 from ..errors import PipelineError
 from ..io._atomic import is_temp
-from ..io.lake import LANDING, check_partition, sha256_file, to_json
+from ..io.lake import LANDING, UI_PICTURES, check_partition, sha256_file, to_json
 from ..io.project import load_project
 from ..io.scans import scan_listing
 from ..method import build_method
@@ -60,7 +60,6 @@ KINDS["labelled_cloud"] = frozenset({"laz", "png"})
 KINDS["progress_report"] = frozenset({"html", "png", "parquet"})
 KINDS["owner_exports"] = frozenset({"ifc", "bcf", "csv"})
 DEFAULT_OWNERS = ("team:ops",)  # project.toml [monitoring] owners replaces it
-UI_PICTURES = "dagster"  # <lake>/reports/<project>/dagster/: the roll-up's pictures as the UI shows them
 REPORT_URL_ENV = "PROGRESS_PIPELINE_REPORT_URL"  # where <lake>/reports/ is served (progress-pipeline ui sets it)
 
 _PACKAGE = Path(__file__).resolve().parents[1]

@@ -205,15 +205,19 @@ def _resolve_dates(dates) -> list[dt.date]:
     return chosen
 
 
-def _prepare_dest(dest: Path, overwrite: bool) -> None:
+def _prepare_dest(dest: Path, overwrite: bool, files: tuple[str, ...] = ()) -> None:
+    """An empty folder for a generated project; with ``overwrite`` only a generated one (truth/scenario.json) is
+    cleared: its design, scans and truth folders and the named top-level ``files``."""
     if dest.exists() and any(dest.iterdir()):
         if not overwrite:
-            raise FileExistsError(f"{dest}: folder exists and is not empty (use overwrite=True for a demo folder)")
+            raise FileExistsError(f"{dest}: folder exists and is not empty (use overwrite=True for a generated folder)")
         if not (dest / "truth" / "scenario.json").is_file():
-            raise FileExistsError(f"{dest}: not a demo project folder (no truth/scenario.json); refusing to overwrite")
+            raise FileExistsError(f"{dest}: not a generated project folder (no truth/scenario.json); refusing")
         for sub in ("design", "scans", "truth"):
             if (dest / sub).is_dir():
                 shutil.rmtree(dest / sub)
+        for name in files:
+            (dest / name).unlink(missing_ok=True)
     dest.mkdir(parents=True, exist_ok=True)
 
 

@@ -265,20 +265,7 @@ def terrain_meshes(layout: BridgeLayout, state: SiteState, crop: Crop, seed: int
     XI, Y = np.meshgrid(xi_ax, y_ax, indexing="ij")
     xy = L.xy(XI.ravel(), Y.ravel())
     h, h_nat = terrain_heights(L, state, xy, seed)
-    vertices = np.column_stack([xy, h])
-    ni, nj = len(xi_ax), len(y_ax)
-    i = (np.arange(ni - 1)[:, None] * nj + np.arange(nj - 1)[None, :]).ravel()
-    faces = np.concatenate([np.column_stack([i, i + nj, i + nj + 1]), np.column_stack([i, i + nj + 1, i + 1])])
-    natural = np.abs(h - h_nat) < 1e-6
-    tri_natural = natural[faces].all(axis=1)
-    out = []
-    for category, mask in (("terrain", tri_natural), ("fill", ~tri_natural)):
-        f = faces[mask]
-        used = np.unique(f)
-        remap = np.full(len(vertices), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        out.append(SceneMesh(category, vertices[used], remap[f]))
-    return out
+    return ground_meshes(xy, h, h_nat, len(xi_ax), len(y_ax))
 
 
 # ------------------------------------------------------------------------------------------ clutter
@@ -399,3 +386,21 @@ __all__ = [
     "terrain_heights",
     "vehicle_spot",
 ]
+
+
+def ground_meshes(xy: np.ndarray, h: np.ndarray, h_nat: np.ndarray, ni: int, nj: int) -> list[SceneMesh]:
+    """An ni x nj height grid as two meshes: "terrain" where the ground is natural, "fill" where earthwork
+    moved it (a triangle is natural only when all three corners are)."""
+    vertices = np.column_stack([xy, h])
+    i = (np.arange(ni - 1)[:, None] * nj + np.arange(nj - 1)[None, :]).ravel()
+    faces = np.concatenate([np.column_stack([i, i + nj, i + nj + 1]), np.column_stack([i, i + nj + 1, i + 1])])
+    natural = np.abs(h - h_nat) < 1e-6
+    tri_natural = natural[faces].all(axis=1)
+    out = []
+    for category, mask in (("terrain", tri_natural), ("fill", ~tri_natural)):
+        f = faces[mask]
+        used = np.unique(f)
+        remap = np.full(len(vertices), -1, dtype=np.int64)
+        remap[used] = np.arange(len(used))
+        out.append(SceneMesh(category, vertices[used], remap[f]))
+    return out

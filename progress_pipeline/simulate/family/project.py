@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import io
 import json
-import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from ...config import UNIT_TO_METRES
 from ...io._atomic import atomic_output
 from ...io.meshes import write_stl
 from ...io.scans import write_las
+from ..demo import _prepare_dest
 from ..georef import Georef, apply, apply_relative, invert, random_drift
 from .clutter import Plant, draw_vegetation
 from .design import Design, design_bridge
@@ -105,17 +105,7 @@ def _matrix_columns(prefix: str, T: np.ndarray) -> dict[str, float]:
 
 
 def _prepare(dest: Path, overwrite: bool) -> None:
-    if dest.exists() and any(dest.iterdir()):
-        if not overwrite:
-            raise FileExistsError(f"{dest}: folder exists and is not empty (use overwrite=True for a family folder)")
-        if not (dest / "truth" / "scenario.json").is_file():
-            raise FileExistsError(f"{dest}: not a generated project folder (no truth/scenario.json); refusing")
-        for sub in ("design", "scans", "truth"):
-            if (dest / sub).is_dir():
-                shutil.rmtree(dest / sub)
-        for name in ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv"):
-            (dest / name).unlink(missing_ok=True)
-    dest.mkdir(parents=True, exist_ok=True)
+    _prepare_dest(dest, overwrite, ("project.toml", "schedule.csv", "precedence.csv", "control_points.csv"))
 
 
 def _project_toml(site: FamilySite) -> str:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..scene import SceneMesh, _polygon_distance, _segment_distance
+from ..scene import SceneMesh, _polygon_distance, _segment_distance, ground_meshes
 from .design import WINGWALL_TOP, Design, clipped_parts, footprint, wingwall_quad
 from .ground import natural_ground, valley_floor, water_level
 from .sequence import Sequence
@@ -240,17 +240,4 @@ def terrain_meshes(design: Design, ground: GroundOn, crop: SiteCrop) -> list[Sce
     XI, Y = np.meshgrid(xi_ax, y_ax, indexing="ij")
     xy = design.xy(XI.ravel(), Y.ravel())
     h, h_nat = ground(xy)
-    vertices = np.column_stack([xy, h])
-    ni, nj = len(xi_ax), len(y_ax)
-    i = (np.arange(ni - 1)[:, None] * nj + np.arange(nj - 1)[None, :]).ravel()
-    faces = np.concatenate([np.column_stack([i, i + nj, i + nj + 1]), np.column_stack([i, i + nj + 1, i + 1])])
-    natural = np.abs(h - h_nat) < 1e-6
-    tri_natural = natural[faces].all(axis=1)
-    out = []
-    for category, mask in (("terrain", tri_natural), ("fill", ~tri_natural)):
-        f = faces[mask]
-        used = np.unique(f)
-        remap = np.full(len(vertices), -1, dtype=np.int64)
-        remap[used] = np.arange(len(used))
-        out.append(SceneMesh(category, vertices[used], remap[f]))
-    return out
+    return ground_meshes(xy, h, h_nat, len(xi_ax), len(y_ax))

@@ -15,53 +15,16 @@ import dagster as dg
 
 from ..io.lake import Lake, default_lake_root
 from .alerts import alert_sensor
-from .assets import DEFAULT_OWNERS, ProjectAssets, project_assets
+from .assets import DEFAULT_OWNERS, project_assets
 from .checks import cadence_checks, monitoring_of, quality_checks
 from .io_manager import LakeIOManager
+from .jobs import ROLLUPS, job_names, project_jobs
 from .lineage_checks import lake_checks_schedule, project_checks
-from .partitions import dagster_name
 from .resources import LakeResource, PipelineSettings
 from .rollups import rollup_sensor
-from .sensors import TAG_PROJECT, scan_upload_sensor
+from .sensors import scan_upload_sensor
 
 CADENCE_JOB = "progress_pipeline_scan_cadence_job"
-
-
-def job_names(project: str) -> dict[str, str]:
-    """The project's jobs by role: ``inputs``, ``dates`` (partitioned by scan date), ``rollups``."""
-    prefix = dagster_name(project)
-    return {
-        "inputs": f"{prefix}_project_inputs_job",
-        "dates": f"{prefix}_scan_dates_job",
-        "rollups": f"{prefix}_rollups_job",
-    }
-
-
-def project_jobs(pa: ProjectAssets) -> list:
-    """Three jobs per project, for the Jobs page, the command line's runs and ``dagster job backfill``: the
-    project inputs (unpartitioned), the date chain (partitioned) and the roll-ups."""
-    names = job_names(pa.project)
-    return [
-        dg.define_asset_job(
-            names["dates"],
-            selection=dg.AssetSelection.assets(*pa.date_keys),  # partitioned by pa.partitions_def (inferred)
-            tags={TAG_PROJECT: pa.project},
-            description=f"Ingest, register, segment and measure one scan date of {pa.project} (a partition).",
-        ),
-        dg.define_asset_job(
-            names["inputs"],
-            selection=dg.AssetSelection.assets(*pa.design_keys),
-            tags={TAG_PROJECT: pa.project},
-            description=f"Read and validate {pa.project}'s project folder and build its virtual cloud.",
-        ),
-        dg.define_asset_job(
-            names["rollups"],
-            selection=dg.AssetSelection.assets(*pa.rollup_keys),
-            tags={TAG_PROJECT: pa.project},
-            description=f"{pa.project}'s POC table (the rules across dates), registration table and report, over "
-            "every date in the lake (the roll-up sensor runs it once the dates settle).",
-        ),
-    ]
 
 
 def build_definitions(
@@ -75,10 +38,12 @@ def build_definitions(
     names = lake.landing_projects()
     projects = [project_assets(name, monitoring_of(lake, name).owners or DEFAULT_OWNERS) for name in names]
     jobs = {pa.project: project_jobs(pa) for pa in projects}
-    sensors = [scan_upload_sensor(pa, minimum_interval_seconds=sensor_interval_seconds) for pa in projects]
+    sensors = [
+        scan_upload_sensor(pa, jobs[pa.project], minimum_interval_seconds=sensor_interval_seconds) for pa in projects
+    ]
     schedules = []
     if projects:
-        rollup_jobs = [j for js in jobs.values() for j in js if j.name.endswith("_rollups_job")]
+        rollup_jobs = [js[ROLLUPS] for js in jobs.values()]
         names_by_project = {pa.project: job_names(pa.project) for pa in projects}
         sensors.append(rollup_sensor(projects, names_by_project, rollup_jobs, sensor_interval_seconds))
         sensors.append(alert_sensor(projects, minimum_interval_seconds=sensor_interval_seconds))
@@ -101,7 +66,7 @@ def build_definitions(
         asset_checks=[c for pa in projects for c in quality_checks(pa) + project_checks(pa)],
         sensors=sensors,
         schedules=schedules + [lake_checks_schedule(pa) for pa in projects],
-        jobs=[job for js in jobs.values() for job in js],
+        jobs=[job for js in jobs.values() for job in js.values()],
         resources={
             "io_manager": LakeIOManager(root=str(root)),
             "lake": LakeResource(root=str(root)),

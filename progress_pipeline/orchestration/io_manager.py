@@ -31,6 +31,7 @@ from ..errors import PipelineError
 from ..io.lake import LAKE_ENV, Lake, StoredAsset, default_lake_root, to_json
 from ..io.locks import holding
 from . import codec
+from .jobs import WRITES_INPUTS
 
 PROJECT_KEY = "progress_pipeline/project"  # definition metadata of every asset: its landing project name
 CACHED_VALUES = 4
@@ -112,7 +113,7 @@ class LakeIOManager(dg.ConfigurableIOManager):
         keys = [k.path for k in (run.asset_selection or [])] if run is not None else []
         modes = run_lock_mode(keys)
         if run is not None and not keys and run.tags.get(PROJECT_KEY):  # a whole job launched from the UI
-            modes = {run.tags[PROJECT_KEY]: run.job_name.endswith("_project_inputs_job")}
+            modes = {run.tags[PROJECT_KEY]: run.job_name.endswith(WRITES_INPUTS)}
         with contextlib.ExitStack() as stack:
             for project, exclusive in sorted(modes.items()):
                 stack.enter_context(holding(self.lake.lock(project), shared=not exclusive, wait_s=RUN_LOCK_WAIT_S))

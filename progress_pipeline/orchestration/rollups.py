@@ -29,6 +29,7 @@ import dagster as dg
 from dagster._core.execution.backfill import BulkActionStatus
 
 from .assets import ProjectAssets
+from .jobs import DATES, INPUTS, INPUTS_AND_DATE, ROLLUPS
 from .sensors import TAG_PROJECT, TAG_TRIGGER
 
 SENSOR_NAME = "progress_pipeline_rollups"
@@ -59,8 +60,7 @@ class ProjectKeys:
     """How the sensor recognises a project's runs."""
 
     project: str
-    inputs_job: str
-    dates_job: str
+    upstream_jobs: frozenset[str]  # the inputs, dates and inputs-and-date jobs
     rollups_job: str
     upstream: frozenset
     poc_table: dg.AssetKey
@@ -69,9 +69,8 @@ class ProjectKeys:
     def of(cls, pa: ProjectAssets, jobs: dict[str, str]) -> ProjectKeys:
         return cls(
             pa.project,
-            jobs["inputs"],
-            jobs["dates"],
-            jobs["rollups"],
+            frozenset(jobs[r] for r in (INPUTS, DATES, INPUTS_AND_DATE) if r in jobs),
+            jobs[ROLLUPS],
             frozenset(pa.design_keys + pa.date_keys),
             pa.key("poc_table"),
         )
@@ -82,7 +81,7 @@ def classify(keys: ProjectKeys, job_name: str, asset_selection) -> str | None:
     ``asset_selection`` (None: the whole job)."""
     if job_name == keys.rollups_job:
         return ROLLUP
-    if job_name in (keys.inputs_job, keys.dates_job):
+    if job_name in keys.upstream_jobs:
         return ROLLUP if asset_selection and keys.poc_table in asset_selection else UPSTREAM
     if asset_selection:
         if keys.poc_table in asset_selection:
@@ -168,7 +167,7 @@ def rollup_sensor(
             requests.append(
                 dg.RunRequest(
                     run_key=f"rollups:{s.last}",
-                    job_name=jobs[project]["rollups"],
+                    job_name=jobs[project][ROLLUPS],
                     tags={TAG_PROJECT: project, TAG_TRIGGER: "rollup-sensor", "progress_pipeline/after_run": s.last},
                 )
             )

@@ -13,11 +13,12 @@ from dagster import SensorEvaluationContext
 
 from ..errors import LakeError
 from ..io.lake import LANDING, sha256_file
+from . import jobs as roles
 from . import uploads
 from .assets import ProjectAssets
+from .jobs import TAG_PROJECT
 from .resources import LakeResource
 
-TAG_PROJECT = "progress_pipeline/project"
 TAG_TRIGGER = "progress_pipeline/trigger"
 _ENDED = {dg.DagsterRunStatus.SUCCESS: uploads.SUCCESS, dg.DagsterRunStatus.FAILURE: uploads.FAILURE}
 _ENDED[dg.DagsterRunStatus.CANCELED] = uploads.FAILURE
@@ -38,18 +39,24 @@ def run_outcomes(instance: dg.DagsterInstance, run_keys, sensor_name: str) -> di
 
 def scan_upload_sensor(
     pa: ProjectAssets,
+    jobs: dict | None = None,
     *,
     minimum_interval_seconds: int = 30,
     limits: uploads.Limits | None = None,
     default_status: dg.DefaultSensorStatus = dg.DefaultSensorStatus.RUNNING,
 ) -> dg.SensorDefinition:
+    """``jobs``: the project's jobs by role (``jobs.project_jobs``; the same objects as the definitions'): every
+    run it requests is a run of one of them, with that job's whole selection."""
     name, limits = f"{pa.prefix}_scan_upload_sensor", limits or uploads.Limits()
+    jobs = jobs or roles.project_jobs(pa)
+    role = {uploads.DATE: roles.DATES, uploads.INPUTS: roles.INPUTS, uploads.ROLLUPS: roles.ROLLUPS}
+    role[uploads.INPUTS_AND_DATE] = roles.INPUTS_AND_DATE
     selection = {uploads.DATE: pa.date_keys, uploads.INPUTS: pa.design_keys, uploads.ROLLUPS: pa.rollup_keys}
     selection[uploads.INPUTS_AND_DATE] = pa.design_keys + pa.date_keys
 
     @dg.sensor(
         name=name,
-        target=dg.AssetSelection.assets(*pa.design_keys, *pa.date_keys, *pa.rollup_keys),
+        jobs=list(jobs.values()),
         minimum_interval_seconds=minimum_interval_seconds,
         default_status=default_status,
         description=f"Watches landing/{pa.project}/scans/: a date whose files are complete (unchanged over two ticks) "
@@ -75,8 +82,14 @@ def scan_upload_sensor(
         for line in decision.log_lines:
             context.log.warning(line)
         tags = {TAG_PROJECT: pa.project, TAG_TRIGGER: "upload-sensor"}
-        runs = [
-            dg.RunRequest(run_key=r.run_key, partition_key=r.partition, asset_selection=selection[r.what], tags=tags)
+        runs = [  # the selection named too: the run records say what it materializes (roll-up sensor, locks)
+            dg.RunRequest(
+                run_key=r.run_key,
+                job_name=jobs[role[r.what]].name,
+                partition_key=r.partition,
+                asset_selection=selection[r.what],
+                tags=tags,
+            )
             for r in decision.requests
             if not (r.what == uploads.ROLLUPS and r.run_key.startswith(FAILED_ROLLUPS))
         ]

@@ -54,7 +54,12 @@ def test_one_group_prefix_partitions_and_sensor_per_project(tmp_path):
     ]
     jobs = {j.name for j in defs.jobs}
     for prefix in ("truax_creek", "bridge_2"):
-        assert {f"{prefix}_scan_dates_job", f"{prefix}_project_inputs_job", f"{prefix}_rollups_job"} <= jobs
+        assert {
+            f"{prefix}_scan_dates_job",
+            f"{prefix}_project_inputs_job",
+            f"{prefix}_inputs_and_date_job",
+            f"{prefix}_rollups_job",
+        } <= jobs
     assert defs.resolve_job_def("truax_creek_scan_dates_job").partitions_def.name == "truax_creek_scan_dates"
     assert defs.resources["lake"].root == str(lake.absolute())
     checks = {(k.asset_key.path[-1], k.name) for k in graph.asset_check_keys if k.asset_key.path[0] == "truax_creek"}

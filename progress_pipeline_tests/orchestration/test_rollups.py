@@ -36,7 +36,14 @@ TOY = types.SimpleNamespace(
     date_keys=[key("raw_poc")],
     key=key,
 )
-JOBS = {"toy-bridge": {"inputs": "toy_project_inputs_job", "dates": "toy_scan_dates_job", "rollups": "toy_rollups_job"}}
+JOBS = {
+    "toy-bridge": {
+        "inputs": "toy_project_inputs_job",
+        "dates": "toy_scan_dates_job",
+        "inputs_and_date": "toy_inputs_and_date_job",
+        "rollups": "toy_rollups_job",
+    }
+}
 ROLLUPS_JOB = dg.define_asset_job("toy_rollups_job", selection=[key("poc_table")])
 DEFS = dg.Definitions(
     assets=[raw_poc, poc_table],
@@ -96,6 +103,7 @@ def test_which_runs_count():
     keys = rollups.ProjectKeys.of(TOY, JOBS["toy-bridge"])
     assert rollups.classify(keys, "toy_scan_dates_job", None) == rollups.UPSTREAM
     assert rollups.classify(keys, "toy_project_inputs_job", None) == rollups.UPSTREAM
+    assert rollups.classify(keys, "toy_inputs_and_date_job", None) == rollups.UPSTREAM  # the upload sensor's first
     assert rollups.classify(keys, "toy_rollups_job", None) == rollups.ROLLUP
     assert rollups.classify(keys, "__ASSET_JOB", {key("raw_poc")}) == rollups.UPSTREAM  # the UI's Materialize
     assert rollups.classify(keys, "__ASSET_JOB", {key("raw_poc"), key("poc_table")}) == rollups.ROLLUP

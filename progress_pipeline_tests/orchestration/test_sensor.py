@@ -94,8 +94,25 @@ def test_new_complete_upload_adds_its_partition_and_requests_its_date_assets(lan
     result = landing.tick()
     (request,) = result.run_requests
     assert request.partition_key == "2018-06-08" and set(request.asset_selection) == set(landing.pa.date_keys)
+    assert request.job_name == "mini_bridge_scan_dates_job"  # a named job: the UI can re-execute it
     assert request.tags[sensors.TAG_PROJECT] == PROJECT
     assert landing.partitions == ["2018-06-08"]
+
+
+def test_a_projects_first_scan_runs_its_inputs_and_the_date_in_one_named_job(tmp_path):
+    landing = Landing(tmp_path / "lake")
+    landing.tick()  # no inputs materialized in this instance yet
+    landing.write("2018-06-08.las", b"a")
+    landing.tick()
+    (request,) = landing.tick().run_requests
+    assert request.job_name == "mini_bridge_inputs_and_date_job" and request.partition_key == "2018-06-08"
+    assert set(request.asset_selection) == set(landing.pa.design_keys + landing.pa.date_keys)
+    (landing.lake / "landing" / PROJECT / "project.toml").write_text(f'name = "{PROJECT}"\n# edited\n')
+    landing.inputs_materialized()
+    landing.tick()  # changed: acted on once stable
+    (inputs,) = landing.tick().run_requests
+    assert inputs.job_name == "mini_bridge_project_inputs_job" and inputs.partition_key is None
+    assert set(inputs.asset_selection) == set(landing.pa.design_keys)
 
 
 def test_a_failed_run_in_the_instance_is_retried_and_its_roll_ups_are_left_to_the_roll_up_sensor(landing):
@@ -169,6 +186,7 @@ def test_a_date_whose_files_are_deleted_leaves_the_partitions(landing):
     result = landing.tick()
     assert landing.partitions == []
     assert [set(r.asset_selection) for r in result.run_requests] == [set(landing.pa.rollup_keys)]
+    assert [r.job_name for r in result.run_requests] == ["mini_bridge_rollups_job"]
     # its results left assets/ for the archive, with a lineage row saying why
     (retired,) = Lake(landing.lake).history(PROJECT, "raw_poc", "2018-06-08").itertuples()
     assert not result_file.exists() and pd.isna(retired.output_hash) and "deleted from landing" in retired.parameters

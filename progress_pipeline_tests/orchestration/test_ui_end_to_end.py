@@ -207,6 +207,9 @@ def test_a_new_scan_gives_one_date_run_then_one_run_of_each_roll_up(site):
     rollups = [r for r in new if r["jobName"] == f"{PREFIX}_rollups_job"]
     assert len(dated) == 1 and dated[0]["status"] == "SUCCESS", new
     assert len(rollups) == 1 and len(new) == 2, new
+    # the sensors' runs are runs of the project's named jobs (re-executable from the UI), not an anonymous job
+    assert dated[0]["jobName"] == f"{PREFIX}_scan_dates_job" and dated[0]["tags"]["dagster/sensor_name"]
+    assert rollups[0]["tags"]["dagster/sensor_name"] == "progress_pipeline_rollups"
     assert float(rollups[0]["startTime"]) >= float(dated[0]["startTime"])
     for asset in ROLLUPS:  # each roll-up once more, in the roll-ups run
         latest = materializations(port, asset)
@@ -250,6 +253,7 @@ def test_a_broken_scan_turns_red_fails_its_check_is_missing_from_the_roll_up_and
     new = [r for r in runs(port) if r["runId"] not in before]
     dated = sorted((r for r in new if r["tags"].get("dagster/partition") == BROKEN), key=lambda r: r["startTime"])
     assert [r["status"] for r in dated] == ["FAILURE"] * tries, new
+    assert {r["jobName"] for r in dated} == {f"{PREFIX}_scan_dates_job"}  # the retry too
     failed = dated[0]
     rollups = [r for r in new if r["jobName"] == f"{PREFIX}_rollups_job"]
     assert 1 <= len(rollups) <= tries and len(new) == tries + len(rollups), new  # once per settled change

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import time
@@ -102,6 +103,9 @@ def _workers(root: psutil.Process, before: set[int]) -> list[psutil.Process]:
 def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: str) -> dict:
     from progress_pipeline.orchestration.definitions import job_names
 
+    # a fresh instance each round: one kept from an earlier round has a date run its roll-up sensor would roll up
+    # as soon as the daemon starts, a run that competes with the one measured
+    shutil.rmtree(work / f"home_{executor}", ignore_errors=True)
     home = prepare_home(work / f"home_{executor}")
     (work / f"location_{executor}.py").write_text(LOCATION.format(executor=executor))
     workspace = work / f"workspace_{executor}.yaml"

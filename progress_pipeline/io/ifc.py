@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from ..errors import InputError
 from ..model import DesignSource, ElementMesh
@@ -98,6 +97,7 @@ def read_ifc_design(path: Path, coarse: str = "control-points") -> IfcDesign:
     """Every element with a body, tessellated, in metres of the model's engineering axes (map scale applied)."""
     import ifcopenshell.geom
     import ifcopenshell.util.unit
+    import trimesh  # here, not at import: a date run reads no design file (io.meshes)
 
     path = Path(path)
     model = open_ifc(path)

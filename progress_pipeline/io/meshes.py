@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from ..errors import InputError
 from ..model import ElementMesh
@@ -50,6 +49,8 @@ def read_element_mesh(path: Path, scale: float) -> ElementMesh:
         raise InputError(path, "empty mesh file")
     if path.suffix.lower() == ".stl":
         _check_stl(path)
+    import trimesh  # here, not at import: ~1 CPU s with networkx, which a run that reads no mesh file never pays
+
     try:
         # force="mesh" concatenates OBJ/PLY scenes (several objects) into one mesh; process=False keeps
         # the raw vertices so that non-finite values are reported, not silently dropped.

@@ -35,7 +35,6 @@ from ..io._atomic import is_temp
 from ..io.lake import LANDING, UI_PICTURES, check_partition, sha256_file, to_json
 from ..io.project import load_project
 from ..method import build_method
-from ..report.text import element_date_text
 from . import checks, codec, quality
 from .io_manager import PROJECT_KEY, Dated
 from .metadata import COLUMN_SCHEMAS, POC_COLUMNS, dagster_metadata, registration_metadata, table_metadata
@@ -124,6 +123,8 @@ def _matrix_md(values) -> dg.MetadataValue:
 def _text_md(poc: pd.DataFrame, column: str, title: str, signed: bool = False) -> dg.MetadataValue:
     if poc.empty:
         return dg.MetadataValue.md(f"{title}: no scan date yet")
+    from ..report.text import element_date_text  # the report package (matplotlib): not at definitions load
+
     return dg.MetadataValue.md("```\n" + element_date_text(poc, column, title, signed=signed) + "\n```")
 
 

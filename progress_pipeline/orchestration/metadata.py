@@ -16,7 +16,6 @@ import pandas as pd
 from dagster import MetadataValue, TableColumn, TableRecord, TableSchema
 
 from ..method.transforms import parse_matrix
-from ..report.plots import CLOSE_ENOUGH, UNACCEPTABLE, element_by_date
 
 POC_COLUMNS = ("element", "scan_date", "poc", "poc_raw", "planned_poc", "difference", "detected", "status")
 
@@ -92,6 +91,8 @@ def dagster_metadata(
     The UI renders a markdown value inline only under 1,000 characters: with ``links`` (picture name -> URL, the
     report server of ``progress-pipeline ui``) each picture is a short image link shown in place, and the
     pictures also follow embedded (``data:`` URIs, one click away, needing no server); without, embedded only."""
+    from ..report.plots import CLOSE_ENOUGH, UNACCEPTABLE, element_by_date  # matplotlib: not at definitions load
+
     poc = poc_df
     pngs = {"heat_map": heat_map, "difference_map": difference_map, "s_curve": s_curve}
     if links:

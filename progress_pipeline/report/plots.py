@@ -33,7 +33,6 @@ from pathlib import Path
 import matplotlib.dates as mdates
 import numpy as np
 import pandas as pd
-import trimesh
 from matplotlib.colors import BoundaryNorm, LinearSegmentedColormap, ListedColormap, TwoSlopeNorm
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
@@ -244,6 +243,8 @@ def element_weights(elements: Iterable[ElementMesh], by: str = "area") -> dict[s
     (watertight) meshes, so an element whose mesh is not gets its area instead."""
     if by not in ("area", "volume"):
         raise ValueError(f"unknown weighting {by!r}; expected 'area' or 'volume'")
+    import trimesh  # here: a date run (the labelled cloud's pictures) needs the plots, not trimesh
+
     out = {}
     for e in elements:
         mesh = trimesh.Trimesh(

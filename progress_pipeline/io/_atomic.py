@@ -14,7 +14,7 @@ import re
 import socket
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -23,7 +23,7 @@ _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
 _HOST = re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:40] or "host"
-_TEMP_RE = re.compile(r"^\..+\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.[^.]+\.tmp$")
+_TEMP_RE = re.compile(r"^\.(?P<target>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.[^.]+\.tmp$")
 # A temp file of another host cannot be checked for a live writer: it is stale once this old (no single
 # lake write takes a day).
 FOREIGN_TEMP_AGE_S = 24 * 3600.0
@@ -77,14 +77,24 @@ def is_stale_temp(path: Path, now: float | None = None) -> bool:
     return age > FOREIGN_TEMP_AGE_S
 
 
-def reap_stale_temps(folder: Path) -> list[Path]:
-    """Remove the stale temp files (``.*.tmp``) under ``folder``; return them."""
+def temp_target(path: Path) -> str | None:
+    """The name of the file a temp file of ``atomic_output`` was to replace (None: not one, or of the old
+    naming, which does not say)."""
+    m = _TEMP_RE.match(Path(path).name)
+    return m["target"] if m else None
+
+
+def reap_stale_temps(folder: Path, of: Callable[[str], bool] | None = None) -> list[Path]:
+    """Remove the stale temp files (``.*.tmp``) under ``folder`` (only those whose target name passes ``of``,
+    when given); return them."""
     folder = Path(folder)
     if not folder.is_dir():
         return []
     removed = []
     now = time.time()
     for path in folder.rglob(".*.tmp"):
+        if of is not None and not of(temp_target(path) or ""):
+            continue
         if path.is_file() and is_stale_temp(path, now):
             with contextlib.suppress(FileNotFoundError):
                 path.unlink()

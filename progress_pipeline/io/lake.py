@@ -6,8 +6,8 @@ Layout under the lake root (``$PROGRESS_PIPELINE_LAKE``, default ``./data_lake``
     landing/<project>/                       project folders as delivered (input contract); never modified here
     assets/<project>/<asset>.parquet         unpartitioned assets
     assets/<project>/<asset>/<date>.parquet  assets partitioned by scan date (ISO date)
-    archive/<project>/<asset>[/<date>]/<sha256>.parquet   every version of the result assets (history): a hard
-                                             link to the current file, which keeps its bytes once replaced
+    archive/<project>/<asset>[/<date>]/<sha256>.parquet   every version of the result assets (history): a
+                                             reflink or copy of the file as written (small files), its own inode
     lineage/<time>_<run>_<project>_<asset>[_<date>]_<id>.parquet   one small file = one row per materialization
     lineage/_<project>.head                  the newest lineage file of the project and its sha256: each
                                              lineage file names its predecessor's hash (a chain), so an edit
@@ -62,6 +62,7 @@ ARCHIVE = "archive"
 LOCKS = "locks"
 WITHDRAWN = "withdrawn"  # landing/<project>/withdrawn/<time>/<file>
 WITHDRAWN_ASSET = "withdrawn"  # the lineage rows of withdrawals
+UNREAD_ASSET = "unread"  # the lineage rows of landing files no step reads (a README.md among the scans)
 UI_PICTURES = "dagster"  # reports/<project>/dagster/: the poc_table roll-up's pictures as the UI shows them
 
 # Parquet key-value metadata: provenance (what produced the file) and stage data (what a reader needs).
@@ -283,12 +284,25 @@ class Lake:
         self._local_only("verify")
         return verify(self, project)
 
-    def reap_stale_temps(self) -> list[Path]:
-        """Remove temp files left by writers that were killed (``_atomic.reap_stale_temps``; an S3 lake has
-        none: an object appears whole or not at all)."""
+    def reap_stale_temps(self, project: str | None = None) -> list[Path]:
+        """Remove temp files left by writers that were killed (``_atomic.reap_stale_temps``: only those whose
+        writer process is gone, so a live writer's, holding the lock or not, is never touched); of one project
+        (its landing, assets, archive and report folders, its lineage files, the hash cache) or of the whole
+        lake. Every entry point that writes to a lake calls it: ``run``, a Dagster run (the IO manager), the
+        upload sensor. An S3 lake has none: an object appears whole or not at all."""
         if not self.storage.is_local:
             return []
-        return [p for d in (LANDING, ASSETS, ARCHIVE, REPORTS, LINEAGE) for p in reap_stale_temps(self.root / d)]
+        if project is None:
+            folders = [self.root / d for d in (LANDING, ASSETS, ARCHIVE, REPORTS, LINEAGE, Path(HASH_CACHE).parent)]
+            return [p for d in folders for p in reap_stale_temps(d)]
+        check_name(project)
+        folders = [self.root / d / project for d in (LANDING, ASSETS, ARCHIVE, REPORTS)]
+        removed = [p for d in folders for p in reap_stale_temps(d)]
+        # lineage/ and .cache/ are shared by the projects: there, this project's lineage files and head, and
+        # the hash cache (every project's writers keep it)
+        removed += reap_stale_temps(self.lineage_dir, lambda target: _lineage_of(target) == project)
+        removed += reap_stale_temps((self.root / HASH_CACHE).parent, lambda target: target == Path(HASH_CACHE).name)
+        return removed
 
     def _local_only(self, what: str) -> None:
         if not self.storage.is_local:
@@ -590,7 +604,8 @@ class Lake:
     ) -> Written:
         """Write an asset file and append its lineage row as one step, under the project's lineage lock, so the
         newest row naming a file always describes the file there. With ``keep_version`` this version is also
-        kept under archive/ (a hard link: no space while it is the current file) and the row names it."""
+        kept under archive/ (a reflink or a copy: its own file, so an edit of the current file in place cannot
+        change the kept version; these assets are small) and the row names it."""
         project = row["project"]
         with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
             written = self.write_asset(rel, table, provenance, data)
@@ -705,6 +720,55 @@ class Lake:
             for date in sorted(dates):
                 self.retire(project, date, f"scan withdrawn: {', '.join(f.name for f in files)}")
         return moved
+
+    def record_unread(self, project: str) -> list[str]:
+        """Record the sha256 of the files in landing/<project>/scans/ that are no scans (a README.md an uploader
+        put there: left out with a warning, read by no step), so that, like every other landing file, their
+        bytes are in the lineage and ``verify`` finds an edit. One lineage row (asset ``unread``) with them as
+        its sources, for the files no row records yet: a file's first bytes are the ones it must keep (landing
+        files are never modified; withdraw one to replace it). ``run``, ``as_built_cloud`` and the upload
+        sensor call it whenever they list the folder. Returns the files recorded."""
+        try:
+            listing = self.scan_listing(check_name(project))
+        except InputError:  # no scans/ folder: nothing there
+            return []
+        if not listing.ignored:
+            return []
+        with holding(self._lineage_lock(project), wait_s=LINEAGE_LOCK_WAIT_S):
+            recorded = self.unread_files(project)
+            new = [rel for rel in (self.relpath(path) for path, _ in listing.ignored) if rel not in recorded]
+            hashes = []
+            for rel in list(new):
+                try:
+                    hashes.append(self.sha256_of(rel))
+                except OSError:  # gone meanwhile: the next listing decides
+                    new.remove(rel)
+            if new:
+                self.append_lineage(
+                    {
+                        "asset_key": f"{project}/{UNREAD_ASSET}",
+                        "project": project,
+                        "asset": UNREAD_ASSET,
+                        "parameters": to_json({"reason": "not a scan file: no step reads it"}),
+                        "source_files": new,
+                        "source_hashes": hashes,
+                    }
+                )
+        return new
+
+    def unread_files(self, project: str) -> dict[str, str]:
+        """The landing files of a project that ``record_unread`` recorded and that are still there (not
+        withdrawn since): lake path -> sha256."""
+        rows = self.read_lineage(project, assets=[UNREAD_ASSET, WITHDRAWN_ASSET])
+        out: dict[str, str] = {}
+        for row in rows.itertuples():
+            files, hashes = (list(v) if v is not None else [] for v in (row.source_files, row.source_hashes))
+            for rel, sha in zip(files, hashes):
+                if row.asset == WITHDRAWN_ASSET:
+                    out.pop(rel, None)
+                else:
+                    out[rel] = sha
+        return out
 
     def withdrawals(self, project: str) -> dict[str, str]:
         """Withdrawn scans of a project: their lake path under withdrawn/ -> sha256."""
@@ -826,6 +890,14 @@ class Lake:
         else:
             table = pa.concat_tables([self._lineage_table(f) for f in files])
         return table.to_pandas().sort_values("materialized_at", kind="stable").reset_index(drop=True)
+
+
+def _lineage_of(name: str) -> str | None:
+    """The project of a lineage file (or head) named ``name``, or None."""
+    if name.startswith("_") and name.endswith(".head"):
+        return name[1:-5]
+    m = _LINEAGE_NAME_RE.match(name)
+    return m["project"] if m else None
 
 
 def _cache_check(entries: dict) -> str:

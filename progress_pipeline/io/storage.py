@@ -231,13 +231,15 @@ class Storage:
             _write_marker(cached.with_name(f".{cached.name}{_TOKEN_SUFFIX}"), self.stat(rel).token)
         return "upload"
 
-    def copy(self, rel: str, dest_rel: str) -> None:
-        """``dest_rel`` holds ``rel``'s bytes: locally a hard link (else a reflink or a copy), on S3 a server-side
-        copy (one request; the new object appears whole)."""
+    def copy(self, rel: str, dest_rel: str, *, link: bool = False) -> str:
+        """``dest_rel`` holds ``rel``'s bytes: locally a reflink or a copy (its own file: nothing done to one path
+        can change the other), or a hard link when ``link`` (where the file system allows); on S3 a server-side
+        copy (one request; the new object appears whole). Returns how."""
         if self.is_local:
-            link_or_clone(Path(self.path(rel)), Path(self.path(dest_rel)))
-            return
+            src, dest = Path(self.path(rel)), Path(self.path(dest_rel))
+            return link_or_clone(src, dest) if link else clone(src, dest)
         self.fs.copy(self.path(rel), self.path(dest_rel))
+        return "copy"
 
     def move(self, rel: str, dest_rel: str) -> None:
         """``rel`` renamed to ``dest_rel`` (locally one rename; on S3 a copy, then the old object deleted)."""

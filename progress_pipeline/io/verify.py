@@ -9,7 +9,9 @@ What is checked, per project:
   no row names, or one a row retired, is a mismatch too);
 * versions: each ``archive/`` file holds the bytes its name (their sha256) says;
 * landing files: each scan and project file a lineage row read still has the bytes it had then (withdrawn
-  ones in ``withdrawn/`` too); a landing file nothing has read yet has nothing to be checked against;
+  ones in ``withdrawn/`` too), and so does each file of ``scans/`` that is no scan (a stray README.md: its
+  first bytes recorded by ``Lake.record_unread``; one not recorded yet is reported as unrecorded); a scan
+  nothing has read yet (its date not run) has nothing to be checked against;
 * reports: each file of ``reports/<project>/`` has the sha256 its newest listing records (``progress_report``,
   ``owner_exports``), and every file there older than the newest listing is listed;
 * the hash cache (``.cache/sha256.json``): each entry still in force (the file's size, mtime, inode and ctime
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from ..errors import one_line
+from ..errors import InputError, one_line
 from ._atomic import is_temp
 from .lake import (
     ARCHIVE,
@@ -178,6 +180,7 @@ def verify_project(
                     out.append(Mismatch(rel, "no lineage row names this file"))
     if landing and assets is None:
         out += _verify_landing(rows, sha)
+        out += _unrecorded_strays(lake, project)
     if assets is None or set(assets) & set(LISTING_ASSETS):
         out += _verify_reports(lake, project, latest, sha)
     return out
@@ -270,6 +273,25 @@ def _verify_landing(rows: list[dict], sha: _Hashes) -> list[Mismatch]:
                 )
             )
     return out
+
+
+def _unrecorded_strays(lake: Lake, project: str) -> list[Mismatch]:
+    """Files of landing/<project>/scans/ that are no scans and whose bytes no lineage row records (put there
+    after the last run or sensor tick, which record them: ``Lake.record_unread``): nothing vouches for them."""
+    try:
+        listing = lake.scan_listing(project)
+    except InputError:
+        return []
+    recorded = lake.unread_files(project)
+    return [
+        Mismatch(
+            rel,
+            "unrecorded: not a scan file, and no lineage row records its bytes yet (the next run or upload-sensor"
+            " tick records them)",
+        )
+        for rel in sorted(lake.relpath(path) for path, _ in listing.ignored)
+        if rel not in recorded
+    ]
 
 
 def _verify_reports(lake: Lake, project: str, latest: dict, sha: _Hashes) -> list[Mismatch]:

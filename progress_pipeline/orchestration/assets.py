@@ -391,6 +391,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 raise problem
             for warning in listing.warnings():
                 context.log.warning(warning)
+            lake.lake.record_unread(project)  # files that are no scans: their bytes in the lineage (verify checks them)
             epochs = [e for e in listing.epochs if e.key == date]
             for path in epochs[0].files if epochs else ():  # this date's files on disk (from S3: the cache)
                 lake.lake.storage.fetch(lake.lake.relpath(path))

@@ -15,12 +15,14 @@ asset body only computes.
   outputs' provenance. Within one process a file is decoded once while it is unchanged.
 * Each run holds its project's lock in the lake (``io/locks.py``) for as long as it executes: shared for date
   and roll-up runs, exclusive for a run that writes the project inputs; the command line holds it already.
+  Having it, the run removes the temp files that writers killed mid-write left in the project.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import re
 from collections import OrderedDict
 from collections.abc import Mapping
 
@@ -92,6 +94,14 @@ def run_lock_mode(project_keys: list[list[str]]) -> dict[str, bool]:
     return out
 
 
+def _step_projects(run) -> set[str]:
+    """The projects of a run's steps (``<project prefix>__<asset>``): an in-process ``materialize`` names its
+    assets only there (its run has no asset selection)."""
+    steps = (run.step_keys_to_execute or []) if run is not None else []
+    names = {key.rsplit("__", 1)[0].replace("_", "-") for key in steps if "__" in key}
+    return {name for name in names if re.fullmatch(r"[a-z0-9-]+", name)}
+
+
 class LakeIOManager(dg.ConfigurableIOManager):
     """Asset values in the data lake (Parquet + lineage). ``root`` empty: ``$PROGRESS_PIPELINE_LAKE`` or ./data_lake."""
 
@@ -107,7 +117,8 @@ class LakeIOManager(dg.ConfigurableIOManager):
 
     @contextlib.contextmanager
     def yield_for_execution(self, context: dg.InitResourceContext):
-        """Hold the lock of every project the run materializes while it executes (``io/locks.py``)."""
+        """Hold the lock of every project the run materializes while it executes (``io/locks.py``), and first
+        remove the temp files killed writers left in those projects (``Lake.reap_stale_temps``)."""
         run = context.run
         keys = [k.path for k in (run.asset_selection or [])] if run is not None else []
         modes = run_lock_mode(keys)
@@ -116,6 +127,8 @@ class LakeIOManager(dg.ConfigurableIOManager):
         with contextlib.ExitStack() as stack:
             for project, exclusive in sorted(modes.items()):
                 stack.enter_context(holding(self.lake.lock(project), shared=not exclusive, wait_s=RUN_LOCK_WAIT_S))
+            for project in sorted(set(modes) | _step_projects(run)):
+                self.lake.reap_stale_temps(project)  # only temp files whose writer process is gone
             with super().yield_for_execution(context) as value:
                 yield value
 

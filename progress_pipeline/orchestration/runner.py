@@ -372,6 +372,7 @@ def run_in_lake(
     with holding(lake.lock(name)):  # a second run of this project on this lake is refused with one line
         lake.reap_stale_temps()  # left by a writer killed mid-write
         register_project_folder(project_dir, lake, method, project)
+        lake.record_unread(name)  # files of scans/ that are no scans: their bytes in the lineage (verify checks them)
         with open_instance(lake.root) as instance:
             out = materialize_project(
                 lake,

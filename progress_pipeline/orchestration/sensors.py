@@ -58,6 +58,7 @@ def scan_upload_sensor(
     )
     def upload_sensor(context: SensorEvaluationContext, lake: LakeResource):
         lk, cursor = lake.lake, uploads.Cursor.from_json(context.cursor)
+        lk.reap_stale_temps(pa.project)  # the sensor writes to the lake too (retirements, records of strays)
         listing = uploads.observe_lake(lk, pa.project, frozenset(lk.withdrawals(pa.project).values()))
         names = uploads.to_hash(listing, cursor, limits)
         if lk.storage.is_local:
@@ -74,6 +75,8 @@ def scan_upload_sensor(
         )
         for line in decision.log_lines:
             context.log.warning(line)
+        with contextlib.suppress(LakeError, OSError):  # files that are no scans (a README.md): into the lineage
+            lk.record_unread(pa.project)
         tags = {TAG_PROJECT: pa.project, TAG_TRIGGER: "upload-sensor"}
         runs = [
             dg.RunRequest(run_key=r.run_key, partition_key=r.partition, asset_selection=selection[r.what], tags=tags)

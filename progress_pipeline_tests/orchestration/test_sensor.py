@@ -4,13 +4,17 @@ the instance, and what it hands Dagster."""
 
 from __future__ import annotations
 
+import hashlib
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import dagster as dg
 import pandas as pd
 import pytest
 
+from progress_pipeline.io import _atomic as atomic
 from progress_pipeline.io.lake import Lake
 from progress_pipeline.orchestration import sensors
 from progress_pipeline.orchestration.assets import project_assets
@@ -114,6 +118,23 @@ def test_a_stray_readme_is_a_warning_and_the_dates_still_run(landing):
     landing.write("2018-06-08.las", b"a")
     landing.tick()
     assert dates(landing.tick()) == ["2018-06-08"]
+    # read by no step, its bytes are in the lineage all the same (verify finds an edit of it)
+    readme = f"landing/{PROJECT}/scans/README.md"
+    assert Lake(landing.lake).unread_files(PROJECT) == {readme: hashlib.sha256(b"notes").hexdigest()}
+    assert Lake(landing.lake).verify(PROJECT) == []
+    landing.write("README.md", b"NOTES")
+    assert [m.file for m in Lake(landing.lake).verify(PROJECT)] == [readme]
+
+
+def test_a_tick_removes_the_temp_files_killed_writers_left_in_its_project(landing):
+    dead = subprocess.Popen([sys.executable, "-c", ""])
+    dead.wait()
+    stale = landing.scans / f".2018-06-08.las.{atomic._HOST}.{dead.pid}.abcdefgh.tmp"  # a killed upload's copy
+    live = landing.scans / f".2018-06-09.las.{atomic._HOST}.{os.getpid()}.abcdefgh.tmp"  # a live writer's
+    for path in (stale, live):
+        path.write_bytes(b"half a scan")
+    landing.tick()
+    assert not stale.exists() and live.exists()
 
 
 def test_a_different_file_with_the_same_size_and_mtime_is_noticed(landing):

@@ -21,9 +21,11 @@ from pathlib import Path
 import dagster as dg
 import numpy as np
 import pandas as pd
+import pyarrow
 import pytest
 
 from progress_pipeline.errors import InputError, LakeError, PipelineError
+from progress_pipeline.io import _atomic as atomic_module
 from progress_pipeline.io import _links as links_module
 from progress_pipeline.io import lake as lake_module
 from progress_pipeline.io import scans as scans_module
@@ -31,6 +33,7 @@ from progress_pipeline.io.lake import HASH_CACHE, Lake, StoredAsset, read_hash_c
 from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import read_epoch, read_scan, write_las
 from progress_pipeline.io.verify import verify
+from progress_pipeline.orchestration import assets as assets_module
 from progress_pipeline.orchestration.assets import project_assets
 from progress_pipeline.orchestration.io_manager import LakeIOManager
 from progress_pipeline.orchestration.lineage_checks import project_checks
@@ -248,6 +251,14 @@ def test_a_failed_date_writes_no_roll_up_and_its_error_is_one_line_naming_the_us
     for rollup in ("poc_table", "registration_table", "progress_report"):
         assert not lake.has_asset(lake.asset_rel(NAME, rollup))
     assert not temps(lake.root) and verify(lake) == []
+    # the bad scan is in landing now: taking it out of the project folder is not enough, the line says how
+    (tiny_project / "scans" / name).unlink()
+    result = cli("run", tiny_project, "--lake", lake.root)
+    (line,) = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and f"progress-pipeline withdraw {NAME} 2018-07-20_bad\\npass.laz" in line, line
+    assert main(["withdraw", NAME, "2018-07-20", "--lake", str(lake.root)]) == 0  # kept under withdrawn/
+    assert main(["run", str(tiny_project), "--lake", str(lake.root), "--no-report"]) == 0  # unblocked
+    assert lake.read_asset(lake.asset_rel(NAME, "poc_table")).data["dates"] == [DATE]
 
 
 def test_disk_full_during_the_landing_copy_is_one_line_and_nothing_lands(tiny_project, tmp_path, capsys, monkeypatch):
@@ -325,6 +336,36 @@ def test_kill_9_mid_run_leaves_no_stray_temp_file_and_loses_nothing(copy):
     assert verify(lake) == []
 
 
+def test_a_dagster_run_removes_the_temp_files_killed_writers_left_in_its_project(copy):
+    _root, lake = copy
+    dead = subprocess.Popen([PYTHON, "-c", ""])
+    dead.wait()
+    host = atomic_module._HOST
+    stale = [  # writers that were killed: a date file, the project's lineage head, the hash cache
+        lake.root / "assets" / NAME / "raw_poc" / f".{DATE}.parquet.{host}.{dead.pid}.abcdefgh.tmp",
+        lake.lineage_dir / f"._{NAME}.head.{host}.{dead.pid}.abcdefgh.tmp",
+        lake.root / ".cache" / f".sha256.json.{host}.{dead.pid}.abcdefgh.tmp",
+    ]
+    kept = [
+        lake.root / "assets" / NAME / f".poc_table.parquet.{host}.{os.getpid()}.abcdefgh.tmp",  # a live writer's
+        lake.lineage_dir / f"._other-bridge.head.{host}.{dead.pid}.abcdefgh.tmp",  # another project's (its runs')
+    ]
+    for path in stale + kept:
+        path.write_bytes(b"half written")
+    pa = project_assets(NAME)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(pa.partitions_def.name, [DATE])
+    result = dg.materialize(
+        pa.assets,
+        selection=[pa.key("registration_table")],
+        instance=instance,
+        resources=run_resources(lake),
+        run_config=QUIET,
+    )  # in-process, as the daemon's run worker materializes (the IO manager's set-up is the same)
+    assert result.success
+    assert [p for p in stale if p.exists()] == [] and all(p.exists() for p in kept)
+
+
 # ------------------------------------------------------------------------------------------ concurrency
 
 
@@ -372,27 +413,65 @@ def test_verify_finds_a_one_byte_edit_in_any_lake_file(copy, capsys):
     _root, lake = copy
     assert main(["verify", "--lake", str(lake.root)]) == 0
     capsys.readouterr()
-    picks = {
-        "an asset": lake.asset_rel(NAME, "raw_poc", DATE),
-        "a cloud": lake.asset_rel(NAME, "as_built_cloud", DATE),
-        "a kept version": next((lake.root / "archive").rglob("*.parquet")),
-        "a lineage file": sorted((lake.root / "lineage").glob("*.parquet"))[3],
-        "the newest lineage file": sorted((lake.root / "lineage").glob("*.parquet"))[-1],
-        "the lineage head": lake.head_path(NAME),
-        "a landing scan": lake.scans_dir(NAME) / f"{DATE}_pass2.laz",
-        "a landing project file": lake.landing_dir(NAME) / "schedule.csv",
-        "a report file": lake.report_dir(NAME) / "report" / "index.html",
-        "the hash cache": lake.root / HASH_CACHE,
-    }
-    for what, path in picks.items():
-        path = lake.abspath(path) if isinstance(path, str) else path
+    # every file the lake holds but the locks (who writes now) and Dagster's own instance (.dagster/: its run
+    # records, not lake data): assets, kept versions, lineage and its head, landing (the stray README.md
+    # included), the report, the hash cache
+    files = sorted(
+        p
+        for p in lake.root.rglob("*")
+        if p.is_file() and p.relative_to(lake.root).parts[0] not in ("locks", ".dagster")
+    )
+    stray = lake.scans_dir(NAME) / "README.md"
+    assert stray in files and len(files) > 50
+    kinds = {lake.relpath(p).split("/")[0] for p in files}
+    assert kinds == {"assets", "archive", "landing", "lineage", "reports", ".cache"}, kinds
+    missed = []
+    for path in files:
         saved = path.read_bytes()
         flip_byte(path)
-        assert main(["verify", NAME, "--lake", str(lake.root)]) == 2, what
-        out = capsys.readouterr().out.splitlines()
-        assert any(line.startswith(lake.relpath(path) + ":") for line in out), (what, out)
+        if not any(m.file == lake.relpath(path) for m in verify(Lake(lake.root), NAME)):
+            missed.append(lake.relpath(path))
         path.write_bytes(saved)
+    assert missed == [], f"{len(missed)} of {len(files)} one-byte edits not found: {missed}"
+    # and through the command: one line naming the file, exit 2
+    flip_byte(stray)
+    assert main(["verify", NAME, "--lake", str(lake.root)]) == 2
+    (line,) = capsys.readouterr().out.splitlines()
+    assert line.startswith(f"landing/{NAME}/scans/README.md: sha256 differs"), line
+    stray.write_text("uploaded by the field crew\n")
     assert verify(lake) == []
+
+
+def test_a_stray_file_nothing_recorded_yet_is_reported_as_unrecorded(copy):
+    root, lake = copy
+    notes = lake.scans_dir(NAME) / "site-photo.jpg"  # put straight into landing after the last run
+    notes.write_bytes(b"\xff\xd8\xff\xe0 a photo")
+    (mismatch,) = verify(lake)
+    assert mismatch.file == lake.relpath(notes) and mismatch.problem.startswith("unrecorded:")
+    assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0  # a run records its bytes
+    assert lake.relpath(notes) in lake.unread_files(NAME) and verify(lake) == []
+    flip_byte(notes)
+    (mismatch,) = verify(lake)
+    assert mismatch.file == lake.relpath(notes) and "landing files are never modified" in mismatch.problem
+
+
+def test_a_kept_version_is_its_own_file_so_an_edit_in_place_of_the_current_one_leaves_it(tmp_path):
+    lake = Lake(tmp_path / "lake")
+    rel = lake.asset_rel(NAME, "raw_poc", DATE)
+    row = {"asset_key": f"{NAME}/raw_poc", "project": NAME, "asset": "raw_poc", "partition": DATE}
+    table = pyarrow.table({"element": ["Deck", "Pier_1"], "poc": [100.0, 37.5]})
+    written = lake.record_asset(rel, table, {"run_id": "r1"}, None, row, keep_version=True)
+    kept = lake.abspath(lake.version_rel(NAME, "raw_poc", DATE, written.sha256))
+    live = lake.abspath(rel)
+    assert kept.is_file() and not os.path.samefile(kept, live)  # not a hard link
+    inode = live.stat().st_ino
+    with open(live, "r+b") as f:  # an edit in place: the same inode, as an editor or a script might
+        f.seek(live.stat().st_size // 2)
+        byte = f.read(1)
+        f.seek(-1, os.SEEK_CUR)
+        f.write(bytes([byte[0] ^ 0x01]))
+    assert live.stat().st_ino == inode and sha256(kept) == written.sha256 == kept.stem  # the kept version intact
+    assert [m.file for m in verify(lake, NAME)] == [rel]  # the edited current file is named, nothing else
 
 
 def test_run_computes_an_edited_file_again_instead_of_keeping_it(copy):
@@ -402,8 +481,7 @@ def test_run_computes_an_edited_file_again_instead_of_keeping_it(copy):
     flip_byte(lake.abspath(rel))  # its footer included: the file is not what its lineage row records
     assert main(["run", str(root), "--lake", str(lake.root), "--no-report"]) == 0  # not kept as unchanged
     pd.testing.assert_frame_equal(lake.read_asset(rel).to_pandas(), clean)
-    # what is left to name: the kept version, where it is the edited file's hard link (the copy here is not)
-    assert all(m.file.startswith(f"archive/{NAME}/raw_poc/{DATE}/") for m in verify(lake))
+    assert verify(lake) == []  # the kept version is its own file: the edit in place did not reach it
 
 
 def test_verify_names_a_wrong_sha256_in_the_lakes_hash_cache(copy):
@@ -438,6 +516,33 @@ def test_a_tampered_raw_poc_is_refused_by_the_roll_up_and_its_check_fails(copy):
     )
     verdicts = {e.asset_key.path[-1]: e.passed for e in result.get_asset_check_evaluations()}
     assert verdicts == {"raw_poc": False, "poc_table": True}  # the tampered one red in the UI
+
+
+def test_a_roll_up_that_fails_after_computing_writes_no_table_and_no_lineage_row(copy, monkeypatch):
+    """The roll-up's pictures are drawn before its table is handed to the lake: a failure there (matplotlib's
+    mathtext on a '$...$' name was one) leaves the earlier poc_table and no lineage row of its own."""
+    _root, lake = copy
+    rel = lake.asset_rel(NAME, "poc_table")
+    before, rows = sha256(lake.abspath(rel)), len(lake.lineage_files(NAME))
+
+    def fails(*args, **kwargs):
+        raise ValueError("Sidewalk_$x$: Unknown symbol: \\x")
+
+    monkeypatch.setattr(assets_module, "_pictures", fails)
+    pa = project_assets(NAME)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(pa.partitions_def.name, [DATE])
+    result = dg.materialize(
+        pa.assets,
+        selection=[pa.key("poc_table")],
+        instance=instance,
+        resources=run_resources(lake),
+        run_config=QUIET,
+        raise_on_error=False,
+    )
+    assert not result.success
+    assert sha256(lake.abspath(rel)) == before and len(lake.lineage_files(NAME)) == rows
+    assert not temps(lake.root) and verify(lake) == []
 
 
 # ------------------------------------------------------------------------------------------ history

@@ -18,7 +18,7 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
 
     Returns (points (N, 3), normals (N, 3)); duplicates along shared edges are removed.
     """
-    tri = canonical_triangles(vertices, faces)  # (F, 3, 3)
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]  # (F, 3, 3)
     cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     double_area = np.linalg.norm(cross, axis=1)
     keep = double_area > 1e-12
@@ -70,34 +70,6 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     points = np.concatenate([interior, *edge_pts])
     point_normals = np.concatenate([interior_normals, *edge_normals])
     return deduplicate(points, point_normals, spacing / 4.0)
-
-
-# Design exports differ in representation, not in shape: STL stores float32 (~2 um at 40 m), IFC float64, and
-# each writer orders faces and vertices its own way. Sampling reads the triangles only after snapping vertices
-# to this grid and sorting them, so one design gives one virtual cloud whatever file it came in.
-VERTEX_GRID = 1e-5  # metres; far below any construction tolerance, far above float32 noise of local coordinates
-
-
-def canonical_triangles(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """The mesh's triangles (F, 3, 3) with vertices snapped to ``VERTEX_GRID``, each triangle rotated to start
-    at its lexicographically smallest vertex (winding, hence the normal, kept) and the triangles sorted."""
-    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    if len(tri) == 0:
-        return tri.reshape(0, 3, 3)
-    tri = np.round(tri / VERTEX_GRID) * VERTEX_GRID
-    rank = np.zeros(tri.shape[:2], dtype=np.int64)  # lexicographic rank of each vertex within its triangle
-    for a in range(3):
-        for b in range(3):
-            if a != b:
-                d = tri[:, b] - tri[:, a]
-                first = np.argmax(d != 0, axis=1)
-                earlier = d[np.arange(len(tri)), first] > 0  # a sorts before b (identical vertices: neither)
-                rank[:, b] += earlier
-    start = np.argmin(rank, axis=1)
-    order = (start[:, None] + np.arange(3)[None, :]) % 3
-    tri = np.take_along_axis(tri, order[:, :, None], axis=1)
-    flat = tri.reshape(len(tri), 9)
-    return tri[np.lexsort(flat.T[::-1])]
 
 
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:

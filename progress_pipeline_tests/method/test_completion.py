@@ -39,20 +39,6 @@ def test_sampling_long_sliver_triangle_costs_points_by_area_not_edge_length():
     assert len(points) < 5000  # edges ~2000 points; a lattice on the long edges would be ~500 000
 
 
-def test_one_design_gives_one_virtual_cloud_whatever_file_it_came_in():
-    # As an IFC (float64, its writer's face order) and as an STL (float32, another order, each triangle's
-    # vertices rotated): the same shape, so the same sampled points and normals, bit for bit.
-    slab = box(((38.92, 3.7, 0.6), (41.53, 17.1, 4.07)))
-    rng = np.random.default_rng(7)
-    shuffled = slab.faces[rng.permutation(len(slab.faces))]
-    rotated = np.take_along_axis(shuffled, (rng.integers(0, 3, len(shuffled))[:, None] + np.arange(3)) % 3, axis=1)
-    as_stl = ElementMesh("slab", slab.vertices.astype(np.float32).astype(np.float64), rotated)
-    assert not np.array_equal(as_stl.vertices, slab.vertices)  # float32 moved the corners by ~1 um
-    a, b = virtual_cloud([slab], 0.03), virtual_cloud([as_stl], 0.03)
-    assert np.array_equal(a.points, b.points)
-    assert np.array_equal(a.normals, b.normals)
-
-
 def test_top_slice_keeps_points_within_thickness_of_highest():
     p = np.array([[0, 0, 1.0], [0, 0, 0.95], [0, 0, 0.9]])
     assert len(top_slice(p, 0.07)) == 2

@@ -78,6 +78,16 @@ def flip_byte(path: Path) -> None:
     path.write_bytes(data)
 
 
+def materialize_in_process(lake, selection, dates=(DATE,), assets=None, **kwargs):
+    """The project's assets materialized in-process on a fresh instance that knows ``dates`` (as the daemon's run
+    worker materializes them: the IO manager's set-up is the same)."""
+    pa = project_assets(NAME)
+    instance = dg.DagsterInstance.ephemeral()
+    instance.add_dynamic_partitions(pa.partitions_def.name, list(dates))
+    kwargs.setdefault("resources", run_resources(lake))
+    return dg.materialize(assets or pa.assets, selection=selection(pa), instance=instance, run_config=QUIET, **kwargs)
+
+
 def corrupt_chunk_count(src: Path, dest: Path, count: int = 0x7FFFFFFF) -> Path:
     """A LAZ file with a valid header whose chunk table claims ``count`` chunks (one 4-byte count)."""
     data = bytearray(src.read_bytes())
@@ -175,17 +185,8 @@ def test_a_partition_key_is_validated_before_any_path_is_built(copy):
     _root, lake = copy
     with pytest.raises(LakeError, match="not a scan date partition"):
         lake.asset_rel(NAME, "raw_poc", "../../x")
-    pa = project_assets(NAME)
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, ["../../x"])  # what a UI user can type
-    result = dg.materialize(
-        pa.assets,
-        selection=pa.date_keys,
-        partition_key="../../x",
-        instance=instance,
-        resources=run_resources(lake),
-        raise_on_error=False,
-        run_config=QUIET,
+    result = materialize_in_process(  # a partition key a UI user can type
+        lake, lambda pa: pa.date_keys, dates=["../../x"], partition_key="../../x", raise_on_error=False
     )
     assert not result.success
     (failure,) = [e for e in result.all_events if e.is_step_failure]
@@ -352,16 +353,7 @@ def test_a_dagster_run_removes_the_temp_files_killed_writers_left_in_its_project
     ]
     for path in stale + kept:
         path.write_bytes(b"half written")
-    pa = project_assets(NAME)
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, [DATE])
-    result = dg.materialize(
-        pa.assets,
-        selection=[pa.key("registration_table")],
-        instance=instance,
-        resources=run_resources(lake),
-        run_config=QUIET,
-    )  # in-process, as the daemon's run worker materializes (the IO manager's set-up is the same)
+    result = materialize_in_process(lake, lambda pa: [pa.key("registration_table")])
     assert result.success
     assert [p for p in stale if p.exists()] == [] and all(p.exists() for p in kept)
 
@@ -504,15 +496,11 @@ def test_a_tampered_raw_poc_is_refused_by_the_roll_up_and_its_check_fails(copy):
     assert error and rel in error and "differs from the one its lineage records" in error and "\n" not in error
     assert sha256(lake.abspath(lake.asset_rel(NAME, "poc_table"))) == before
     pa = project_assets(NAME)
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, [DATE])
-    result = dg.materialize(
-        [*pa.assets, *project_checks(pa)],
-        selection=dg.AssetSelection.checks_for_assets(pa.key("raw_poc"), pa.key("poc_table")),
-        instance=instance,
-        resources=run_resources(lake),
+    result = materialize_in_process(
+        lake,
+        lambda pa: dg.AssetSelection.checks_for_assets(pa.key("raw_poc"), pa.key("poc_table")),
+        assets=[*pa.assets, *project_checks(pa)],
         raise_on_error=False,
-        run_config=QUIET,
     )
     verdicts = {e.asset_key.path[-1]: e.passed for e in result.get_asset_check_evaluations()}
     assert verdicts == {"raw_poc": False, "poc_table": True}  # the tampered one red in the UI
@@ -529,17 +517,7 @@ def test_a_roll_up_that_fails_after_computing_writes_no_table_and_no_lineage_row
         raise ValueError("Sidewalk_$x$: Unknown symbol: \\x")
 
     monkeypatch.setattr(assets_module, "_pictures", fails)
-    pa = project_assets(NAME)
-    instance = dg.DagsterInstance.ephemeral()
-    instance.add_dynamic_partitions(pa.partitions_def.name, [DATE])
-    result = dg.materialize(
-        pa.assets,
-        selection=[pa.key("poc_table")],
-        instance=instance,
-        resources=run_resources(lake),
-        run_config=QUIET,
-        raise_on_error=False,
-    )
+    result = materialize_in_process(lake, lambda pa: [pa.key("poc_table")], raise_on_error=False)
     assert not result.success
     assert sha256(lake.abspath(rel)) == before and len(lake.lineage_files(NAME)) == rows
     assert not temps(lake.root) and verify(lake) == []

@@ -95,12 +95,17 @@ def run_lock_mode(project_keys: list[list[str]]) -> dict[str, bool]:
     return out
 
 
-def _step_projects(run) -> set[str]:
-    """The projects of a run's steps (``<project prefix>__<asset>``): an in-process ``materialize`` names its
-    assets only there (its run has no asset selection)."""
+def _step_asset_keys(run) -> list[list[str]]:
+    """[project prefix, asset] of a run's steps (``<project prefix>__<asset>``): an in-process ``materialize``
+    names its assets only there (its run has no asset selection)."""
     steps = (run.step_keys_to_execute or []) if run is not None else []
-    names = {key.rsplit("__", 1)[0].replace("_", "-") for key in steps if "__" in key}
-    return {name for name in names if re.fullmatch(r"[a-z0-9-]+", name)}
+    keys = [key.rsplit("__", 1) for key in steps if "__" in key]
+    return [key for key in keys if re.fullmatch(r"[a-z0-9_]+", key[0])]
+
+
+def _step_projects(run) -> set[str]:
+    """The projects of a run's steps."""
+    return set(run_lock_mode(_step_asset_keys(run)))
 
 
 class LakeIOManager(dg.ConfigurableIOManager):
@@ -125,6 +130,8 @@ class LakeIOManager(dg.ConfigurableIOManager):
         modes = run_lock_mode(keys)
         if run is not None and not keys and run.tags.get(PROJECT_KEY):  # a whole job launched from the UI
             modes = {run.tags[PROJECT_KEY]: run.job_name.endswith(WRITES_INPUTS)}
+        elif not modes:  # an in-process ``materialize``: its steps name the assets
+            modes = run_lock_mode(_step_asset_keys(run))
         with contextlib.ExitStack() as stack:
             for project, exclusive in sorted(modes.items()):
                 stack.enter_context(holding(self.lake.lock(project), shared=not exclusive, wait_s=RUN_LOCK_WAIT_S))

@@ -34,6 +34,7 @@ from progress_pipeline.io.project import load_project
 from progress_pipeline.io.scans import read_epoch, read_scan, write_las
 from progress_pipeline.io.verify import verify
 from progress_pipeline.orchestration import assets as assets_module
+from progress_pipeline.orchestration import io_manager as io_manager_module
 from progress_pipeline.orchestration.assets import project_assets
 from progress_pipeline.orchestration.io_manager import LakeIOManager
 from progress_pipeline.orchestration.lineage_checks import project_checks
@@ -382,6 +383,32 @@ def test_a_second_run_of_a_project_on_the_same_lake_is_refused_with_one_line(cop
     finally:
         holder.kill()
         holder.wait()
+
+
+def test_an_in_process_materialization_holds_its_projects_lock_too(copy, monkeypatch):
+    # dg.materialize names its assets only in its steps (no asset selection): it must still wait for the lock
+    _root, lake = copy
+    monkeypatch.setattr(io_manager_module, "RUN_LOCK_WAIT_S", 0.5)
+    holder = subprocess.Popen(
+        [
+            PYTHON,
+            "-c",
+            "import sys, time\nfrom progress_pipeline.io.lake import Lake\nfrom progress_pipeline.io.locks import holding\n"
+            f"with holding(Lake({str(lake.root)!r}).lock({NAME!r})):\n    print('held', flush=True)\n    time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        result = materialize_in_process(lake, lambda pa: [pa.key("registration_table")], raise_on_error=False)
+        assert not result.success
+        (failure,) = [e for e in result.all_events if e.is_failure]
+        assert "busy: held by process" in str(failure.event_specific_data)
+    finally:
+        holder.kill()
+        holder.wait()
+    assert materialize_in_process(lake, lambda pa: [pa.key("registration_table")]).success  # the lock let go
 
 
 def test_a_run_never_reads_another_runs_settings(copy):

@@ -7,6 +7,7 @@ Most tests start from one run of a one-date tiny project (module fixture ``base`
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import json
@@ -362,8 +363,9 @@ def test_a_dagster_run_removes_the_temp_files_killed_writers_left_in_its_project
 # ------------------------------------------------------------------------------------------ concurrency
 
 
-def test_a_second_run_of_a_project_on_the_same_lake_is_refused_with_one_line(copy, capsys):
-    root, lake = copy
+@contextlib.contextmanager
+def lock_held_by_another_process(lake: Lake):
+    """The project's lock in ``lake`` held by another process until the block ends."""
     holder = subprocess.Popen(
         [
             PYTHON,
@@ -376,38 +378,30 @@ def test_a_second_run_of_a_project_on_the_same_lake_is_refused_with_one_line(cop
     )
     try:
         assert holder.stdout.readline().strip() == "held"
+        yield
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_second_run_of_a_project_on_the_same_lake_is_refused_with_one_line(copy, capsys):
+    root, lake = copy
+    with lock_held_by_another_process(lake):
         assert main(["run", str(root), "--lake", str(lake.root), "--method", "spr811"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         (line,) = [line for line in err if not line.startswith("progress-pipeline: warning:")]  # the folder's
         assert f"project {NAME} in lake" in line and "busy: held by process" in line
-    finally:
-        holder.kill()
-        holder.wait()
 
 
 def test_an_in_process_materialization_holds_its_projects_lock_too(copy, monkeypatch):
     # dg.materialize names its assets only in its steps (no asset selection): it must still wait for the lock
     _root, lake = copy
     monkeypatch.setattr(io_manager_module, "RUN_LOCK_WAIT_S", 0.5)
-    holder = subprocess.Popen(
-        [
-            PYTHON,
-            "-c",
-            "import sys, time\nfrom progress_pipeline.io.lake import Lake\nfrom progress_pipeline.io.locks import holding\n"
-            f"with holding(Lake({str(lake.root)!r}).lock({NAME!r})):\n    print('held', flush=True)\n    time.sleep(60)",
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        assert holder.stdout.readline().strip() == "held"
+    with lock_held_by_another_process(lake):
         result = materialize_in_process(lake, lambda pa: [pa.key("registration_table")], raise_on_error=False)
         assert not result.success
         (failure,) = [e for e in result.all_events if e.is_failure]
         assert "busy: held by process" in str(failure.event_specific_data)
-    finally:
-        holder.kill()
-        holder.wait()
     assert materialize_in_process(lake, lambda pa: [pa.key("registration_table")]).success  # the lock let go
 
 

@@ -100,14 +100,7 @@ def one_backfill(k: int, project: Path, pg: servers.Postgres, s3: servers.S3Serv
     }
     port = servers.free_port()
     workspace = servers.grpc_workspace(base / "workspace.yaml", port)
-    code = servers.start_service(
-        "code-server",
-        ["dagster", "code-server", "start", "-h", "127.0.0.1", "-p", str(port)]
-        + ["-m", "progress_pipeline.orchestration.definitions", "-a", "defs"],
-        env,
-        base,
-        REPO,
-    )
+    code = servers.start_code_server(port, env, base, REPO)
     servers.wait_for_port(port, 180, code.proc)
     daemon = servers.start_service("daemon", ["dagster-daemon", "run", "-w", str(workspace)], env, base, REPO)
     roots = [psutil.Process(code.proc.pid), psutil.Process(daemon.proc.pid)]

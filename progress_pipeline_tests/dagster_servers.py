@@ -7,17 +7,10 @@ import contextlib
 import json
 import os
 import signal
-import socket
 import subprocess
 import time
 import urllib.request
 from pathlib import Path
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def graphql(port: int, query: str, variables: dict | None = None) -> dict:
@@ -30,6 +23,15 @@ def graphql(port: int, query: str, variables: dict | None = None) -> dict:
         body = json.loads(resp.read())
     assert "errors" not in body, body
     return body["data"]
+
+
+def webserver_up(port: int) -> bool:
+    """Whether a Dagster webserver answers on 127.0.0.1:``port``."""
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/server_info", timeout=2) as resp:
+            return resp.status == 200
+    except OSError:
+        return False
 
 
 def start(argv: list[str], log: Path, env: dict, cwd: Path) -> subprocess.Popen:

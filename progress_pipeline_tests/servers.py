@@ -243,3 +243,15 @@ def start_service(name: str, args: list[str], env: dict[str, str], log_dir: Path
             start_new_session=True,
         )
     return Service(name, proc, log)
+
+
+def start_code_server(port: int, env: dict[str, str], log_dir: Path, repo: Path) -> Service:
+    """The project's code location served over gRPC on 127.0.0.1:``port`` (as docker-compose runs it)."""
+    return start_service(
+        "code-server",
+        ["dagster", "code-server", "start", "-h", "127.0.0.1", "-p", str(port)]
+        + ["-m", "progress_pipeline.orchestration.definitions", "-a", "defs"],
+        env,
+        log_dir,
+        repo,
+    )

@@ -49,7 +49,7 @@ from ..model import ScanEpoch
 from ._atomic import atomic_output, reap_stale_temps
 from .locks import LocalLock, ProjectLock, holding
 from .scans import ScanListing, group_epochs, is_ignored, scan_listing
-from .storage import Stat, Storage, is_url
+from .storage import Stat, Storage, is_url, sha256_file
 
 LAKE_ENV = "PROGRESS_PIPELINE_LAKE"
 DEFAULT_LAKE = "data_lake"
@@ -88,7 +88,6 @@ _ASSET_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 _PARTITION_RE = re.compile(r"^\d{4}-\d{2}-\d{2}$")
 _LINEAGE_NAME_RE = re.compile(r"^\d{8}T\d{12}Z_[^_]*_(?P<project>[a-z0-9-]+)_(?P<rest>.+)_[0-9a-f]{8}\.parquet$")
 _SPLIT_COLUMNS = frozenset(("x", "y", "z", "nx", "ny", "nz", "X", "Y", "Z"))
-_CHUNK = 1 << 22
 
 LINEAGE_SCHEMA = pa.schema(
     [
@@ -144,14 +143,6 @@ def check_partition(partition: str) -> str:
     except ValueError:
         raise LakeError(repr(partition), "not a scan date partition (YYYY-MM-DD)") from None
     return partition
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(_CHUNK):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _json_default(v: Any):

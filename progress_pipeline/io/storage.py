@@ -271,7 +271,7 @@ class Storage:
         etag = stat.token.strip('"')
         if "-" not in etag:  # one-part upload: the ETag is the bytes' MD5
             return _md5(Path(local)) == etag
-        return _sha256(self.fetch(rel)) == _sha256(Path(local))
+        return sha256_file(self.fetch(rel)) == sha256_file(Path(local))
 
     @contextlib.contextmanager
     def local_folder(self, rel_dir: str, *, pull: bool = True) -> Iterator[Path]:
@@ -327,5 +327,5 @@ def _md5(path: Path) -> str:
     return _digest(path, hashlib.md5(usedforsecurity=False))
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: Path) -> str:
     return _digest(path, hashlib.sha256())

@@ -13,7 +13,7 @@ import pytest
 from progress_pipeline.errors import InputError
 from progress_pipeline.orchestration import instance as inst
 from progress_pipeline.tools.cli import main, serve_reports, ui_command
-from progress_pipeline_tests.dagster_servers import free_port
+from progress_pipeline_tests.servers import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -16,10 +16,8 @@ from __future__ import annotations
 
 import contextlib
 import io
-import json
 import os
 import time
-import urllib.request
 from pathlib import Path
 
 import dagster as dg
@@ -33,6 +31,7 @@ from progress_pipeline.io.scans import write_las
 from progress_pipeline.tools.cli import main
 from progress_pipeline_tests import servers
 from progress_pipeline_tests.builders import GEOREF, make_project, scan_points
+from progress_pipeline_tests.dagster_servers import graphql, webserver_up
 
 REPO = Path(__file__).resolve().parents[2]
 PROJECT, BACKFILLED = "tiny-bridge", "tiny-backfill"
@@ -80,26 +79,6 @@ def _poll(what: str, check, timeout: float, every: float = 1.0, services=()):
         time.sleep(every)
 
 
-def _graphql(port: int, query: str) -> dict:
-    request = urllib.request.Request(
-        f"http://127.0.0.1:{port}/graphql",
-        data=json.dumps({"query": query}).encode(),
-        headers={"Content-Type": "application/json"},
-    )
-    with urllib.request.urlopen(request, timeout=30) as resp:
-        body = json.loads(resp.read())
-    assert "errors" not in body, body
-    return body["data"]
-
-
-def _webserver_up(port: int) -> bool:
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/server_info", timeout=2) as resp:
-            return resp.status == 200
-    except OSError:
-        return False
-
-
 @pytest.fixture(scope="module")
 def deployment(tmp_path_factory):
     """PostgreSQL + S3 servers, the tiny bridge run through the CLI into the production instance, a second
@@ -115,9 +94,8 @@ def deployment(tmp_path_factory):
             "DAGSTER_PG_URL": pg.url,
             "DAGSTER_COMPUTE_LOGS_BUCKET": BUCKET,
             "PROGRESS_PIPELINE_LAKE": lake,
-            "PROGRESS_PIPELINE_CACHE": str(
-                base / "cache"
-            ),  # the machine's cache of the bucket (shared by its processes)
+            # the machine's cache of the bucket (shared by its processes)
+            "PROGRESS_PIPELINE_CACHE": str(base / "cache"),
             "PROGRESS_PIPELINE_SENSOR_INTERVAL": str(SENSOR_SECONDS),
         }
         project = make_project(base / "tiny")
@@ -135,14 +113,7 @@ def deployment(tmp_path_factory):
         process_env.pop("PYTEST_CURRENT_TEST", None)
         code_port, web_port = servers.free_port(), servers.free_port()
         workspace = servers.grpc_workspace(base / "workspace.yaml", code_port)
-        code = servers.start_service(
-            "code-server",
-            ["dagster", "code-server", "start", "-h", "127.0.0.1", "-p", str(code_port)]
-            + ["-m", "progress_pipeline.orchestration.definitions", "-a", "defs"],
-            process_env,
-            base,
-            REPO,
-        )
+        code = servers.start_code_server(code_port, process_env, base, REPO)
         services = [code]
         try:
             servers.wait_for_port(code_port, 120, code.proc)
@@ -265,12 +236,10 @@ def test_daemon_sensor_picks_up_an_uploaded_scan_and_the_webserver_shows_its_run
         assert run.status == dg.DagsterRunStatus.SUCCESS
         assert run.tags.get("dagster/sensor_name") == sensor
     port = deployment["web_port"]
-    _poll("the webserver", lambda: _webserver_up(port), 120, services=services)
-    shown = _graphql(
-        port, f'{{ runOrError(runId: "{run.run_id}") {{ ... on Run {{ status tags {{ key value }} }} }} }}'
-    )
+    _poll("the webserver", lambda: webserver_up(port), 120, services=services)
+    shown = graphql(port, f'{{ runOrError(runId: "{run.run_id}") {{ ... on Run {{ status tags {{ key value }} }} }} }}')
     assert shown["runOrError"]["status"] == "SUCCESS"
-    status = _graphql(
+    status = graphql(
         port,
         '{ assetNodeOrError(assetKey: {path: ["tiny_bridge", "raw_poc"]}) { ... on AssetNode { assetPartitionStatuses '
         "{ ... on DefaultPartitionStatuses { materializedPartitions } } } } }",

@@ -27,7 +27,8 @@ from progress_pipeline.orchestration.instance import prepare_home
 from progress_pipeline.orchestration.uploads import Limits
 from progress_pipeline.tools.cli import main, serve_reports
 from progress_pipeline_tests.builders import GEOREF, make_project
-from progress_pipeline_tests.dagster_servers import free_port, graphql, start, stop, wait_for
+from progress_pipeline_tests.dagster_servers import graphql, start, stop, wait_for, webserver_up
+from progress_pipeline_tests.servers import free_port
 
 FIRST, NEW, BROKEN = "2018-07-01", "2018-07-15", "2018-07-20"
 PREFIX = "tiny_bridge"
@@ -144,7 +145,7 @@ def site(tmp_path_factory):
     daemon = start([str(bin_dir / "dagster-daemon"), "run", "-w", workspace], daemon_log, env, home)
     alive = ((web, web_log), (daemon, daemon_log))
     try:
-        wait_for(lambda: _up(port), WAIT, "the webserver", alive=alive)
+        wait_for(lambda: webserver_up(port), WAIT, "the webserver", alive=alive)
         yield {
             "port": port, "lake": lake, "home": home, "held_back": held_back, "hook": hook, "alive": alive,
             "started": started, "cli_seconds": cli_seconds, "base": base,
@@ -156,15 +157,6 @@ def site(tmp_path_factory):
         reports.server_close()
         print(f"\nUI end to end: {time.monotonic() - started:.0f} s (CLI run {cli_seconds:.0f} s)")
         assert strays == [[], []], f"processes left after SIGTERM: {strays}"
-
-
-def _up(port: int) -> bool:
-
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/server_info", timeout=2) as resp:
-            return resp.status == 200
-    except OSError:
-        return False
 
 
 def _upload_sensor_ticked(port: int) -> bool:

@@ -3,10 +3,8 @@ port against it: assets, partitions and per-partition failures through GraphQL; 
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +18,8 @@ import pytest
 from progress_pipeline.io.scans import write_las
 from progress_pipeline.tools.cli import main
 from progress_pipeline_tests.builders import GEOREF, make_project
+from progress_pipeline_tests.dagster_servers import graphql
+from progress_pipeline_tests.servers import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 GOOD, BAD = "2018-07-01", "2018-07-20"
@@ -64,24 +64,6 @@ def test_cli_backfill_reports_each_date_and_fails_with_one_line(backfilled, monk
     assert by_partition == {GOOD: dg.DagsterRunStatus.SUCCESS, BAD: dg.DagsterRunStatus.FAILURE}
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _graphql(port: int, query: str) -> dict:
-    req = urllib.request.Request(
-        f"http://127.0.0.1:{port}/graphql",
-        data=json.dumps({"query": query}).encode(),
-        headers={"Content-Type": "application/json"},
-    )
-    with urllib.request.urlopen(req, timeout=30) as resp:
-        body = json.loads(resp.read())
-    assert "errors" not in body, body
-    return body["data"]
-
-
 def _group_members(pgid: int) -> list[int]:
     out = []
     for entry in Path("/proc").iterdir():
@@ -96,7 +78,7 @@ def _group_members(pgid: int) -> list[int]:
 
 def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backfilled, tmp_path):
     home, lake, *_ = backfilled
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "DAGSTER_HOME": str(home), "PROGRESS_PIPELINE_LAKE": str(lake)}
     webserver = Path(sys.executable).with_name("dagster-webserver")
     log = open(tmp_path / "webserver.log", "w")  # noqa: SIM115 - closed in the finally below
@@ -120,7 +102,7 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
                 pass
             assert time.monotonic() < deadline, "webserver did not come up in 90 s"
             time.sleep(0.5)
-        nodes = _graphql(
+        nodes = graphql(
             port,
             "{ assetNodes { assetKey { path } groupName isPartitioned partitionKeys partitionDefinition { name } } }",
         )["assetNodes"]
@@ -130,12 +112,12 @@ def test_webserver_shows_assets_partitions_and_failures_then_stops_cleanly(backf
         assert raw["isPartitioned"] and raw["partitionDefinition"]["name"] == "tiny_bridge_scan_dates"
         assert raw["partitionKeys"] == [GOOD, BAD]
         assert not by_key["tiny_bridge/poc_table"]["isPartitioned"]
-        status = _graphql(
+        status = graphql(
             port,
             '{ assetNodeOrError(assetKey: {path: ["tiny_bridge", "as_built_cloud"]}) { ... on AssetNode { assetPartitionStatuses { ... on DefaultPartitionStatuses { materializedPartitions failedPartitions } } } } }',
         )["assetNodeOrError"]["assetPartitionStatuses"]
         assert status == {"materializedPartitions": [GOOD], "failedPartitions": [BAD]}
-        sensors = _graphql(
+        sensors = graphql(
             port,
             '{ sensorsOrError(repositorySelector: {repositoryName: "__repository__", repositoryLocationName: "progress_pipeline"}) { ... on Sensors { results { name sensorState { status } } } } }',
         )["sensorsOrError"]["results"]

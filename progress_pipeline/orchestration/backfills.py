@@ -31,10 +31,12 @@ from .partitions import DATE_POOL
 TAG_BACKFILL = "dagster/backfill"  # Dagster's own tag on every run of a backfill
 
 # Peak resident memory of one date run (its own process: the project's virtual cloud, the date's scan, the
-# registration and coverage structures), measured with benchmarks/parallel_dates.py: a fixed part (Python,
-# Dagster, numpy/open3d, the virtual cloud) plus a part per scan point of the date (docs/performance.md).
-DATE_RUN_BASE_BYTES = 700 << 20
-DATE_RUN_BYTES_PER_POINT = 1_000
+# registration and coverage structures): a fixed part (Python, Dagster, numpy/open3d, the virtual cloud) plus
+# a part per scan point of the date. Fitted, with a little headroom, on two measurements of 2026-12-15
+# (docs/performance.md): 1.03 GB for a 0.5 M-point date run (benchmarks/parallel_dates.py) and 1.50-1.56 GB
+# at 6 M points (the daemon's run worker; `run --export`).
+DATE_RUN_BASE_BYTES = 1 << 30
+DATE_RUN_BYTES_PER_POINT = 100
 MEMORY_HEADROOM = 0.8  # of the available memory: the code server, the daemon and the page cache keep the rest
 
 

@@ -155,6 +155,28 @@ class AutoRegistrationConfig(Section):
     trajectory_points: int = Field(1_000_000, gt=0, description="a date's drive is recovered from at most this many")
 
 
+class UnitsCheckConfig(Section):
+    """How a project's ``units`` is checked against its data (``method/units.py``; why each value:
+    ``docs/reliability.md``, "Units"). A CRS in the scan files always decides; these judge files without one."""
+
+    evidence: bool = Field(
+        True, description="without a CRS in the files, judge the units from the data (false: trust units)"
+    )
+    noise_cell_points: int = Field(
+        60, gt=5, description="scan points per cell (median) of the planar fits: sizes the cells"
+    )
+    noise_quantile: float = Field(
+        0.25, gt=0, lt=1, description="the cells' noise taken at this quantile (the flattest)"
+    )
+    noise_min_cells: int = Field(100, gt=0, description="fewer fitted cells than this: no verdict from the noise")
+    noise_points: int = Field(200_000, gt=0, description="scan points the noise is measured on at most (every k-th)")
+    noise_min: float = _m(0.0007, "m: planar-fit noise below this is no lidar scan read in its own units", le=1.0)
+    noise_max: float = _m(0.03, "m: planar-fit noise above this is no lidar scan read in its own units", le=1.0)
+    control_scale_tolerance: float = Field(
+        0.05, gt=0, lt=0.5, description="control points' scan/design spread within this of 3.281 or 0.3048: units mixed"
+    )
+
+
 # What Dagster accepts as an asset owner (anything else would stop the code location from loading).
 Owner = Annotated[str, Field(pattern=r"^(team:[A-Za-z0-9_-]+|[^@\s]+@[^@\s]+\.[^@\s]+)$")]
 Recipient = Annotated[str, Field(pattern=r"^[^@\s]+@[^@\s]+$")]
@@ -203,6 +225,7 @@ class ProjectConfig(Section):
     scanner: ScannerModel = ScannerModel()
     coverage: CoverageConfig = CoverageConfig()
     auto_registration: AutoRegistrationConfig = AutoRegistrationConfig()
+    units_check: UnitsCheckConfig = UnitsCheckConfig()
     schedule: ScheduleConfig = ScheduleConfig()
     monitoring: MonitoringConfig = MonitoringConfig()
 

@@ -24,9 +24,11 @@ import pandas as pd
 
 from .config import ProjectConfig
 from .errors import InputError
+from .io.crs import ScanCRS, check_crs_units, unit_family
 from .io.scans import RawPoints, read_epoch, read_epoch_within
 from .method import Method, auto_registration, planning, rules, sampling, visibility
 from .method import coarse as coarse_step
+from .method import units as units_check
 from .method.coarse import CoarseRegistration
 from .method.registration import Registration, crop_box
 from .method.transforms import apply, rotation_angle_deg
@@ -54,6 +56,7 @@ def coarse_registration(
     if mode == "none":
         return coarse_step.identity(crs_transform)
     if mode == "control-points":
+        check_control_point_units(control_points, config)
         return coarse_step.absolute_orientation(control_points.design, control_points.scan)
     if not epochs:
         raise InputError(scans_dir, 'registration.coarse = "auto" needs at least one scan date to find the design in')
@@ -62,6 +65,21 @@ def coarse_registration(
         virtual.points, virtual.normals, pooled_scans(epochs, config, scan_origin), where=str(scans_dir), cfg=cfg
     )
     return CoarseRegistration(found.transform, np.zeros(0), {**found.figures(), "dates": len(epochs)})
+
+
+def check_control_point_units(control_points: ControlPoints, config: ProjectConfig) -> None:
+    """Design and scan sides of the control points in different units (a rigid transform keeps their spread;
+    3.28x or 0.3048x means feet on one side, metres on the other): one line naming control_points.csv."""
+    ratio = units_check.control_point_scale(control_points.design, control_points.scan)
+    mixed = units_check.mixed_units(ratio, config.units_check.control_scale_tolerance)
+    if mixed is None:
+        return
+    scans, design = ("feet", "metres") if mixed == "scans-ft" else ("metres", "feet")
+    raise InputError(
+        control_points.source or "control_points.csv",
+        f"the scan points spread {ratio:.3f} times the design points (a rigid fit keeps 1): the scans look like "
+        f'{scans} and the design like {design}; project.toml\'s one units = "{config.units}" cannot read both',
+    )
 
 
 def pooled_scans(
@@ -90,6 +108,7 @@ class AsBuiltCloud:
     points_read: int  # before cropping (the report's "points in original as-built point cloud")
     sources: dict = field(default_factory=dict)  # the scan files read: lake path -> sha256 (lineage)
     raw: RawPoints | None = None  # the same points as the LAS files' integers (how the lake keeps them)
+    units: dict = field(default_factory=dict)  # the files' CRS (io.crs.ScanCRS fields) and the scan noise figures
 
 
 def scan_box(virtual: VirtualCloud, coarse: CoarseRegistration) -> tuple[np.ndarray, np.ndarray]:
@@ -103,14 +122,39 @@ def ingest(
     epoch: ScanEpoch, config: ProjectConfig, scan_origin: np.ndarray, box: tuple[np.ndarray, np.ndarray]
 ) -> AsBuiltCloud:
     """Read the date's passes, keeping only points within the crop margin of the coarse-aligned design's box
-    (``scan_box``; cropped while decoding: the full-size float64 scan never exists)."""
+    (``scan_box``; cropped while decoding: the full-size float64 scan never exists). The files' CRS must agree with
+    ``units`` (checked from the headers before any point is read); without one, the scan's noise must not say
+    the other unit (``check_scan_units``)."""
+    crs, notes = check_crs_units(epoch.files, config.units)
     margin = config.registration.crop_margin
     low, high = crop_box(np.asarray(box, dtype=np.float64), margin)
     cropped, points_read, raw = read_epoch_within(epoch, config.unit_scale, scan_origin, low, high)
     if len(cropped) == 0:
         names = ", ".join(f.name for f in epoch.files)
         raise InputError(names, f"none of its {points_read} points lies within {margin} m of the design")
-    return AsBuiltCloud(epoch.key, cropped, points_read, raw=raw)
+    figures = check_scan_units(epoch.key, cropped, config, decided=unit_family(crs.horizontal_unit) is not None)
+    return AsBuiltCloud(epoch.key, cropped, points_read, raw=raw, units={**crs.to_dict(), **figures, "notes": notes})
+
+
+UNIT_WORDS = {"m": "metres", "ft": "feet", "us-ft": "US survey feet"}
+
+
+def check_scan_units(date: str, points: np.ndarray, config: ProjectConfig, decided: bool = False) -> dict:
+    """The scan's planar-fit noise (``method.units``) in the project's units; when no CRS ``decided`` the units and
+    the noise is one no scanner has in them but plausible in the other unit, the date fails with one line."""
+    cfg = config.units_check
+    evidence = units_check.noise_evidence(
+        points, config.units, cfg.model_copy(update={"evidence": False}) if decided else cfg
+    )
+    if evidence.likely is not None:
+        raise InputError(
+            date,
+            f"the scans' planar-fit noise is {evidence.noise * 1000:.2g} mm read in {UNIT_WORDS[config.units]} and "
+            f"{evidence.noise_as_likely * 1000:.2g} mm read in {UNIT_WORDS[evidence.likely]} (a lidar's is "
+            f"{cfg.noise_min * 1000:.2g}-{cfg.noise_max * 1000:.3g} mm): the data look like {UNIT_WORDS[evidence.likely]}, "
+            f'project.toml says units = "{config.units}" (if they are, set [units_check] evidence = false)',
+        )
+    return evidence.figures
 
 
 def register(method: Method, virtual: VirtualCloud, scan: AsBuiltCloud, coarse: CoarseRegistration) -> Registration:
@@ -167,6 +211,20 @@ def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: Coa
         "fine_rotation_deg": rotation_angle_deg(fine),
         "control_rmse_m": coarse.rmse if len(coarse.residuals) else np.nan,
         "transform": " ".join(f"{v:.9g}" for v in registration.transform.ravel()),
+        **crs_columns(scan.units),
+    }
+
+
+def crs_columns(units: dict) -> dict:
+    """registration.csv's trailing CRS columns: what the scan files declare (empty where nothing) and the scan's
+    planar-fit noise in the project's units."""
+    crs = ScanCRS(**{k: units.get(k) for k in ScanCRS.__dataclass_fields__})
+    return {
+        "crs": crs.describe() if crs.source else "",
+        "crs_source": crs.source or "",
+        "crs_unit": crs.horizontal_unit or "",
+        "crs_vertical_unit": crs.vertical_unit or "",
+        "scan_noise_m": units.get("scan_noise_m", np.nan),
     }
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import laspy
 
+from ..errors import InputError
 from .scans import _open_las
 
 METRE, FOOT, US_FOOT, DEGREE = "m", "ft", "us-ft", "degree"
@@ -346,3 +347,45 @@ def crs_from_geokeys(data: bytes, strings: bytes | None = None, doubles: bytes |
         vertical_unit=_epsg_unit(_short(keys, VERTICAL_UNITS)),
         source="geotiff",
     )
+
+
+# --------------------------------------------------------------------------------------------- the check
+
+
+def check_crs_units(files, units: str) -> tuple[ScanCRS, list[str]]:
+    """The CRS of a date's scan files (the first that declares one; LAS/LAZ only, ASCII has none), checked against
+    the project's ``units``: a file whose CRS is in another unit family (metres vs feet), or whose plan and heights
+    are in different families, fails with one line naming the file. Feet and US survey feet differ by 2 ppm: one
+    family, no error, but a note (returned with the CRS). Degrees and unknown units are reported, not judged."""
+    wanted = unit_family(units)
+    found, notes = NO_CRS, []
+    for path in files:
+        path = Path(path)
+        if path.suffix.lower() not in (".las", ".laz"):
+            continue
+        crs = las_crs(path)
+        if crs.source is None:
+            continue
+        if found.source is None:
+            found = crs
+        plan, height = crs.horizontal_unit, crs.vertical_unit
+        fam_plan, fam_height = unit_family(plan), unit_family(height)
+        if fam_plan and fam_height and fam_plan != fam_height:
+            raise InputError(
+                path,
+                f"its CRS ({crs.describe()}) has plan coordinates in {unit_name(plan)} and heights in "
+                f'{unit_name(height)}: project.toml\'s one units = "{units}" cannot read both; convert the heights',
+            )
+        for unit, fam, what in ((plan, fam_plan, "is"), (height, fam_height, "has heights")):
+            if fam and fam != wanted:
+                raise InputError(
+                    path,
+                    f'its CRS ({crs.describe()}) {what} in {unit_name(unit)} but project.toml says units = "{units}"',
+                )
+        exact = plan if fam_plan else height
+        if exact and unit_family(exact) and exact != units:
+            notes.append(
+                f'{path}: its CRS ({crs.describe()}) is in {unit_name(exact)}, project.toml says units = "{units}" '
+                "(2 ppm apart: read as the project says)"
+            )
+    return found, notes

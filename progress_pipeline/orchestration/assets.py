@@ -406,6 +406,9 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         files = pd.DataFrame(
             [(Path(rel).name, rel, sha) for rel, sha in sources.items()], columns=["file", "lake_path", "sha256"]
         )
+        for note in scan.units.get("notes", ()):
+            context.log.warning(note)
+        crs = {k: v for k, v in stages.crs_columns(scan.units).items() if v != "" and not pd.isna(v)}
         return dg.Output(
             dataclasses.replace(scan, sources=sources),
             metadata={
@@ -413,6 +416,7 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 "points_kept": dg.MetadataValue.int(len(scan.points)),
                 "passes": len(files),
                 "scan_files": table_metadata(files),
+                **crs,
             },
         )
 

@@ -189,7 +189,7 @@ def _vec(v) -> list[float]:
 def _encode_as_built(scan: AsBuiltCloud):
     """A LAS epoch as the files' own integers (int32 X, Y, Z and the pass of each point; per pass the header's
     scales and shift): exact and compact; an epoch with ASCII passes as float64 x, y, z."""
-    data = {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan"}
+    data = {"date": scan.date, "points_read": int(scan.points_read), "frame": "scan", "units": scan.units}
     raw = scan.raw
     if raw is None:
         return cloud_table(scan.points), data
@@ -199,11 +199,11 @@ def _encode_as_built(scan: AsBuiltCloud):
 
 def _decode_as_built(table: pa.Table, data: dict) -> AsBuiltCloud:
     if "X" not in table.column_names:
-        return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]))
+        return AsBuiltCloud(data["date"], _xyz(table), int(data["points_read"]), units=data.get("units") or {})
     xyz = np.column_stack([table.column(c).to_numpy() for c in "XYZ"]).astype(np.int32, copy=False)
     passes = tuple((tuple(s), tuple(o)) for s, o in data["passes"])
     raw = RawPoints(xyz, table.column("pass").to_numpy().astype(np.uint8), passes, float(data["unit_scale"]))
-    return AsBuiltCloud(data["date"], raw.points(), int(data["points_read"]), raw=raw)
+    return AsBuiltCloud(data["date"], raw.points(), int(data["points_read"]), raw=raw, units=data.get("units") or {})
 
 
 def _encode_segments(segments: Segments):

@@ -237,6 +237,8 @@ class LakeIOManager(dg.ConfigurableIOManager):
             "design_key": design_key,
             "written_at": dt.datetime.now(dt.timezone.utc).isoformat(),
         }
+        if isinstance(obj, codec.AsBuiltCloud) and obj.units:  # the date's scan: the CRS its files declare
+            provenance["scan_crs"] = obj.units
         table, data = codec.CODECS[asset][0](obj)
         lake = self.lake
         ordered = sorted(sources.items())

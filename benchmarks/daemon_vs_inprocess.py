@@ -2,7 +2,9 @@
 through the daemon"; issue 17).
 
 In-process: the command line's path (``instance.execute_job`` of ``<project>_scan_dates_job``, as ``run`` and
-``backfill`` do), CPU from ``getrusage`` around the run, in a process that has already imported everything.
+``backfill`` do), CPU from ``getrusage`` around the run, once in a process that has already imported everything
+(warm) and once in a fresh Python that imports, builds the definitions and runs the date (cold: what a
+command-line run of the date pays, and what a run worker must pay too).
 Through the daemon: ``dagster job launch`` queues the same job and partition in the shipped instance
 configuration, ``dagster-daemon`` dequeues and launches it (DefaultRunLauncher: a run worker process of its
 own); the run worker's CPU and peak resident memory (VmHWM) are sampled from /proc until it exits. Each with
@@ -59,6 +61,29 @@ def in_process(lake: Lake, project: str, date: str) -> dict:
         result = execute_job(instance, job, partition=date, run_config=run_config(lake))
         wall, after = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF)
     assert result.success
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "load": load()}
+
+
+COLD_RUN = """import sys
+from progress_pipeline.io.lake import Lake
+from progress_pipeline.orchestration.definitions import build_definitions, job_names
+from progress_pipeline.orchestration.instance import execute_job, open_instance
+from progress_pipeline.orchestration.runner import run_config
+lake = Lake(sys.argv[1])
+job = build_definitions(lake.root).resolve_job_def(job_names(sys.argv[2])["dates"])
+with open_instance(lake.root) as instance:
+    assert execute_job(instance, job, partition=sys.argv[3], run_config=run_config(lake)).success
+"""
+
+
+def in_process_cold(lake: Lake, project: str, date: str) -> dict:
+    """The same date in-process as the command line runs it: a fresh Python that imports everything, builds the
+    definitions and executes the job once (what ``progress-pipeline run`` pays for a date, without its own
+    project checks), wall from the interpreter's start to its exit, CPU of that process."""
+    before, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    subprocess.run([sys.executable, "-c", COLD_RUN, str(lake.root), project, date], check=True, cwd=REPO)
+    wall, after = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"wall_s": wall, "cpu_s": cpu, "load": load()}
 
@@ -204,7 +229,8 @@ def main() -> int:
         materialize_project(lake, project, instance, report=True)
     rows = []
     for _ in range(args.repeat):
-        rows.append({"how": "in-process (CLI)", **in_process(lake, project, args.date)})
+        rows.append({"how": "in-process, warm process", **in_process(lake, project, args.date)})
+        rows.append({"how": "in-process, fresh process (CLI)", **in_process_cold(lake, project, args.date)})
         rows.append({"how": "a run worker's start (imports, definitions)", **worker_start(lake, project)})
         for executor in filter(None, args.executors.split(",")):
             rows.append(

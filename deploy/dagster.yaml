@@ -23,6 +23,8 @@ storage:
 run_coordinator:
   module: dagster.core.run_coordinator
   class: QueuedRunCoordinator
+  config:
+    dequeue_interval_seconds: 1 # a launched run starts within a second, not Dagster's 5 s; one query a look
 
 concurrency:
   runs:

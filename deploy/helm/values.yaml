@@ -100,7 +100,8 @@ dagsterDaemon:
     enabled: true
     type: QueuedRunCoordinator
     config:
-      queuedRunCoordinator: {} # the limits are in additionalInstanceConfig.concurrency (Dagster refuses both)
+      queuedRunCoordinator: # the limits are in additionalInstanceConfig.concurrency (Dagster refuses both)
+        dequeueIntervalSeconds: 1 # a launched run starts within a second, not Dagster's 5 s
   runMonitoring:
     enabled: true
     startTimeoutSeconds: 300

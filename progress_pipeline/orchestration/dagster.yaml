@@ -15,6 +15,9 @@ run_coordinator:
   class: QueuedRunCoordinator
   config:
     max_concurrent_runs: 2
+    # the daemon looks at the queue every second, not every 5 s (Dagster's default): a run launched from the UI
+    # or by a sensor starts at once; each look is one query of the run storage
+    dequeue_interval_seconds: 1
 
 # A run whose worker process died (killed, out of memory) is marked failed instead of staying "started", so
 # its partition turns red and the alert sensor reports it.

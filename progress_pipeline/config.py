@@ -115,6 +115,12 @@ class CoverageConfig(Section):
     wall_shift_huber: float = _m(0.01, "m, robust kernel of the walls' shift", le=1.0)
     wall_shift_span: float = Field(0.01, gt=0, le=1, description="of the best-pinned direction's weight")
     wall_agreement: float = _m(0.03, "m: a fit the two-faced walls place farther off has slid", le=1.0)
+    wall_settle_pairs: int = Field(
+        60, gt=0, description="two-faced wall patches needed before their reading moves a slid fit"
+    )
+    wall_settle_agreement: float = Field(
+        0.8, gt=0, le=1, description="share of those patches that must agree with the reading"
+    )
 
 
 class AutoRegistrationConfig(Section):

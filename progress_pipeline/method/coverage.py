@@ -190,6 +190,39 @@ def wall_shift(
     return shift
 
 
+def walls_consistent(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, normal: np.ndarray, shift, cfg) -> bool:
+    """Whether the walls' reading ``shift`` is one many walls share: at least ``cfg.wall_settle_pairs`` patches
+    seen on both faces, and a ``cfg.wall_settle_agreement`` share of them within ``cfg.wall_shift_huber`` of it.
+    A few pairs, or pairs that disagree (a slab's top against its falsework-hidden bottom, a wall with fill on
+    one face), are not evidence enough to move a fit (demo: 07-13, abutments in forms on both faces, 99 pairs,
+    94 % agreeing; every other date 2-39 pairs, 38-62 % agreeing where more than 13)."""
+    a = np.flatnonzero(_paired(count, opposite, cfg.trim_pair_points))
+    if len(a) < cfg.wall_settle_pairs:
+        return False
+    along = (mean[a] - mean[opposite[a]]) / 2
+    return float(np.mean(np.abs(along - normal[a] @ shift) < cfg.wall_shift_huber)) >= cfg.wall_settle_agreement
+
+
+def settle_by_walls(
+    to_design: np.ndarray, patch_offsets, opposite: np.ndarray, normal: np.ndarray, cfg: CoverageConfig
+):
+    """A fit the walls seen on both faces consistently place more than ``cfg.wall_agreement`` off slid along a
+    direction only formwork pins (demo 07-13: along the bridge the abutments' forms are nearly all the scan shows,
+    and a refit slides back onto one face of each): move it where the walls say, in the directions they span,
+    without refitting (at most ``cfg.trim_passes`` times, until they agree within ``cfg.trim_settled``). Any other
+    fit is returned unchanged. ``patch_offsets(transform)``: (mean, count) per patch at that pose."""
+    mean, count = patch_offsets(to_design)
+    shift = wall_shift(mean, count, opposite, normal, cfg)
+    if np.linalg.norm(shift) <= cfg.wall_agreement or not walls_consistent(mean, count, opposite, normal, shift, cfg):
+        return to_design
+    for _ in range(cfg.trim_passes):
+        to_design = from_rotation_translation(np.eye(3), -shift) @ to_design
+        if np.linalg.norm(shift) < cfg.trim_settled:
+            break
+        shift = wall_shift(*patch_offsets(to_design), opposite, normal, cfg)
+    return to_design
+
+
 def _box_corners(points: np.ndarray) -> np.ndarray:
     lo, hi = points.min(axis=0), points.max(axis=0)
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -314,7 +347,7 @@ def register(
             result = other
     if result is None:
         return register(virtual, scan, coarse, config, where, limit_reach=False)
-    design_to_scan = np.linalg.inv(result.transform)
+    design_to_scan = np.linalg.inv(settle_by_walls(result.transform, patch_offsets, opposite, patch_normal, cfg))
     registration = Registration(
         coarse=coarse.transform,
         fine=design_to_scan @ np.linalg.inv(coarse.transform),

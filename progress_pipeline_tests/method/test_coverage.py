@@ -200,6 +200,40 @@ def test_wall_shift_reads_the_shift_whatever_stands_proud_of_both_faces():
     np.testing.assert_allclose(coverage.wall_shift(mean, count, opposite, normal, CFG), shift, atol=1e-9)
 
 
+def _walls_reading(pairs: int, shift: np.ndarray, scatter: float, seed: int = 3):
+    """Patch offsets of ``pairs`` walls (normals along x and y), forms 4 cm proud of both faces, the scan sitting
+    ``shift`` off, each face's mean offset scattered by ``scatter``; and a ``patch_offsets`` of a pose."""
+    rng = np.random.default_rng(seed)
+    angles = rng.choice([0.0, np.pi / 2], pairs)
+    n = np.c_[np.cos(angles), np.sin(angles), np.zeros(pairs)]
+    normal = np.vstack([n, -n])
+    opposite = np.r_[np.arange(pairs, 2 * pairs), np.arange(pairs)]
+    proud = 0.04 + rng.normal(0, scatter, 2 * pairs)
+
+    def patch_offsets(to_design):
+        return proud + normal @ (shift + to_design[:3, 3]), np.full(2 * pairs, 40)
+
+    return patch_offsets, opposite, normal
+
+
+def test_a_fit_many_two_faced_walls_place_off_is_moved_where_they_say():
+    """Demo 07-13's case: 100 walls in forms on both faces all read the fit 4.5 cm off along x; nothing else
+    pins x, so the fit slid onto one face of each. It is moved there (no refit), within a millimetre."""
+    shift = np.array([0.045, 0.0, 0.0])
+    patch_offsets, opposite, normal = _walls_reading(100, shift, scatter=0.002)
+    settled = coverage.settle_by_walls(np.eye(4), patch_offsets, opposite, normal, CFG)
+    np.testing.assert_allclose(settled[:3, 3], -shift, atol=1e-3)
+
+
+@pytest.mark.parametrize(("pairs", "scatter"), [(20, 0.002), (100, 0.03)], ids=["few-walls", "walls-disagree"])
+def test_a_fit_few_or_disagreeing_walls_place_off_is_left_alone(pairs, scatter):
+    """Demo 08-14's case: 11 pairs (a slab's top against its falsework-hidden bottom) read a good fit 11 cm off;
+    and walls whose faces scatter by 3 cm: not evidence enough to move a fit."""
+    patch_offsets, opposite, normal = _walls_reading(pairs, np.array([0.045, 0.0, 0.0]), scatter)
+    settled = coverage.settle_by_walls(np.eye(4), patch_offsets, opposite, normal, CFG)
+    np.testing.assert_array_equal(settled, np.eye(4))
+
+
 def test_opposite_patches_pair_the_two_faces_of_a_wall_or_plate_only():
     wall, slab = ((0.0, 0.0, 0.0), (6.0, 0.4, 3.0)), ((10.0, 0.0, 0.0), (16.0, 6.0, 0.4))
     design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {"Wall": wall, "Slab": slab}.items()]

@@ -178,7 +178,10 @@ def through_daemon(work: Path, lake: Lake, project: str, date: str, executor: st
         assert seen and record.dagster_run.status == dg.DagsterRunStatus.SUCCESS, record.dagster_run.status
         return {
             "run_s": record.end_time - record.start_time,  # what the UI shows as the run's duration
-            "launch_to_end_s": record.end_time - launched,  # queue, dequeue, worker start, imports, run
+            # from the run's creation (a click on Launch in the UI, a sensor's request) to its end: the queue, the
+            # daemon's dequeue, the worker's spawn and imports, the run
+            "queued_to_end_s": record.end_time - record.create_timestamp.timestamp(),
+            "launch_to_end_s": record.end_time - launched,  # also the `dagster job launch` command's own start
             "worker_cpu_s": sum(cpu.values()),
             "processes": len(cpu),
             "largest_peak_gb": max(peak.values()) / 1e6,  # the run worker's (in_process) or the largest step's

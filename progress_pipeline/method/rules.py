@@ -10,7 +10,9 @@
 (e) Beyond the report: an element the method reports *in forms* (formwork around it, none of its concrete
     showing) has no POC on that date - unknown (NaN): the forms are there to be filled, so neither its last
     value nor 0 % can be read through them. What is known is kept for the dates after; an element complete
-    (or set complete by precedence) stays complete.
+    (or set complete by precedence) stays complete. An element *occluded* on the dates after it stood in forms,
+    not seen since, is unknown too: what was cast inside the forms meanwhile nobody saw (bridge layout
+    long-skewed: wingwalls in forms on 07-13, hidden on 07-24 when complete, read 0 from 06-22).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ def apply_rules(
     if len(measured_of) != len(raw):
         raise ValueError("raw POC holds more than one row for an element and scan date")
     current: dict[str, float | None] = dict.fromkeys(elements)  # None: not observed yet
+    formed_unseen: set[str] = set()  # in forms on a date, not observed since (rule e)
     rows = []
     for date in dates:
         in_forms = set()
@@ -48,6 +51,9 @@ def apply_rules(
             detected, poc_raw, status = measured_of.get((date, element), (False, None, ""))
             if status == IN_FORMS:
                 in_forms.add(element)
+                formed_unseen.add(element)
+            elif status != OCCLUDED:
+                formed_unseen.discard(element)  # observed (built, or seen empty) again
             if detected:
                 measured = float(poc_raw)
             elif status in (OCCLUDED, IN_FORMS):
@@ -64,7 +70,8 @@ def apply_rules(
                     current[predecessor] = 100.0
                     changed = True
         for e in elements:
-            unknown = current[e] is None or (e in in_forms and current[e] < 100.0)  # rules (d), (e)
+            hidden_since_forms = e in formed_unseen and e not in in_forms  # occluded every date since its forms
+            unknown = current[e] is None or ((e in in_forms or hidden_since_forms) and current[e] < 100.0)  # (d), (e)
             rows.append({"scan_date": date, "element": e, "poc": math.nan if unknown else current[e]})
     final = pd.DataFrame(rows)
     merged = final.merge(raw, on=["scan_date", "element"], how="left")

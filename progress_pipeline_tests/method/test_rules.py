@@ -80,6 +80,23 @@ def test_in_forms_is_unknown_that_date_and_keeps_what_was_known_for_later():
     assert table(apply_rules(rows, ["Wall"], []), "Wall")[2] == 30  # the forms stripped, not seen: keeps 30
 
 
+def test_occluded_after_its_forms_is_unknown_until_seen_again():
+    """Seen empty, in forms, then hidden (long-skewed's wingwalls: in forms on 07-13, behind the spoil on 07-24,
+    complete): not its 0 % of before the forms, unknown; seen again, read. Complete before: stays complete."""
+    dates = [*DATES, "2018-07-24"]
+    rows = raw([("Wall", dates[0], None), ("Wall", dates[1], None), ("Wall", dates[2], None), ("Wall", dates[3], 100)])
+    rows["status"] = ["not-started", "in-forms", "occluded", "complete"]
+    wall = table(apply_rules(rows, ["Wall"], []), "Wall")
+    assert wall[0] == 0 and np.isnan(wall[1]) and np.isnan(wall[2]) and wall[3] == 100
+    rows = raw([("Wall", d, None) for d in dates])  # seen empty after the forms, then hidden: 0, as before them
+    rows["status"] = ["not-started", "in-forms", "not-started", "occluded"]
+    wall = table(apply_rules(rows, ["Wall"], []), "Wall")
+    assert wall[0] == 0 and np.isnan(wall[1]) and wall[2] == 0 and wall[3] == 0
+    rows = raw([("Slab", DATES[0], 100), ("Slab", DATES[1], None), ("Slab", DATES[2], None)])
+    rows["status"] = ["complete", "in-forms", "occluded"]
+    assert table(apply_rules(rows, ["Slab"], []), "Slab") == [100, 100, 100]
+
+
 def test_precedence_completes_an_unknown_predecessor():
     rows = raw([("Wall", DATES[0], None), ("Panel", DATES[0], 90)])
     rows["status"] = ["occluded", "in-progress"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from pathlib import Path
 
 from ..errors import PipelineError
@@ -425,6 +426,8 @@ def cmd_evaluate(args) -> int:
     from .evaluation import SCENARIOS, SWEEP_DATES, evaluate, markdown_table
 
     methods = args.methods.split(",")
+    if args.scenarios == "offset-sweep":
+        return _evaluate_offset_sweep(args, methods)
     scenarios = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
     dates = None if args.all_dates else SWEEP_DATES
     coarse = args.coarse.split(",") if args.coarse else None
@@ -438,6 +441,27 @@ def cmd_evaluate(args) -> int:
         coarse=coarse,
     )
     print(markdown_table(table))
+    return 0
+
+
+def _evaluate_offset_sweep(args, methods: list[str]) -> int:
+    """``evaluate --scenarios offset-sweep``: demo dates with their scan files shifted and turned (issue 14):
+    the table of docs/accuracy.md's registration sweep; every case's figures into WORK/offset-sweep.csv."""
+    from .offset_sweep import SWEEP_DATES, run_sweep, sweep_cases, sweep_table
+
+    work = Path(args.work) / "offset-sweep"
+    started = time.perf_counter()
+    rows = run_sweep(
+        work,
+        methods,
+        dates=SWEEP_DATES,
+        cases=sweep_cases(negative=args.negative),
+        preset=args.preset,
+        log=lambda line: print(line, file=sys.stderr),
+    )
+    rows.to_csv(work / "offset-sweep.csv", index=False)
+    print(sweep_table(rows).to_markdown(index=False))
+    print(f"({len(rows)} runs in {time.perf_counter() - started:.0f} s; figures in {work / 'offset-sweep.csv'})")
     return 0
 
 
@@ -594,8 +618,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--scenarios",
         default="demo",
-        help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250",
+        help="comma-separated, or 'all': demo, noise-1cm, noise-6cm, passes-1, passes-3, drift-2x, long-skewed, bearing-250; "
+        "or offset-sweep alone: demo dates with their scan files shifted and turned (issue 14)",
     )
+    ev.add_argument("--negative", action="store_true", help="with offset-sweep: every shift and heading both ways")
     ev.add_argument(
         "--set",
         choices=["dev", "heldout"],

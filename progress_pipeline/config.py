@@ -123,6 +123,39 @@ class CoverageConfig(Section):
     )
 
 
+class BasinConfig(Section):
+    """The local search before a date's fine registration (``method/local_search.py``, issue 14)."""
+
+    enabled: bool = Field(
+        False,
+        description="search around the coarse pose before the fine step, and gate the pose (opt-in: with it on, "
+        "three small-scene tests of test_coverage.py fail: docs/accuracy.md, the registration sweep)",
+    )
+    window: float = _m(1.5, "m either side of the coarse pose searched in x, y and z", le=20.0)
+    heading_range: float = _m(3.0, "degrees either side of the coarse heading searched", le=45.0)
+    heading_step: float = _m(0.5, "degrees between searched headings", le=10.0)
+    grid: float = _m(0.2, "m, voxels of the translation search", le=5.0)
+    voxel: float = _m(0.2, "m, design and scan thinned to this for the search and its ICP", le=5.0)
+    stages: tuple[float, ...] = Field((0.6, 0.4, 0.25, 0.15), min_length=1, description="m, the search's ICP")
+    iterations: int = Field(8, gt=0, description="ICP iterations per stage of the search")
+    candidates: int = Field(2, gt=0, description="best correlation peaks refined (beside the coarse pose)")
+    near: float = _m(0.5, "m: scan points this close to the design are judged explained or not", le=10.0)
+    explain: float = _m(0.07, "m: a scan point this close to a face (normals agreeing) is explained", le=1.0)
+    distinct: float = _m(0.3, "m: a pose placing the design this far from the best is a competitor", le=20.0)
+    keep_start: float = _m(
+        0.15, "m: a best pose this close to the coarse pose leaves the default method's start as it was", le=5.0
+    )
+
+
+class GateConfig(Section):
+    """What a date's pose must show to be accepted (``method/local_search.judge``, issue 14)."""
+
+    max_gap: float = _m(0.10, "m: the fine pose this far from the search's best is not confirmed", le=10.0)
+    min_lead: float = Field(
+        1.05, ge=1, le=100, description="a moved pose's explained share over the fit's from the coarse pose"
+    )
+
+
 class AutoRegistrationConfig(Section):
     """Tuning of ``coarse = "auto"`` (``method/auto_registration.py``)."""
 
@@ -232,6 +265,8 @@ class ProjectConfig(Section):
     coverage: CoverageConfig = CoverageConfig()
     auto_registration: AutoRegistrationConfig = AutoRegistrationConfig()
     units_check: UnitsCheckConfig = UnitsCheckConfig()
+    basin: BasinConfig = BasinConfig()
+    gate: GateConfig = GateConfig()
     schedule: ScheduleConfig = ScheduleConfig()
     monitoring: MonitoringConfig = MonitoringConfig()
 

@@ -18,6 +18,7 @@ it showing is *in forms* (what is inside cannot be seen: unknown that date).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,7 @@ from ..model import (
     Segments,
     VirtualCloud,
 )
+from . import local_search
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order, radius_index
 from .point_to_plane import estimate_normals, point_to_plane_icp
@@ -229,28 +231,66 @@ def _box_corners(points: np.ndarray) -> np.ndarray:
 
 
 def register(
+    virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str
+) -> Registration:
+    """The basin, the fine step, the gate. Every pose within ``config.basin`` of the coarse one is searched
+    first (``local_search``): the fine step (``fine_fit``) starts from the search's best when the coarse pose
+    is farther off than the fine step recovers by itself (``basin.keep_start``), and then from the coarse pose
+    too. The gate (``local_search.judge``) refuses the date when the search's best lies on the edge of the
+    searched range, or when the fine pose agrees neither with the search's nor with the fit from the coarse
+    pose, or when it agrees with the search's only and explains too little more of the scan than the fit from
+    the coarse pose (the pose then depends on where the fit starts). A fit from the coarse pose that clearly
+    explains more (``gate.min_lead``) than the one from the moved start is taken instead (a shelter or fill
+    the search's coarse voxels fitted)."""
+    t = config.thresholds
+    if not config.basin.enabled:
+        return check_registration(fine_fit(virtual, scan, coarse, config, where), t.min_matches, t.max_rmse, where)
+    design = local_search.basin_design(virtual, config.basin)
+    coarse_start = np.linalg.inv(coarse.transform)
+    found = local_search.search(design, scan, coarse_start, config.basin, config.basin.keep_start)
+    registration = fine_fit(virtual, scan, coarse, config, where, start=found.start)
+    fine = np.linalg.inv(registration.transform)
+    second = None
+    if not np.array_equal(found.start, coarse_start):  # the search moved the start: the fit from the coarse pose too
+        # (a fit from there that slides farther than its reach is no competing pose: it is not followed)
+        other = fine_fit(virtual, scan, coarse, config, where, start=coarse_start, give_up=True)
+        if other is not None:
+            pose = np.linalg.inv(other.transform)
+            share = [local_search.explained_share(design, scan, q, config.basin) for q in (fine, pose)]
+            second = (pose, share[0], share[1])
+            if share[1] >= config.gate.min_lead * share[0]:  # the fit from the coarse pose clearly explains more
+                registration, fine, second = other, pose, (fine, share[1], share[0])
+    figures = local_search.judge(found, fine, design.corners, config.basin, config.gate, where, second=second)
+    registration = dataclasses.replace(registration, figures=figures)
+    return check_registration(registration, t.min_matches, t.max_rmse, where)
+
+
+def fine_fit(
     virtual: VirtualCloud,
     scan: np.ndarray,
     coarse: CoarseRegistration,
     config: ProjectConfig,
     where: str,
     limit_reach: bool = True,
-) -> Registration:
+    start: np.ndarray | None = None,
+    give_up: bool = False,
+) -> Registration | None:
     """Robust point-to-plane ICP of the scan onto the design, trimmed by patches: formwork skins 3-5 cm proud
     of a face, or fill and gravel a few cm under a slab top, pull a plain robust ICP by centimetres and tenths
     of a degree (measured on the demo). After each round, design patches whose support sits off the face on
     average are dropped and the scan registered again onto the rest: the built concrete is the largest
     self-consistent part of the design. Which patches are off is judged at the start, so the start is first
     moved to where the walls seen on both faces put the scan (``wall_shift``: forms stand proud of both faces
-    alike), and the judgement is made again from the fit until it settles."""
-    t, cfg = config.thresholds, config.coverage
+    alike), and the judgement is made again from the fit until it settles. ``start``: scan -> design, where
+    the fit starts (default: the coarse pose). Unchecked: ``register`` judges it."""
+    cfg = config.coverage
     reach = cfg.registration_reach if limit_reach else None
     design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual, cfg)
     thin = scan[voxel_downsample(scan, cfg.registration_voxel)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > cfg.min_planarity
     moving, moving_normals = thin[planar], normals[planar]
-    to_design = np.linalg.inv(coarse.transform)
+    to_design = np.linalg.inv(coarse.transform) if start is None else start  # scan -> design
     # Only scan points that can ever fall within the widest correspondence distance take part (about half:
     # the rest is terrain and clutter metres from the design). Exact as long as no point moves farther than
     # ``reach`` - widest distance during registration, checked below (the fine correction is cm); else the
@@ -345,8 +385,8 @@ def register(
         other = settled_fit(to_design)
         if other is None or walls_disagree(other) < disagreement:
             result = other
-    if result is None:
-        return register(virtual, scan, coarse, config, where, limit_reach=False)
+    if result is None:  # moved farther than the reach: again with every point (``give_up``: None instead)
+        return None if give_up else fine_fit(virtual, scan, coarse, config, where, limit_reach=False, start=start)
     design_to_scan = np.linalg.inv(settle_by_walls(result.transform, patch_offsets, opposite, patch_normal, cfg))
     registration = Registration(
         coarse=coarse.transform,
@@ -358,7 +398,7 @@ def register(
         converged=result.converged,
         matched_virtual=np.zeros(0, dtype=np.int64),
     )
-    return check_registration(registration, t.min_matches, t.max_rmse, where)
+    return registration
 
 
 def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float, cfg: CoverageConfig):

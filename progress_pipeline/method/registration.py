@@ -5,7 +5,7 @@ transform and the subsampled virtual cloud (as indices into the virtual cloud)."
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,7 @@ class Registration:
     iterations: int
     converged: bool
     matched_virtual: np.ndarray  # indices into the virtual cloud: the subsampled virtual cloud
+    figures: dict = field(default_factory=dict)  # the gate's evidence (``local_search.judge``): gate_* columns
 
     @property
     def transform(self) -> np.ndarray:

@@ -7,10 +7,13 @@ measure   equation 4-1 on the largest cluster of each top slice                 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..config import ProjectConfig
 from ..model import ElementResult, Segments, VirtualCloud
+from . import local_search
 from .coarse import CoarseRegistration
 from .completion import percentage_of_completion, top_face_area
 from .matching import NeighbourIndex
@@ -22,8 +25,40 @@ from .transforms import apply
 def register(
     virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str
 ) -> Registration:
+    """The report's steps 3-4 (match within 7 cm, point-to-point ICP), after a pre-alignment the report does
+    not have: its pairs reach 7 cm, so a date whose georeference drifted farther than that from the coarse
+    pose could never be matched. The local search (``local_search``, as for the default method) moves the
+    start to its best pose when that lies more than half the match distance from the coarse pose; the ICP
+    and everything after it are the report's. The gate then judges the ICP's pose against the search's (no
+    second opinion from the coarse pose: from there the report's 7 cm pairs cannot move the pose, so it is no
+    competing estimate, and that ICP took up to 285 s on a 0.5 M-point date 25 cm off)."""
     t, r = config.thresholds, config.registration
-    registration = register_point_to_point(virtual.points, scan, coarse, t.match, r.icp_tolerance, r.icp_max_iterations)
+    if not config.basin.enabled:
+        registration = register_point_to_point(
+            virtual.points, scan, coarse, t.match, r.icp_tolerance, r.icp_max_iterations
+        )
+        return check_registration(registration, t.min_matches, t.max_rmse, where)
+    design = local_search.basin_design(virtual, config.basin)
+    coarse_start = np.linalg.inv(coarse.transform)
+    found = local_search.search(design, scan, coarse_start, config.basin, t.match / 2)
+
+    def icp_from(start: np.ndarray) -> Registration:
+        """The report's ICP from ``start`` (scan -> design), the transform split as coarse then the rest."""
+        fit = register_point_to_point(
+            virtual.points,
+            scan,
+            dataclasses.replace(coarse, transform=np.linalg.inv(start)),
+            t.match,
+            r.icp_tolerance,
+            r.icp_max_iterations,
+        )
+        return dataclasses.replace(fit, coarse=coarse.transform, fine=fit.transform @ coarse_start)
+
+    registration = icp_from(found.start)
+    if np.isfinite(registration.rmse):
+        fine = np.linalg.inv(registration.transform)
+        figures = local_search.judge(found, fine, design.corners, config.basin, config.gate, where)
+        registration = dataclasses.replace(registration, figures=figures)
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 

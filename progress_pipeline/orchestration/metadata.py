@@ -182,6 +182,9 @@ def registration_metadata(row: Mapping) -> dict:
             meta[key] = {"float": MetadataValue.float, "int": MetadataValue.int, "bool": MetadataValue.bool}[kind](
                 value
             )
+    for key, value in row.items():  # the gate's evidence (method/local_search.judge)
+        if key.startswith("gate_") and _cell(value, "float") is not None:
+            meta[key] = MetadataValue.float(_cell(value, "float"))
     if row.get("transform"):
         try:
             m = parse_matrix(row["transform"])

@@ -1,0 +1,101 @@
+"""The local search before a date's fine step (``method/local_search.py``, issue 14) on a synthetic scene with
+a known answer: a walled pit with a slab and a wall across it (every direction pinned), sampled as the design,
+scanned as the same surfaces resampled with 1 cm noise on open ground, the scan moved by a known drift."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from progress_pipeline.config import BasinConfig, GateConfig
+from progress_pipeline.errors import RegistrationError
+from progress_pipeline.method import local_search
+from progress_pipeline.method.transforms import from_rotation_translation, pose_gap, rotation_z
+
+
+def _faces(rng, spacing: float):
+    """Points and outward normals of a 12 x 8 m pit with 2 m walls, a slab 0.5 m up at one end and a wall
+    across it."""
+    out_p, out_n = [], []
+
+    def plane(origin, u, v, nu, nv, normal):
+        n = int(nu * nv / spacing**2)
+        a, b = rng.uniform(0, nu, n), rng.uniform(0, nv, n)
+        out_p.append(np.asarray(origin) + np.outer(a, u) + np.outer(b, v))
+        out_n.append(np.tile(normal, (n, 1)))
+
+    x, y, z = np.eye(3)
+    plane([0, 0, 0], y, z, 8, 2, x)  # wall faces looking into the pit
+    plane([12, 0, 0], y, z, 8, 2, -x)
+    plane([0, 0, 0], x, z, 12, 2, y)
+    plane([0, 8, 0], x, z, 12, 2, -y)
+    plane([1, 1, 0.5], x, y, 4, 6, z)  # a slab
+    plane([7, 2, 0], y, z, 4, 1.5, x)  # a wall across, and its tops
+    plane([7, 2, 1.5], x, y, 0.4, 4, z)
+    plane([7.4, 2, 0], y, z, 4, 1.5, -x)
+    return np.vstack(out_p), np.vstack(out_n)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(14)
+    design_points, design_normals = _faces(rng, 0.05)
+    scan, _ = _faces(rng, 0.08)
+    ground = np.column_stack([rng.uniform(-4, 16, 40_000), rng.uniform(-4, 12, 40_000), np.zeros(40_000)])
+    scan = np.vstack([scan, ground]) + rng.normal(0, 0.01, (len(scan) + len(ground), 3))
+    return local_search.BasinDesign(design_points, design_normals, 0.2), scan
+
+
+def _drifted(scan, shift, heading):
+    """The scan as a drift would move it (about the pit's centre), and the true scan -> design pose."""
+    centre = np.array([6.0, 4.0, 0.0])
+    turn = rotation_z(heading)
+    move = from_rotation_translation(turn, centre - turn @ centre + np.asarray(shift))
+    return scan @ move[:3, :3].T + move[:3, 3], np.linalg.inv(move)
+
+
+@pytest.mark.parametrize(
+    "shift, heading",
+    [((0.25, 0.0, 0.0), 0.0), ((0.0, 0.0, 0.5), 0.0), ((-0.7, 0.6, 0.3), 0.0), ((0.0, 0.0, 0.0), 2.0)],
+    ids=["25cm-x", "50cm-z", "1m-diagonal", "2deg"],
+)
+def test_the_search_finds_a_drift_within_its_range_to_2_cm(scene, shift, heading):
+    design, scan = scene
+    moved, truth = _drifted(scan, shift, heading)
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    error, degrees = pose_gap(truth, found.best, design.corners)
+    assert error < 0.02 and degrees < 0.1
+    assert not found.at_edge
+    np.testing.assert_allclose(found.start, found.best)  # moved farther than keep_start: the fine step starts there
+
+
+def test_the_search_leaves_a_start_already_within_keep_start_as_it_was(scene):
+    design, scan = scene
+    moved, _ = _drifted(scan, (0.05, 0.0, 0.0), 0.0)
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    np.testing.assert_array_equal(found.start, np.eye(4))
+    assert 0.03 < found.moved_m < 0.07
+
+
+def test_a_drift_beyond_the_searched_range_is_refused_with_one_line(scene):
+    design, scan = scene
+    moved, _ = _drifted(scan, (0.0, 0.0, 0.0), 5.0)  # 5 deg of heading, 3 deg searched
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    assert found.at_edge
+    with pytest.raises(RegistrationError) as refused:
+        local_search.judge(found, found.best, design.corners, BasinConfig(), GateConfig(), "scan date 2025-05-19")
+    message = str(refused.value)
+    assert message.startswith("scan date 2025-05-19: the scan sits") and message.endswith("date not measured")
+    assert refused.value.figures["gate_at_edge"] is True
+
+
+def test_a_fine_pose_that_agrees_neither_with_the_search_nor_the_other_start_is_refused(scene):
+    design, scan = scene
+    moved, _ = _drifted(scan, (0.3, 0.0, 0.0), 0.0)
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    slid = from_rotation_translation(np.eye(3), [0.0, 0.4, 0.0]) @ found.best  # a local minimum 0.4 m off
+    other = from_rotation_translation(np.eye(3), [0.0, -0.3, 0.0]) @ found.best
+    with pytest.raises(RegistrationError, match="no two estimates of the pose agree; date not measured"):
+        local_search.judge(found, slid, design.corners, BasinConfig(), GateConfig(), "d", second=(other, 0.5, 0.5))
+    figures = local_search.judge(found, found.best, design.corners, BasinConfig(), GateConfig(), "d")
+    assert figures["gate_fine_vs_search_m"] == 0.0

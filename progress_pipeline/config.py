@@ -121,6 +121,8 @@ class CoverageConfig(Section):
     wall_settle_agreement: float = Field(
         0.8, gt=0, le=1, description="share of those patches that must agree with the reading"
     )
+    wall_settle_passes: int = Field(3, gt=0, description="times a slid fit is moved where the walls say")
+    wall_settle_done: float = _m(0.01, "m: walls agreeing this closely with a moved fit stop its moving", le=1.0)
 
 
 class BasinConfig(Section):

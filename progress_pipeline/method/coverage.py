@@ -39,7 +39,7 @@ from ..model import (
 from . import local_search
 from .coarse import CoarseRegistration
 from .neighbours import Tree, morton_order, radius_index
-from .point_to_plane import estimate_normals, point_to_plane_icp
+from .point_to_plane import estimate_normals, plane_residual, point_to_plane_icp
 from .registration import Registration, check_registration
 from .sampling import voxel_downsample
 from .transforms import apply, from_rotation_translation
@@ -211,15 +211,15 @@ def settle_by_walls(
     """A fit the walls seen on both faces consistently place more than ``cfg.wall_agreement`` off slid along a
     direction only formwork pins (demo 07-13: along the bridge the abutments' forms are nearly all the scan shows,
     and a refit slides back onto one face of each): move it where the walls say, in the directions they span,
-    without refitting (at most ``cfg.trim_passes`` times, until they agree within ``cfg.trim_settled``). Any other
-    fit is returned unchanged. ``patch_offsets(transform)``: (mean, count) per patch at that pose."""
+    without refitting (at most ``cfg.wall_settle_passes`` times, until they agree within ``cfg.wall_settle_done``).
+    Any other fit is returned unchanged. ``patch_offsets(transform)``: (mean, count) per patch at that pose."""
     mean, count = patch_offsets(to_design)
     shift = wall_shift(mean, count, opposite, normal, cfg)
     if np.linalg.norm(shift) <= cfg.wall_agreement or not walls_consistent(mean, count, opposite, normal, shift, cfg):
         return to_design
-    for _ in range(cfg.trim_passes):
+    for _ in range(cfg.wall_settle_passes):
         to_design = from_rotation_translation(np.eye(3), -shift) @ to_design
-        if np.linalg.norm(shift) < cfg.trim_settled:
+        if np.linalg.norm(shift) < cfg.wall_settle_done:
             break
         shift = wall_shift(*patch_offsets(to_design), opposite, normal, cfg)
     return to_design
@@ -301,8 +301,17 @@ def fine_fit(
         reachable = np.isfinite(thinned_tree.query(at_start, k=1, distance_upper_bound=reach)[0])
         moving, moving_normals = moving[reachable], moving_normals[reachable]
 
+    last_offsets = {}  # the latest pose's reading: the walls' check and the settling ask for the same pose
+
     def patch_offsets(transform):
         """Mean signed offset and support count of every design patch under ``transform``."""
+        key = transform.tobytes()
+        if key not in last_offsets:
+            last_offsets.clear()
+            last_offsets[key] = _patch_offsets(transform)
+        return last_offsets[key]
+
+    def _patch_offsets(transform):
         current = apply(transform, moving)
         d, j = thinned_tree.query(current, k=1, distance_upper_bound=cfg.registration_stages[0])
         near = np.isfinite(d)
@@ -321,7 +330,7 @@ def fine_fit(
         # not depend on where the start is (a shift moves one face out as far as the other in).
         thicker = _paired(count, opposite, cfg.trim_pair_points) & ((mean + mean[opposite]) / 2 > cfg.trim_thicker)
         usable &= ~thicker[patch_of]
-        result = None
+        result, kept = None, design[usable]
         for _ in range(cfg.trim_rounds):
             kept = design[usable]
             result = point_to_plane_icp(
@@ -348,7 +357,7 @@ def fine_fit(
             if np.array_equal(new_usable, usable):
                 break
             usable = new_usable
-        return result
+        return result, kept
 
     corners = _box_corners(virtual.points[design])
 
@@ -357,21 +366,22 @@ def fine_fit(
         search leave 3-7 cm): while the fit moved farther than cfg.trim_settled from its start, judge it again
         from the fit."""
         for _ in range(cfg.trim_passes):
-            result = trimmed_fit(to_design)
-            if result is None:
+            fitted = trimmed_fit(to_design)
+            if fitted is None:
                 return None
+            result = fitted[0]
             moved = np.linalg.norm(apply(result.transform, corners) - apply(to_design, corners), axis=1).max()
             to_design = result.transform
             if moved < cfg.trim_settled:
                 break
-        return result
+        return fitted
 
     def walls_disagree(fit):
         """How far the walls seen on both faces say a fit still sits off the design (m); inf for no fit."""
         return (
             np.inf
             if fit is None
-            else float(np.linalg.norm(wall_shift(*patch_offsets(fit.transform), opposite, patch_normal, cfg)))
+            else float(np.linalg.norm(wall_shift(*patch_offsets(fit[0].transform), opposite, patch_normal, cfg)))
         )
 
     # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
@@ -387,13 +397,28 @@ def fine_fit(
             result = other
     if result is None:  # moved farther than the reach: again with every point (``give_up``: None instead)
         return None if give_up else fine_fit(virtual, scan, coarse, config, where, limit_reach=False, start=start)
-    design_to_scan = np.linalg.inv(settle_by_walls(result.transform, patch_offsets, opposite, patch_normal, cfg))
+    result, kept = result
+    settled = settle_by_walls(result.transform, patch_offsets, opposite, patch_normal, cfg)
+    rmse, matched = result.rmse, result.inliers
+    if not np.array_equal(settled, result.transform):  # moved without refitting: the fit's figures at the new pose
+        kept_points, kept_normals = virtual.points[kept], virtual.normals[kept]
+        rmse, matched = plane_residual(
+            moving,
+            moving_normals,
+            Tree(kept_points),
+            kept_points,
+            kept_normals,
+            settled,
+            cfg.registration_stages[-1],
+            min_normal_agreement=0.9,
+        )
+    design_to_scan = np.linalg.inv(settled)
     registration = Registration(
         coarse=coarse.transform,
         fine=design_to_scan @ np.linalg.inv(coarse.transform),
-        rmse=result.rmse,
+        rmse=rmse,
         points_in=len(scan),
-        points_matched=result.inliers,
+        points_matched=matched,
         iterations=result.iterations,
         converged=result.converged,
         matched_virtual=np.zeros(0, dtype=np.int64),

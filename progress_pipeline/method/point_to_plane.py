@@ -193,3 +193,28 @@ def point_to_plane_icp(
                 converged = True
                 break
     return PlaneIcpResult(transform, rmse, inliers, total, converged)
+
+
+def plane_residual(
+    moving: np.ndarray,
+    moving_normals: np.ndarray,
+    fixed_tree: Tree,
+    fixed_points: np.ndarray,
+    fixed_normals: np.ndarray,
+    transform: np.ndarray,
+    distance: float,
+    min_normal_agreement: float = 0.7,
+) -> tuple[float, int]:
+    """(RMS point-to-plane residual, pairs) of ``moving`` under ``transform``, paired as the last stage of
+    ``point_to_plane_icp`` pairs them (nearest within ``distance``, normals agreeing): the figures of a pose
+    that was not fitted (a fit moved where other evidence puts it)."""
+    current = apply(transform, moving)
+    d, j = fixed_tree.query(current, k=1, distance_upper_bound=distance)
+    ok = np.flatnonzero(np.isfinite(d))
+    n_fixed = fixed_normals[j[ok]]
+    agreement = np.abs(np.einsum("ij,ij->i", n_fixed, moving_normals[ok] @ transform[:3, :3].T))
+    ok = ok[agreement >= min_normal_agreement]
+    if len(ok) == 0:
+        return float("inf"), 0
+    residual = np.einsum("ij,ij->i", current[ok] - fixed_points[j[ok]], fixed_normals[j[ok]])
+    return float(np.sqrt(np.mean(residual**2))), len(ok)

@@ -93,3 +93,19 @@ def test_report_registration_builds_equal_size_subsampled_clouds_and_composes_co
     assert np.allclose(reg.transform, reg.fine @ reg.coarse)
     assert np.abs(apply(reg.transform, design) - apply(georef, design)).max() < 0.01
     assert reg.rmse < 0.05  # nearest-neighbour spacing of a 150 k-point sampling, no noise
+
+
+def test_plane_residual_of_an_unfitted_pose_is_the_planes_offset():
+    """A floor sampled on a grid, the scan 2 cm above it and then lifted 3 cm more: the residual at the
+    lifted pose is 5 cm over every pair within reach, and no pair at all when the reach is shorter."""
+    from progress_pipeline.method.neighbours import Tree
+    from progress_pipeline.method.point_to_plane import plane_residual
+
+    g = np.stack(np.meshgrid(np.arange(0, 4, 0.05), np.arange(0, 4, 0.05)), -1).reshape(-1, 2)
+    floor = np.column_stack([g, np.zeros(len(g))])
+    up = np.tile([0.0, 0.0, 1.0], (len(floor), 1))
+    scan = floor + [0.025, 0.025, 0.02]
+    lifted = from_rotation_translation(np.eye(3), np.array([0.0, 0.0, 0.03]))
+    rmse, pairs = plane_residual(scan, up, Tree(floor), floor, up, lifted, distance=0.1)
+    assert rmse == pytest.approx(0.05, abs=1e-9) and pairs == len(scan)
+    assert plane_residual(scan, up, Tree(floor), floor, up, lifted, distance=0.04) == (float("inf"), 0)

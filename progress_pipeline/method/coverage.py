@@ -19,6 +19,8 @@ it showing is *in forms* (what is inside cannot be seen: unknown that date).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,6 +114,44 @@ def surface_cells(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) ->
 def design_tree(virtual: VirtualCloud) -> Tree:
     """The KD-tree over the whole virtual cloud (built once per cloud, reused by every date it meets)."""
     return virtual.derived("tree", lambda: Tree(virtual.points))
+
+
+NEAREST_KEPT = 3  # answers of ``design_nearest`` kept per cloud (a date's scan, its segments, one spare)
+
+
+def _nearest_key(points: np.ndarray, bound: float) -> tuple:
+    return float(bound), points.shape, hashlib.sha256(points.data).hexdigest() if points.size else ""
+
+
+def _remember_nearest(virtual: VirtualCloud, key: tuple, answer: tuple[np.ndarray, np.ndarray]) -> None:
+    memo = virtual.derived("nearest", OrderedDict)
+    for a in answer:
+        a.flags.writeable = False  # shared by every caller that asks the same question
+    memo[key] = answer
+    memo.move_to_end(key)
+    while len(memo) > NEAREST_KEPT:
+        memo.popitem(last=False)
+
+
+def design_nearest(
+    virtual: VirtualCloud, points: np.ndarray, bound: float, order: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(distance, index) of the nearest design point of each of ``points`` (design frame) within ``bound``,
+    as ``Tree.query`` answers it (read-only arrays). The last answers are kept with the cloud, keyed by the
+    bound and the points' exact bytes (sha256: 60 ms for 3 M points): the steps of one process that ask the
+    same question (a date's segment, its labelled cloud, its measure) pay one query (1-2 s at 6 M points).
+    A nearest neighbour depends on its query point alone, so a kept answer is the one a new query would give.
+    ``order``: the points' Morton order, when the caller has it."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    key = _nearest_key(points, bound)
+    memo = virtual.derived("nearest", OrderedDict)
+    if key in memo:
+        memo.move_to_end(key)
+        return memo[key]
+    tree = design_tree(virtual)
+    answer = tree.query(points, 1, bound) if order is None else tree.query_in_order(points, order, 1, bound)
+    _remember_nearest(virtual, key, answer)
+    return answer
 
 
 def cells_of(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) -> SurfaceCells:
@@ -438,7 +478,8 @@ def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float,
     Morton order once (cache-friendly)."""
     perm = morton_order(scan_in_design)
     in_order = scan_in_design[perm]
-    near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, ordered=True)
+    d, j = design_nearest(virtual, scan_in_design, threshold, order=perm)  # in scan order
+    near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, nearest=(d[perm], j[perm]))
     normals, planarity = estimate_normals(in_order, subset=near, presorted=True)
     agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= cfg.min_normal_agreement
     ok = np.flatnonzero(agree & (planarity > cfg.min_planarity))
@@ -447,11 +488,17 @@ def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float,
     return index[back], design_index[ok][back], offset[ok][back]
 
 
-def _near_faces(virtual: VirtualCloud, points: np.ndarray, threshold: float, spacing: float, ordered: bool = False):
+def _near_faces(
+    virtual: VirtualCloud,
+    points: np.ndarray,
+    threshold: float,
+    spacing: float,
+    nearest: tuple[np.ndarray, np.ndarray] | None = None,
+):
     """The geometric half of ``support``: points within ``threshold`` of their nearest design point and over
     its face. Returns (point index, design point index, signed offset along the face normal).
-    ``ordered``: ``points`` are already in a spatially coherent order."""
-    d, j = design_tree(virtual).query(points, k=1, distance_upper_bound=threshold, ordered=ordered)
+    ``nearest``: the points' ``design_nearest`` answer, when the caller has it."""
+    d, j = design_nearest(virtual, points, threshold) if nearest is None else nearest
     near = np.flatnonzero(np.isfinite(d))
     j = j[near]
     n_design = virtual.normals[j]
@@ -468,11 +515,18 @@ def segment(
     """Scan points supporting each element's design surfaces (scan frame)."""
     if scan is None:
         raise ValueError("the coverage method segments the as-built scan; pass scan=")
-    in_design = apply(np.linalg.inv(registration.transform), scan)
-    keep, design_index, _ = support(
-        virtual, in_design, config.thresholds.match, config.sampling.spacing, config.coverage
-    )
-    return Segments(points=scan[keep], labels=virtual.labels[design_index].astype(np.int32))
+    to_design = np.linalg.inv(registration.transform)
+    in_design = apply(to_design, scan)
+    match = config.thresholds.match
+    keep, design_index, _ = support(virtual, in_design, match, config.sampling.spacing, config.coverage)
+    points = scan[keep]
+    # ``measure`` asks the nearest design point of these points again (from the stored segments, in the same
+    # process when run in one): its answer is the scan's, row for row, when the points come out the same.
+    again = apply(to_design, points)
+    if np.array_equal(again, in_design[keep]):
+        d, j = design_nearest(virtual, in_design, match)  # kept by ``support``
+        _remember_nearest(virtual, _nearest_key(again, match), (d[keep], j[keep]))
+    return Segments(points=points, labels=virtual.labels[design_index].astype(np.int32))
 
 
 @dataclass(frozen=True)

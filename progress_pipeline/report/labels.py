@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..method.neighbours import Tree
+from ..method.coverage import design_nearest, design_tree
 from ..method.transforms import apply
 from ..model import VirtualCloud
 
@@ -40,17 +40,25 @@ def label_asbuilt(
     ``scan_points`` are in the scan frame (metres relative to the scan origin, as ``AsBuiltCloud.points``);
     ``transform`` is the date's composite design -> scan transform (``Registration.transform``). The points
     are taken to the design frame, so the virtual cloud's KD-tree (built once per cloud) serves every date.
+    The points within ``threshold`` are the question the default method's segment step asks too
+    (``coverage.design_nearest``, answered once per process); only the others are searched out to ``reach``
+    (a nearest point within ``threshold`` is the nearest within any larger bound).
     """
     scan = np.asarray(scan_points, dtype=np.float64).reshape(-1, 3)
     if len(scan) == 0 or len(virtual.points) == 0:
         return np.full(len(scan), UNLABELLED, dtype=np.int32), np.full(len(scan), np.inf)
-    tree = virtual.derived("tree", lambda: Tree(virtual.points))
     in_design = apply(np.linalg.inv(np.asarray(transform, dtype=np.float64)), scan)
-    distance, index = tree.query(in_design, k=1, distance_upper_bound=max(reach, threshold))
-    near = distance <= threshold
+    near_distance, index = design_nearest(virtual, in_design, threshold)
+    distance, index = np.array(near_distance, dtype=np.float64), np.array(index)
+    farther = np.flatnonzero(~np.isfinite(distance))
+    if reach > threshold and len(farther):
+        distance[farther], index[farther] = design_tree(virtual).query(
+            in_design[farther], k=1, distance_upper_bound=reach
+        )
+    near = distance <= threshold  # the bounded query's bound is strict: a point at exactly ``threshold`` too
     labels = np.full(len(scan), UNLABELLED, dtype=np.int32)
     labels[near] = np.asarray(virtual.labels, dtype=np.int32)[index[near]]
-    return labels, np.asarray(distance, dtype=np.float64)
+    return labels, distance
 
 
 def label_counts(labels: np.ndarray, n_elements: int) -> np.ndarray:

@@ -11,6 +11,7 @@ import pytest
 from progress_pipeline.config import ProjectConfig, RegistrationConfig
 from progress_pipeline.method import coverage
 from progress_pipeline.method.coarse import CoarseRegistration, identity
+from progress_pipeline.method.neighbours import Tree
 from progress_pipeline.method.sampling import virtual_cloud
 from progress_pipeline.method.transforms import apply
 from progress_pipeline.model import ElementMesh
@@ -282,3 +283,36 @@ def test_forms_on_both_faces_of_a_wall_do_not_pull_the_fine_step():
     )
     vertices = np.vstack([e.vertices for e in design])
     assert _error_along(registration, vertices) < 0.01, registration.transform
+
+
+def test_segment_and_measure_ask_the_design_tree_once_and_get_what_a_fresh_query_gives(monkeypatch):
+    """The nearest design points of a date's scan (segment) and of its segments (measure, from the stored
+    segments) are answered once per cloud, and every kept answer is the one a fresh KD-tree query gives."""
+    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {SLAB_C: SLAB, WALL_C: WALL}.items()]
+    virtual = virtual_cloud(design, CONFIG.sampling.spacing)
+    points = scan([mesh(SLAB_C, *SLAB), mesh(WALL_C, *WALL), ground()])
+    method = coverage.CoverageMethod(CONFIG)
+    registration = method.register(virtual, points, identity(), "small scene")
+    tree = coverage.design_tree(virtual)
+    queried = []
+    original = tree.query_in_order
+
+    def counting(query, order, k=1, distance_upper_bound=None):
+        queried.append(len(query))
+        return original(query, order, k, distance_upper_bound)
+
+    monkeypatch.setattr(tree, "query_in_order", counting)
+    segments = method.segment(virtual, registration, points)
+    stored = type(segments)(segments.points.copy(), segments.labels.copy(), segments.names)  # as read back
+    method.measure(virtual, registration, stored, points, [(e.vertices, e.faces) for e in design])
+    assert queried == [len(points)]  # the scan once; the segments' points not again
+    to_design = np.linalg.inv(registration.transform)
+    match = CONFIG.thresholds.match
+    for asked in (apply(to_design, points), apply(to_design, stored.points)):
+        kept = coverage.design_nearest(virtual, asked, match)
+        fresh = Tree(virtual.points).query(asked, k=1, distance_upper_bound=match)
+        assert np.array_equal(kept[0], fresh[0]) and np.array_equal(kept[1], fresh[1])
+    moved = apply(to_design, points) + [0.01, 0, 0]  # another question: not answered from the kept ones
+    fresh = Tree(virtual.points).query(moved, k=1, distance_upper_bound=match)
+    assert np.array_equal(coverage.design_nearest(virtual, moved, match)[1], fresh[1])
+    assert len(queried) == 2

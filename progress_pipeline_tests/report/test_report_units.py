@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from progress_pipeline.method.neighbours import Tree
 from progress_pipeline.model import ElementMesh, VirtualCloud
 from progress_pipeline.report import html, plots, views
 from progress_pipeline.report.labels import label_asbuilt, label_counts
@@ -181,6 +182,26 @@ def test_label_asbuilt_nearest_element_within_threshold():
     assert distance[[0, 1, 3]] == pytest.approx([0.02, 0.05, 0.2])
     assert distance[2] == np.inf  # 4 m off: beyond the 1 m the distance is measured to
     assert label_counts(labels, 2).tolist() == [1, 1]
+
+
+def test_label_asbuilt_is_one_nearest_query_out_to_its_reach():
+    """Labels and distances equal a single KD-tree query bounded at the reach (1 m), the point at exactly
+    the threshold included, though the points within the threshold are answered by a tighter query first."""
+    rng = np.random.default_rng(4)
+    virtual = VirtualCloud(
+        points=np.vstack([rng.uniform([0, 0, 0], [10, 4, 0], (5000, 3)), [[20.0, 0, 0]]]),
+        labels=np.r_[np.zeros(2500, np.int32), np.ones(2501, np.int32)],
+        names=("A", "B"),
+    )
+    threshold = 0.0625  # a power of two: a point at exactly this distance is exactly this far
+    scan = np.vstack([rng.uniform([-1, -1, -1.5], [11, 5, 1.5], (20000, 3)), [[20.0, 0, threshold]]])
+    labels, distance = label_asbuilt(scan, virtual, np.eye(4), threshold)
+    d, i = Tree(virtual.points).query(scan, k=1, distance_upper_bound=1.0)
+    near = d <= threshold
+    assert np.array_equal(distance, d)
+    assert np.array_equal(labels, np.where(near, virtual.labels[np.minimum(i, len(virtual.labels) - 1)], -1))
+    assert labels[-1] == 1 and distance[-1] == threshold
+    assert 0 < near.sum() < len(scan) and np.isinf(distance).any() and (np.isfinite(distance) & ~near).any()
 
 
 def test_views_have_fixed_size_and_colour(tmp_path):

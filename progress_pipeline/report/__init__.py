@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,6 +58,7 @@ __all__ = [
 
 REPORT_DIR = "report"
 CLOUD_NAME = "asbuilt_labelled.laz"
+DATE_CLOUD_THREADS = 3  # the labelled cloud and its pictures, written side by side
 MESH_NAME = "design_status.ply"
 
 
@@ -157,23 +159,41 @@ def write_date_clouds(
     points = np.asarray(points, dtype=np.float64)
     names = list(virtual.names)
     labels, distance = label_asbuilt(points, virtual, transform, match)
-    cloud = clouds.write_labelled_las(
-        folder / CLOUD_NAME, points, scan_origin, labels, names, distance, scale=unit_scale, date=date
-    )
-    images = {
-        "Plan view (north up) of the as-built points, coloured by element": views.plan_view_png(
-            points, labels, names, folder / "plan_by_element.png"
+    # The LAZ file and the four pictures are independent: written side by side (the LAZ encoder, the z-buffer
+    # sorts and PNG compression release the GIL).
+    by_distance = {"distance": distance, "color_by": "distance"}
+    pictures = {
+        "Plan view (north up) of the as-built points, coloured by element": (
+            views.plan_view_png,
+            "plan_by_element",
+            {},
         ),
-        "Oblique view of the as-built points, coloured by element": views.oblique_view_png(
-            points, labels, names, folder / "oblique_by_element.png"
+        "Oblique view of the as-built points, coloured by element": (views.oblique_view_png, "oblique_by_element", {}),
+        "Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)": (
+            views.plan_view_png,
+            "plan_by_distance",
+            by_distance,
         ),
-        "Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)": views.plan_view_png(
-            points, labels, names, folder / "plan_by_distance.png", distance=distance, color_by="distance"
-        ),
-        "Oblique view coloured by distance to the design": views.oblique_view_png(
-            points, labels, names, folder / "oblique_by_distance.png", distance=distance, color_by="distance"
-        ),
+        "Oblique view coloured by distance to the design": (views.oblique_view_png, "oblique_by_distance", by_distance),
     }
+    with ThreadPoolExecutor(max_workers=DATE_CLOUD_THREADS) as pool:
+        las = pool.submit(
+            clouds.write_labelled_las,
+            folder / CLOUD_NAME,
+            points,
+            scan_origin,
+            labels,
+            names,
+            distance,
+            scale=unit_scale,
+            date=date,
+        )
+        drawn = {
+            caption: pool.submit(view, points, labels, names, folder / f"{stem}.png", **how)
+            for caption, (view, stem, how) in pictures.items()
+        }
+        cloud = las.result()
+        images = {caption: future.result() for caption, future in drawn.items()}
     sidecar = cloud.with_name(f"{cloud.stem}.classes.json")
     files = {"cloud": cloud, "cloud_classes": sidecar} | {f"image:{path.stem}": path for path in images.values()}
     downloads = {

@@ -15,6 +15,7 @@ date and in both views); points on no element are light grey. Distance to the de
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -51,11 +52,13 @@ def element_colours(n: int) -> np.ndarray:
     return tab[order[np.arange(n) % 20]]
 
 
+@functools.lru_cache(maxsize=8)
 def subsample(n: int, max_points: int = MAX_POINTS) -> np.ndarray:
-    """Indices of at most ``max_points`` of ``n`` points, the same ones every time (sorted)."""
-    if n <= max_points:
-        return np.arange(n)
-    return np.sort(np.random.default_rng(0).choice(n, max_points, replace=False))
+    """Indices of at most ``max_points`` of ``n`` points, the same ones every time (sorted; read-only, drawn
+    once per size: the four views of a date share them, 0.1 s each at 3 M points)."""
+    keep = np.arange(n) if n <= max_points else np.sort(np.random.default_rng(0).choice(n, max_points, replace=False))
+    keep.flags.writeable = False
+    return keep
 
 
 # --------------------------------------------------------------------------------------------- raster

@@ -10,9 +10,13 @@ from that position). Each cell gets a relative expected return density, sum of c
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..config import ScannerModel
+
+VISIBILITY_THREADS = 2  # stations looked from at once
 
 
 def estimate_trajectory(
@@ -105,8 +109,10 @@ def observation_weight(
     to a cell first hits its own element elsewhere (a back face when the element is complete)."""
     weight = np.zeros(len(cell_centres))
     through = np.zeros(len(cell_centres))
-    depth_map = np.empty(int(np.prod(_bin_counts(model))))
-    for station in stations:
+
+    def sight(station):
+        """The cells this station could see (nothing the scan saw in front of them), which of those its beams
+        went past, and their cos(incidence) / range^2."""
         v = cell_centres - station
         r, el, cbins = _spherical(v, model)
         cos_inc = -np.einsum("ij,ij->i", v, cell_normals) / np.maximum(r, 1e-9)
@@ -115,13 +121,13 @@ def observation_weight(
         )
         idx = np.flatnonzero(candidate)
         if len(idx) == 0:
-            continue
+            return None
         # Depth map of the scan seen from this station: the nearest return per (narrow) angular bin. Any
         # surface the scan saw in front of a cell along this direction hides the cell from this station;
         # a nearest return beyond the cell's place means this direction saw through it. The bins are dense
         # integers, so the map is a table filled by an unbuffered minimum (no sort) and read by index.
         r_scan, _, bins = _spherical(scan - station, model)
-        depth_map.fill(np.inf)
+        depth_map = np.full(int(np.prod(_bin_counts(model))), np.inf)
         np.minimum.at(depth_map, bins, r_scan)
         depth = depth_map[cbins[idx]]
         has_return = np.isfinite(depth)
@@ -129,11 +135,22 @@ def observation_weight(
         # No return below the horizon proves nothing (water, long range); above it the beam went to the sky.
         beyond = (has_return & (depth > r[idx] + model.occluder_margin)) | (~has_return & (el[idx] > 0.5))
         idx, beyond = idx[~blocked], beyond[~blocked]
-        if self_occlusion is not None and len(idx):
-            hidden = self_occlusion(np.broadcast_to(station, (len(idx), 3)), cell_centres[idx], cell_elements[idx])
-            idx, beyond = idx[~hidden], beyond[~hidden]
-        weight[idx] += cos_inc[idx] / r[idx] ** 2
-        through[idx[beyond]] += cos_inc[idx[beyond]] / r[idx[beyond]] ** 2
+        return idx, beyond, cos_inc[idx] / r[idx] ** 2
+
+    # Stations are looked from side by side (numpy's loops release the GIL: 2 threads, ~1.6x on 2 cores);
+    # their sums are added in station order, as one after the other would, so the result does not change.
+    with ThreadPoolExecutor(max_workers=VISIBILITY_THREADS) as pool:
+        for station, seen in zip(stations, pool.map(sight, stations)):
+            if seen is None:
+                continue
+            idx, beyond, gain = seen
+            if self_occlusion is not None and len(idx):
+                visible = ~self_occlusion(
+                    np.broadcast_to(station, (len(idx), 3)), cell_centres[idx], cell_elements[idx]
+                )
+                idx, beyond, gain = idx[visible], beyond[visible], gain[visible]
+            weight[idx] += gain
+            through[idx[beyond]] += gain[beyond]
     return weight, through
 
 

@@ -12,7 +12,8 @@ asset body only computes.
   each was read). A file read that this process did not write is checked against the sha256 its lineage
   records first: an edited file fails the step with one line instead of entering a result. A run that wrote
   the project inputs reads its own settings, never another run's. What a step read is remembered for its
-  outputs' provenance. Within one process a file is decoded once while it is unchanged.
+  outputs' provenance. Within one run a file is decoded once while it is unchanged, the virtual cloud once per
+  process (``SHARED_ACROSS_RUNS``).
 * Each run holds its project's lock in the lake (``io/locks.py``) for as long as it executes: shared for date
   and roll-up runs, exclusive for a run that writes the project inputs; the command line holds it already.
   Having it, the run removes the temp files that writers killed mid-write left in the project.
@@ -37,6 +38,13 @@ from .jobs import WRITES_INPUTS
 
 PROJECT_KEY = "progress_pipeline/project"  # definition metadata of every asset: its landing project name
 CACHED_VALUES = 4
+# Decoded across the runs of one process (``run``, ``backfill`` and ``demo`` execute a run per date): the
+# virtual cloud, whose derived structures (KD-trees, surface cells, the registration's thinned design; 2-3 s
+# at 6 M points) are built once per cloud object, so every date of the process reuses them. Same identity as
+# the run's own cache (the file's key: a rewritten file is a new key), at most SHARED_VALUES clouds.
+SHARED_ACROSS_RUNS = frozenset({"virtual_cloud"})
+SHARED_VALUES = 2
+_shared: OrderedDict = OrderedDict()
 # Assets whose every version is kept under archive/ (results and the small per-date tables); the clouds are
 # derived from landing files, which the lake keeps (withdrawn ones too), and are large.
 HISTORY = frozenset(codec.CODECS) - {"as_built_cloud", "virtual_cloud", "segments"}
@@ -152,8 +160,17 @@ class LakeIOManager(dg.ConfigurableIOManager):
         if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
-        stored = self._checked(rel, self._written.get(key))
-        value = codec.CODECS[asset][1](stored.table, stored.data)
+        shared = asset in SHARED_ACROSS_RUNS
+        if shared and key in _shared:
+            _shared.move_to_end(key)
+            stored, value = _shared[key]
+        else:
+            stored = self._checked(rel, self._written.get(key))
+            value = codec.CODECS[asset][1](stored.table, stored.data)
+        if shared:
+            _shared[key] = (stored, value)
+            while len(_shared) > SHARED_VALUES:
+                _shared.popitem(last=False)
         self._cache[key] = (stored, value)
         while len(self._cache) > CACHED_VALUES:
             self._cache.popitem(last=False)

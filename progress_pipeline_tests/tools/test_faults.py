@@ -419,6 +419,26 @@ def test_a_run_never_reads_another_runs_settings(copy):
         manager._same_inputs_in_run(writer, rewritten)  # the run that wrote them reads another run's
 
 
+def test_the_virtual_cloud_is_decoded_once_per_process_while_its_file_is_unchanged(copy):
+    """Runs of one process (a date each) share the decoded virtual cloud and what is built from it; a file
+    written again is decoded again, and one edited in place is refused, not served from memory."""
+    _root, lake = copy
+    rel = lake.asset_rel(NAME, "virtual_cloud")
+    first = LakeIOManager(root=str(lake.root))._read(rel)[1]
+    tree = first.cloud.derived("tree", lambda: object())
+    again = LakeIOManager(root=str(lake.root))._read(rel)[1]  # another run's IO manager
+    assert again is first and again.cloud.derived("tree", lambda: None) is tree
+    path = lake.root / rel
+    data = path.read_bytes()
+    path.unlink()
+    path.write_bytes(data)  # the same bytes, a new file
+    rewritten = LakeIOManager(root=str(lake.root))._read(rel)[1]
+    assert rewritten is not first and np.array_equal(rewritten.cloud.points, first.cloud.points)
+    flip_byte(path)
+    with pytest.raises(PipelineError):
+        LakeIOManager(root=str(lake.root))._read(rel)
+
+
 # ------------------------------------------------------------------------------- tampering, verify
 
 

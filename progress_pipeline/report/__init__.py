@@ -59,6 +59,7 @@ __all__ = [
 REPORT_DIR = "report"
 CLOUD_NAME = "asbuilt_labelled.laz"
 DATE_CLOUD_THREADS = 3  # the labelled cloud and its pictures, written side by side
+REPORT_PAGE_THREADS = 2  # dates' pages drawn at once
 MESH_NAME = "design_status.ply"
 
 
@@ -367,32 +368,41 @@ def write_reports(
     date_clouds = dict(date_clouds or {})
     dates = sorted(table["scan_date"].unique())
     reports = {}
-    for i, date in enumerate(dates):
-        if on_date:
-            on_date(date)
+
+    def page(i: int, date: str) -> dict[str, Path]:
         nav = [("project index", "index.html")]
         if i > 0:
             nav.append((f"\u2190 previous scan ({dates[i - 1]})", f"{dates[i - 1]}.html"))
         if i + 1 < len(dates):
             nav.append((f"next scan ({dates[i + 1]}) \u2192", f"{dates[i + 1]}.html"))
+        clouds_of_date = date_clouds.get(date)
         if (
-            date not in date_clouds
+            clouds_of_date is None
             and scans is not None
             and virtual is not None
             and date in scans
             and date in transforms
         ):
-            date_clouds[date] = write_date_clouds(
+            clouds_of_date = write_date_clouds(
                 out, date, scans[date], virtual, transforms[date], project.config.thresholds.match,
                 project.scan_origin, project.config.unit_scale,
             )  # fmt: skip
-        date_files = write_date_report(
-            out, project, table, rows.get(date, {"scan_date": date}), date, date_clouds.get(date), tuple(nav),
+        return write_date_report(
+            out, project, table, rows.get(date, {"scan_date": date}), date, clouds_of_date, tuple(nav),
             transform=transforms.get(date), cache=cache,
         )  # fmt: skip
-        for key, path in date_files.items():
-            files[f"{key}:{date}"] = path
-        reports[date] = f"{date}.html"
+
+    # The dates' pages are independent (each its own pictures, meshes and HTML): drawn side by side.
+    with ThreadPoolExecutor(max_workers=REPORT_PAGE_THREADS) as pool:
+        pages = []
+        for i, date in enumerate(dates):
+            if on_date:
+                on_date(date)
+            pages.append((date, pool.submit(page, i, date)))
+        for date, future in pages:
+            for key, path in future.result().items():
+                files[f"{key}:{date}"] = path
+            reports[date] = f"{date}.html"
 
     files["index"] = write_index_page(out, project, table, registration, files, reports, weights_by=weights_by)
     cache.save()

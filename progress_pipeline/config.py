@@ -96,6 +96,11 @@ class CoverageConfig(Section):
     min_seen_empty: float = Field(0.10, ge=0, le=1, description="share of its faces seen empty to say not started")
     registration_voxel: float = _m(0.10, "m, scan thinning for registration", le=2.0)
     design_registration_voxel: float = _m(0.10, "m, design thinning for registration", le=2.0)
+    registration_grid_phase: tuple[float, float, float] = Field(
+        (0.0, 0.0, 0.0),
+        description="m: the scan's thinning grid starts this far before the crop's corner (results should not "
+        "depend on it; benchmarks/grid_phase.py measures how much they do)",
+    )
     registration_reach: float = _m(0.5, "m: scan points farther from the design at the start never pair", le=50.0)
     registration_stages: tuple[float, ...] = Field(
         (0.15, 0.10, 0.07, 0.05), min_length=1, description="m, correspondence distance per ICP stage"
@@ -120,6 +125,9 @@ class CoverageConfig(Section):
     )
     wall_settle_agreement: float = Field(
         0.8, gt=0, le=1, description="share of those patches that must agree with the reading"
+    )
+    fit_min_share: float = Field(
+        0.25, ge=0, le=1, description="of the scan points near the design a fit pairs, or it collapsed (demo: 40-65 %)"
     )
     wall_settle_passes: int = Field(3, gt=0, description="times a slid fit is moved where the walls say")
     wall_settle_done: float = _m(0.01, "m: walls agreeing this closely with a moved fit stop its moving", le=1.0)

@@ -326,7 +326,7 @@ def fine_fit(
     cfg = config.coverage
     reach = cfg.registration_reach if limit_reach else None
     design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual, cfg)
-    thin = scan[voxel_downsample(scan, cfg.registration_voxel)]
+    thin = scan[voxel_downsample(scan, cfg.registration_voxel, cfg.registration_grid_phase)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > cfg.min_planarity
     moving, moving_normals = thin[planar], normals[planar]
@@ -424,17 +424,28 @@ def fine_fit(
             else float(np.linalg.norm(wall_shift(*patch_offsets(fit[0].transform), opposite, patch_normal, cfg)))
         )
 
+    def pairs_too_few(fit):
+        """A fit that pairs a small share of the scan near the design collapsed onto a corner of it."""
+        return fit[0].inliers < cfg.fit_min_share * len(moving)
+
+    def better(a, b):
+        """Of two fits: one that exists, then one that did not collapse, then the one the walls agree with."""
+        if a is None or b is None:
+            return b if a is None else a
+        if pairs_too_few(a) != pairs_too_few(b):
+            return b if pairs_too_few(a) else a
+        return b if walls_disagree(b) < walls_disagree(a) else a
+
     # Walls seen on both faces tell where the scan sits whatever stands proud of them: start from there. A fit
     # they still disagree with slid along a direction little concrete pins (forms and gravel pulling
-    # together): then the fit from the start as given is tried too, and the one the walls agree with kept.
+    # together); one that slid beyond its reach or collapsed onto a few patches started from a wrong reading
+    # (demo 08-22 at some phases of the thinning grid: the walls read 12 cm in z, the fit paired 2.3 % of the
+    # scan and landed 0.5 m off). Then the fit from the start as given is tried too, and the better kept.
     walls_say = wall_shift(*patch_offsets(to_design), opposite, patch_normal, cfg)
     shifted = from_rotation_translation(np.eye(3), -walls_say) @ to_design
     result = settled_fit(shifted)
-    disagreement = walls_disagree(result)
-    if result is not None and disagreement > cfg.wall_agreement:
-        other = settled_fit(to_design)
-        if other is None or walls_disagree(other) < disagreement:
-            result = other
+    if result is None or pairs_too_few(result) or walls_disagree(result) > cfg.wall_agreement:
+        result = better(result, settled_fit(to_design))
     if result is None:  # moved farther than the reach: again with every point (``give_up``: None instead)
         return None if give_up else fine_fit(virtual, scan, coarse, config, where, limit_reach=False, start=start)
     result, kept = result

@@ -72,14 +72,15 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     return deduplicate(points, point_normals, spacing / 4.0)
 
 
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Indices of one point per occupied voxel (the first), deterministic, in increasing order.
+def voxel_downsample(points: np.ndarray, voxel: float, phase=0.0) -> np.ndarray:
+    """Indices of one point per occupied voxel (the first), deterministic, in increasing order. The grid starts
+    ``phase`` (m, per axis) before the cloud's corner.
 
     First occurrences come from a hash table (pandas), 4-5x faster than numpy's sort-based unique; the same
     indices."""
     if len(points) == 0:
         return np.zeros(0, dtype=np.intp)
-    cells = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
+    cells = np.floor((points - (points.min(axis=0) - np.asarray(phase, dtype=np.float64))) / voxel).astype(np.int64)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())

@@ -316,3 +316,47 @@ def test_segment_and_measure_ask_the_design_tree_once_and_get_what_a_fresh_query
     fresh = Tree(virtual.points).query(moved, k=1, distance_upper_bound=match)
     assert np.array_equal(coverage.design_nearest(virtual, moved, match)[1], fresh[1])
     assert len(queried) == 2
+
+
+# Phases of the scan's thinning grid at which the demo's 08-22 fit collapsed before the fit from the start as
+# given was tried too: the walls read 12 cm in z at the start, the fit paired 2.3 % of the scan and landed
+# 0.2 / 0.5 m off, accepted (benchmarks/grid_phase.py, seed 1).
+COLLAPSING_PHASES = {
+    "phase-3": (0.08277025938204419, 0.04091991363691613, 0.05495936876730595),
+    "phase-7": (0.020345524067614962, 0.026231334044184953, 0.07503646726300527),
+}
+
+
+@pytest.fixture(scope="module")
+def demo_0822(tmp_path_factory):
+    from progress_pipeline import stages
+    from progress_pipeline.io.project import load_project
+    from progress_pipeline.simulate.demo import generate_demo_project
+    from progress_pipeline.tools.evaluation import true_transforms
+
+    folder = generate_demo_project(tmp_path_factory.mktemp("demo0822") / "p", preset="test", dates=["2018-08-22"])
+    project = load_project(folder)
+    virtual = stages.virtual_cloud(project.elements, project.config)
+    coarse = stages.coarse_registration(
+        project.config, project.control_points, project.epochs, project.scan_origin, virtual, folder / "scans"
+    )
+    scan = stages.ingest(project.epochs[0], project.config, project.scan_origin, stages.scan_box(virtual, coarse))
+    vertices = np.vstack([e.vertices for e in project.elements])
+    default = stages.register(coverage.CoverageMethod(project.config), virtual, scan, coarse)
+    return project, virtual, coarse, scan, true_transforms(project)["2018-08-22"], vertices, default
+
+
+@pytest.mark.parametrize("phase", list(COLLAPSING_PHASES.values()), ids=list(COLLAPSING_PHASES))
+def test_a_fit_that_collapses_onto_a_few_patches_gives_way_to_the_fit_from_the_start(demo_0822, phase):
+    from progress_pipeline import stages
+    from progress_pipeline.method.transforms import pose_gap
+
+    project, virtual, coarse, scan, truth, vertices, default = demo_0822
+    config = project.config.model_copy(
+        update={"coverage": project.config.coverage.model_copy(update={"registration_grid_phase": phase})}
+    )
+    registration = stages.register(coverage.CoverageMethod(config), virtual, scan, coarse)
+    error, _ = pose_gap(truth, registration.transform, vertices)
+    assert error < 0.02, f"{error * 1000:.0f} mm from the truth"
+    # paired about as much of the scan as the fit at the default phase (40,917 pairs), not 2.3 % of it
+    assert registration.points_matched > 0.75 * default.points_matched, (registration.points_matched, default)

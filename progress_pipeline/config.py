@@ -137,9 +137,9 @@ class BasinConfig(Section):
     """The local search before a date's fine registration (``method/local_search.py``, issue 14)."""
 
     enabled: bool = Field(
-        False,
-        description="search around the coarse pose before the fine step, and gate the pose (opt-in: with it on, "
-        "three small-scene tests of test_coverage.py fail: docs/accuracy.md, the registration sweep)",
+        True,
+        description="search around the coarse pose before the fine step, and gate the pose (docs/accuracy.md, "
+        "the registration sweep)",
     )
     window: float = _m(1.5, "m either side of the coarse pose searched in x, y and z", le=20.0)
     heading_range: float = _m(3.0, "degrees either side of the coarse heading searched", le=45.0)
@@ -155,6 +155,11 @@ class BasinConfig(Section):
     keep_start: float = _m(
         0.15, "m: a best pose this close to the coarse pose leaves the default method's start as it was", le=5.0
     )
+    ground_cell: float = _m(1.0, "m, plan cells of the scan's lowest surface (its ground)", le=20.0)
+    ground_radius: float = _m(
+        8.0, "m: a level surface within ground_height of the lowest scan point this near", le=100.0
+    )
+    ground_height: float = _m(0.15, "m: ... is ground, and no evidence of the pose (local_search.ground)", le=5.0)
 
 
 class GateConfig(Section):
@@ -162,7 +167,16 @@ class GateConfig(Section):
 
     max_gap: float = _m(0.10, "m: the fine pose this far from the search's best is not confirmed", le=10.0)
     min_lead: float = Field(
-        1.05, ge=1, le=100, description="a moved pose's explained share over the fit's from the coarse pose"
+        1.02,
+        ge=1,
+        le=100,
+        description="of two fine poses from two starts, the net (local_search._Fit.net) the "
+        "one taken must have over the other's",
+    )
+    pin_distance: float = _m(0.2, "m: the pose slid this far along the walls' weakest direction ...", le=5.0)
+    min_pin: float = Field(0.06, ge=0, le=1, description="... must lose this share of their explained points")
+    max_unpinned_move: float = _m(
+        0.05, "m: else the registration may place the design at most this far from the coarse pose along it", le=5.0
     )
 
 

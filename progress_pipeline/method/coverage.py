@@ -18,7 +18,6 @@ it showing is *in forms* (what is inside cannot be seen: unknown that date).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -273,35 +272,20 @@ def _box_corners(points: np.ndarray) -> np.ndarray:
 def register(
     virtual: VirtualCloud, scan: np.ndarray, coarse: CoarseRegistration, config: ProjectConfig, where: str
 ) -> Registration:
-    """The basin, the fine step, the gate. Every pose within ``config.basin`` of the coarse one is searched
-    first (``local_search``): the fine step (``fine_fit``) starts from the search's best when the coarse pose
-    is farther off than the fine step recovers by itself (``basin.keep_start``), and then from the coarse pose
-    too. The gate (``local_search.judge``) refuses the date when the search's best lies on the edge of the
-    searched range, or when the fine pose agrees neither with the search's nor with the fit from the coarse
-    pose, or when it agrees with the search's only and explains too little more of the scan than the fit from
-    the coarse pose (the pose then depends on where the fit starts). A fit from the coarse pose that clearly
-    explains more (``gate.min_lead``) than the one from the moved start is taken instead (a shelter or fill
-    the search's coarse voxels fitted)."""
+    """The basin, the fine step, the gate (``local_search.register``, as for spr811): the fine step
+    (``fine_fit``) starts from the search's best when the coarse pose is farther off than it recovers by itself
+    (``basin.keep_start``), and then from the coarse pose too; of two fits that land apart, the one explaining
+    clearly more of the scan (``gate.min_lead``) is taken, else the date is refused (``local_search.judge``)."""
     t = config.thresholds
     if not config.basin.enabled:
         return check_registration(fine_fit(virtual, scan, coarse, config, where), t.min_matches, t.max_rmse, where)
-    design = local_search.basin_design(virtual, config.basin)
-    coarse_start = np.linalg.inv(coarse.transform)
-    found = local_search.search(design, scan, coarse_start, config.basin, config.basin.keep_start)
-    registration = fine_fit(virtual, scan, coarse, config, where, start=found.start)
-    fine = np.linalg.inv(registration.transform)
-    second = None
-    if not np.array_equal(found.start, coarse_start):  # the search moved the start: the fit from the coarse pose too
-        # (a fit from there that slides farther than its reach is no competing pose: it is not followed)
-        other = fine_fit(virtual, scan, coarse, config, where, start=coarse_start, give_up=True)
-        if other is not None:
-            pose = np.linalg.inv(other.transform)
-            share = [local_search.explained_share(design, scan, q, config.basin) for q in (fine, pose)]
-            second = (pose, share[0], share[1])
-            if share[1] >= config.gate.min_lead * share[0]:  # the fit from the coarse pose clearly explains more
-                registration, fine, second = other, pose, (fine, share[1], share[0])
-    figures = local_search.judge(found, fine, design.corners, config.basin, config.gate, where, second=second)
-    registration = dataclasses.replace(registration, figures=figures)
+
+    def fit(start: np.ndarray, give_up: bool) -> Registration | None:
+        return fine_fit(virtual, scan, coarse, config, where, start=start, give_up=give_up)
+
+    registration = local_search.register(
+        virtual, scan, coarse.transform, config.basin, config.gate, where, fit, config.basin.keep_start, True
+    )
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 

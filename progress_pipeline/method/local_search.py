@@ -30,6 +30,8 @@ cannot, and the gate refuses those dates.
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +42,7 @@ from ..errors import RegistrationError
 from ..model import VirtualCloud
 from .neighbours import Tree
 from .point_to_plane import estimate_normals
+from .registration import Registration
 from .sampling import voxel_downsample
 from .transforms import apply, from_rotation_translation, pose_gap, rotation_z
 
@@ -57,6 +60,9 @@ class SearchResult:
     start_explained: float  # ... the coarse pose (refined by the search's ICP) explains
     runner_up: float  # ... the best pose distinct from it (0: none)
     at_edge: bool  # the best correlation peak lies on the edge of the searched range
+    peak_led: bool  # the best pose came from a correlation peak (not from the coarse pose refined)
+    fit: _Fit  # the thinned scan the search fitted (in the coarse frame), to judge poses by
+    frame: np.ndarray  # the coarse pose: ``fit``'s points are the scan under it
 
 
 def _occupancy(points: np.ndarray, low: np.ndarray, shape: tuple[int, ...], grid: float) -> np.ndarray:
@@ -100,6 +106,29 @@ def correlation_peaks(design: np.ndarray, scan: np.ndarray, cfg: BasinConfig) ->
     return out
 
 
+def ground(points: np.ndarray, normals: np.ndarray, cfg: BasinConfig) -> np.ndarray:
+    """The scan's ground (mask): level surface within ``cfg.ground_height`` of the lowest scan point within
+    ``cfg.ground_radius`` in plan. Ground is no evidence of where the design sits: it lies level with the top of
+    every slab, footing and end panel not yet built on it (a small scene whose unbuilt slab's bottom sits on the
+    ground: the search's fit slid the design 0.40 m down, the slab's top onto the ground, explaining 3x as much
+    of the scan as the true pose). A slab built on the ground stands its thickness above the ground beside it
+    and is kept. Pose-independent: the mask is the scan's, whatever the pose."""
+    cell = cfg.ground_cell
+    low = points[:, :2].min(axis=0)
+    ij = np.floor((points[:, :2] - low) / cell).astype(np.int64)
+    dims = ij.max(axis=0) + 1
+    keys = ij[:, 0] * dims[1] + ij[:, 1]
+    # Robust lows (a lidar leaves stray returns below the ground: 0.8 % of a small scene's, to 1.5 m down): per
+    # cell the tenth percentile of its heights, over the neighbourhood the tenth percentile of the cells'.
+    order = np.lexsort((points[:, 2], keys))
+    cells, first, count = np.unique(keys[order], return_index=True, return_counts=True)
+    floor = np.full(int(dims[0] * dims[1]), np.inf)
+    floor[cells] = points[order[first + (count - 1) // 10], 2]
+    size = 2 * int(np.ceil(cfg.ground_radius / cell)) + 1
+    floor = ndimage.percentile_filter(floor.reshape(dims), 10, size=size, mode="nearest").ravel()
+    return (np.abs(normals[:, 2]) > 0.9) & (points[:, 2] - floor[keys] < cfg.ground_height)
+
+
 class BasinDesign:
     """The design side of the search, thinned to ``cfg.voxel`` (faces turned down left out: they sit on the
     ground and are never seen): points, normals, KD-tree. Built once per virtual cloud (``basin_design``)."""
@@ -125,7 +154,8 @@ class _Fit:
         self.points, self.normals, self.tree = design.points, design.normals, design.tree
         thin = scan[voxel_downsample(scan, cfg.voxel)]
         normals, planarity = estimate_normals(thin)
-        self.scan, self.scan_normals = thin[planarity > 0.5], normals[planarity > 0.5]
+        keep = (planarity > 0.5) & ~ground(thin, normals, cfg)
+        self.scan, self.scan_normals = thin[keep], normals[keep]
 
     def refine(self, start: np.ndarray) -> np.ndarray:
         """Robust point-to-plane ICP from ``start`` (scan -> design) in heading and translation only: both
@@ -173,6 +203,47 @@ class _Fit:
         off = np.abs(np.einsum("ij,ij->i", current[near] - self.points[j[near]], n))
         agree = np.abs(np.einsum("ij,ij->i", self.scan_normals[near] @ pose[:3, :3].T, n)) >= 0.8
         return float(np.count_nonzero(agree & (off <= self.cfg.explain)) / len(near))
+
+    def counts(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Under ``pose`` (scan -> design): the scan points within ``cfg.near`` of the design (indices), which of
+        them are explained (on a face, normals agreeing), and the normals of their nearest design points."""
+        current = apply(pose, self.scan)
+        d, j = self.tree.query(current, k=1, distance_upper_bound=self.cfg.near)
+        near = np.flatnonzero(np.isfinite(d))
+        n = self.normals[j[near]]
+        off = np.abs(np.einsum("ij,ij->i", current[near] - self.points[j[near]], n))
+        agree = np.abs(np.einsum("ij,ij->i", self.scan_normals[near] @ pose[:3, :3].T, n)) >= 0.8
+        return near, agree & (off <= self.cfg.explain), n
+
+    def net(self, pose: np.ndarray) -> int:
+        """Scan points near the design that ``pose`` explains, less those it leaves unexplained: a pose that
+        puts the scan's clutter, forms or misplaced concrete next to the design pays for it (a shelter 0.5 m
+        around a block: the pose moving its wall onto the block's face explains more, and leaves more
+        unexplained)."""
+        near, explained, _ = self.counts(pose)
+        return int(2 * np.count_nonzero(explained) - len(near))
+
+    def walls(self, pose: np.ndarray, shift: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """(Explained scan points on the design's walls, |n_z| < 0.5, under ``pose`` moved by ``shift`` in the
+        design frame; the 2x2 scatter of those walls' horizontal normals)."""
+        if shift is not None:
+            pose = from_rotation_translation(np.eye(3), shift) @ pose
+        _, explained, n = self.counts(pose)
+        on_walls = explained & (np.abs(n[:, 2]) < 0.5)
+        h = n[on_walls, :2]
+        return int(np.count_nonzero(on_walls)), h.T @ h
+
+    def pinned(self, pose: np.ndarray, distance: float) -> tuple[float, np.ndarray]:
+        """How well the walls pin ``pose`` in plan along their weakest direction: the share of their explained
+        points lost when the pose slides ``distance`` along it (the lesser of the two ways), and the direction
+        (design frame). Measured on the demo at the true pose, 20 cm along the bridge: 07-24 11 %, 06-22 2-4 %."""
+        count, scatter = self.walls(pose)
+        _, vectors = np.linalg.eigh(scatter)
+        weak = np.r_[vectors[:, 0], 0.0]
+        if count == 0:
+            return 0.0, weak
+        kept = max(self.walls(pose, s * distance * weak)[0] for s in (-1.0, 1.0))
+        return float(max(0.0, 1.0 - kept / count)), weak
 
     def pinning(self, pose: np.ndarray) -> float:
         """How well the explained scan points pin the pose in its weakest translation direction: the smallest
@@ -231,19 +302,15 @@ def search(
         start_explained=float(scores[0]),
         runner_up=float(runner_up),
         at_edge=bool(at_edge),
+        peak_led=bool(order[0] != 0),
+        fit=fit,
+        frame=start,
     )
 
 
-def explained_share(design: BasinDesign, scan: np.ndarray, pose: np.ndarray, cfg: BasinConfig) -> float:
-    """``_Fit.explained`` of a pose (scan -> design) on the whole date's scan."""
-    in_design = apply(pose, scan)
-    lo, hi = design.corners.min(axis=0) - cfg.near, design.corners.max(axis=0) + cfg.near
-    return _Fit(design, in_design[np.all((in_design >= lo) & (in_design <= hi), axis=1)], cfg).explained(np.eye(4))
-
-
-def needs_second_opinion(found: SearchResult, fine: np.ndarray, corners: np.ndarray, gate: GateConfig) -> bool:
-    """Whether the fine pose (scan -> design) lands farther from the search's best than ``gate.max_gap``."""
-    return pose_gap(np.linalg.inv(found.best), np.linalg.inv(fine), corners)[0] > gate.max_gap
+def net_of(found: SearchResult, pose: np.ndarray) -> int:
+    """``_Fit.net`` of a pose (scan -> design) on the date's scan the search thinned."""
+    return found.fit.net(pose @ np.linalg.inv(found.frame))
 
 
 def judge(
@@ -253,15 +320,30 @@ def judge(
     basin: BasinConfig,
     gate: GateConfig,
     where: str,
-    second: tuple[np.ndarray, float, float] | None = None,
+    second: tuple[np.ndarray, int, int] | None = None,
 ) -> dict:
-    """The gate: the date's pose ``fine`` (scan -> design, after the fine step) is accepted only when the search
-    found its best pose inside the searched range and the fine step's pose agrees with it; else the date is
-    refused (``RegistrationError``, with the figures). ``second``: the fine step's pose from the other start
-    (the coarse pose, when the fine step started from the search's): landing within ``gate.max_gap`` of
-    ``fine`` confirms it as well; landing elsewhere, ``fine`` must explain ``gate.min_lead`` times as much of
-    the scan near the design. ``second``: (pose, explained share of ``fine``, of the pose). Returns the figures (``gate_*``: registration.csv)."""
+    """The gate: the date's pose ``fine`` (scan -> design, after the fine step) is accepted only when
+
+    - the search's best pose lies inside the searched range (on its edge the true pose may lie beyond);
+    - an independent estimate agrees with it: the search's best (a 4-DOF fit on 0.2 m voxels from a correlation
+      peak) within ``gate.max_gap``, or, with ``second`` = (the fine step's pose from the other start, net of
+      ``fine``, net of that pose: ``_Fit.net``), that pose within ``gate.max_gap``, or ``fine`` explaining
+      ``gate.min_lead`` times its net (the pose then depends on where the fit starts, and the one found must
+      be clearly better). When the search's best is only the coarse pose refined by its own fit (no peak led
+      elsewhere) and the start was not moved, there is no independent estimate to agree with: the fine step's
+      fit from the coarse pose is the finer estimate of the same start;
+    - the walls pin it in plan: sliding it ``gate.pin_distance`` along their weakest direction loses at least
+      ``gate.min_pin`` of their explained points, or else it lies within ``gate.max_unpinned_move`` of the
+      coarse pose along that direction (the scan does not say where the date sits along it: only the control
+      points do).
+
+    Else the date is refused (``RegistrationError`` with the figures). Returns the figures (``gate_*``:
+    registration.csv and the registration asset's metadata)."""
     gap, _ = pose_gap(np.linalg.inv(found.best), np.linalg.inv(fine), corners)
+    pin, weak = found.fit.pinned(fine @ np.linalg.inv(found.frame), gate.pin_distance)
+    # How far the fine pose places the design from the coarse pose along the weak direction (at its centre).
+    centre = corners.mean(axis=0)
+    along = abs(float((apply(found.frame @ np.linalg.inv(fine), centre[None])[0] - centre) @ weak))
     figures = {
         "gate_search_moved_m": round(found.moved_m, 4),
         "gate_search_moved_deg": round(found.moved_deg, 4),
@@ -270,23 +352,27 @@ def judge(
         "gate_start_explained": round(found.start_explained, 4),
         "gate_runner_up": round(found.runner_up, 4),
         "gate_at_edge": bool(found.at_edge),
+        "gate_peak_led": bool(found.peak_led),
         "gate_fine_vs_search_m": round(float(gap), 4),
         "gate_fine_vs_other_start_m": float("nan"),  # (with ``second`` only)
-        "gate_fine_explained": float("nan"),
-        "gate_other_start_explained": float("nan"),
+        "gate_fine_net": float("nan"),
+        "gate_other_start_net": float("nan"),
+        "gate_wall_pin": round(pin, 4),
+        "gate_unpinned_move_m": round(along, 4),
     }
-    confirmed = gap <= gate.max_gap
+    moved_start = not np.array_equal(found.start, found.frame)
+    confirmed = gap <= gate.max_gap or (not found.peak_led and not moved_start)
     lead = None
     if second is not None:
         other = pose_gap(np.linalg.inv(second[0]), np.linalg.inv(fine), corners)[0]
         figures["gate_fine_vs_other_start_m"] = round(float(other), 4)
-        figures["gate_fine_explained"] = round(second[1], 4)
-        figures["gate_other_start_explained"] = round(second[2], 4)
-        if other > gate.max_gap:  # the pose depends on where the fit starts: the one found must explain more
-            lead = second[1] / max(second[2], 1e-9)
-            confirmed &= lead >= gate.min_lead
-        else:
+        figures["gate_fine_net"] = int(second[1])
+        figures["gate_other_start_net"] = int(second[2])
+        if other <= gate.max_gap:
             confirmed = True
+        else:  # the pose depends on where the fit starts: the one taken must explain clearly more
+            lead = second[1] / max(second[2], 1)
+            confirmed = lead >= gate.min_lead and second[1] > 0
     seen = (
         f"its best pose explains {100 * found.explained:.0f} % of the scan near the design, the best other "
         f"{100 * found.runner_up:.0f} %"
@@ -299,10 +385,10 @@ def judge(
         )
     elif not confirmed and lead is not None and gap <= gate.max_gap:
         problem = (
-            f"the scan sits {found.moved_m:.2f} m from where the coarse step puts it, and the pose found there "
-            f"explains {100 * second[1]:.0f} % of the scan near the design against "
-            f"{100 * second[2]:.0f} % for the fit from the coarse pose {figures['gate_fine_vs_other_start_m']:.2f} m "
-            f"away (the found pose must explain {gate.min_lead:g}x as much): date not measured"
+            f"the scan sits {found.moved_m:.2f} m from where the coarse step puts it, and the fine step lands "
+            f"{figures['gate_fine_vs_other_start_m']:.2f} m apart from the search's pose and from the coarse pose; "
+            f"the better explains {lead:.3f}x as much of the scan near the design, net of what it leaves "
+            f"unexplained (at least {gate.min_lead:g}x needed to tell): date not measured"
         )
     elif not confirmed:
         other = (
@@ -315,8 +401,53 @@ def judge(
             f"{found.moved_m:.2f} m from the coarse one{other} (at most {gate.max_gap:g} m; {seen}): no two "
             "estimates of the pose agree; date not measured"
         )
+    elif pin < gate.min_pin and along > gate.max_unpinned_move:
+        problem = (
+            f"the scan's walls do not pin the pose along the design's bearing {np.degrees(np.arctan2(weak[1], weak[0])) % 180:.0f} deg "
+            f"(sliding {gate.pin_distance:g} m along it loses {100 * pin:.0f} % of their explained points, "
+            f"{100 * gate.min_pin:.0f} % needed), and the registration places the design {along:.2f} m from where "
+            f"the coarse step puts it along that bearing (at most {gate.max_unpinned_move:g} m): date not measured"
+        )
     else:
         return figures
     error = RegistrationError(where, problem)
     error.figures = figures
     raise error
+
+
+def register(
+    virtual: VirtualCloud,
+    scan: np.ndarray,
+    coarse_transform: np.ndarray,
+    basin: BasinConfig,
+    gate: GateConfig,
+    where: str,
+    fit: Callable[[np.ndarray, bool], Registration | None],
+    keep_start: float,
+    second_opinion: bool,
+) -> Registration:
+    """The basin, a method's fine step, the gate, for both methods. Every pose within ``basin`` of the coarse one
+    is searched first (``search``); ``fit(start, give_up)`` (the method's fine step from ``start``, scan ->
+    design; with ``give_up``, None for a fit that slides beyond its reach) starts from the search's best when
+    that is farther than ``keep_start`` from the coarse pose and a correlation peak led there, else from the
+    coarse pose. With ``second_opinion`` the fit from the coarse pose is made too when the start was moved: the
+    one of the two that explains ``gate.min_lead`` times the other's net (``_Fit.net``) is taken, and the gate
+    (``judge``) refuses the date when neither does and they land apart."""
+    coarse_start = np.linalg.inv(coarse_transform)
+    found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start)
+    corners = basin_design(virtual, basin).corners
+    registration = fit(found.start, False)
+    if registration is None or not np.isfinite(registration.rmse):
+        return registration
+    fine = np.linalg.inv(registration.transform)
+    second = None
+    if second_opinion and not np.array_equal(found.start, coarse_start):
+        other = fit(coarse_start, True)
+        if other is not None and np.isfinite(other.rmse):
+            pose = np.linalg.inv(other.transform)
+            nets = net_of(found, fine), net_of(found, pose)
+            second = (pose, nets[0], nets[1])
+            if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
+                registration, fine, second = other, pose, (fine, nets[1], nets[0])
+    figures = judge(found, fine, corners, basin, gate, where, second=second)
+    return dataclasses.replace(registration, figures=figures)

@@ -27,7 +27,7 @@ def register(
 ) -> Registration:
     """The report's steps 3-4 (match within 7 cm, point-to-point ICP), after a pre-alignment the report does
     not have: its pairs reach 7 cm, so a date whose georeference drifted farther than that from the coarse
-    pose could never be matched. The local search (``local_search``, as for the default method) moves the
+    pose could never be matched. The local search (``local_search.register``, shared with the default method) moves the
     start to its best pose when that lies more than half the match distance from the coarse pose; the ICP
     and everything after it are the report's. The gate then judges the ICP's pose against the search's (no
     second opinion from the coarse pose: from there the report's 7 cm pairs cannot move the pose, so it is no
@@ -38,11 +38,9 @@ def register(
             virtual.points, scan, coarse, t.match, r.icp_tolerance, r.icp_max_iterations
         )
         return check_registration(registration, t.min_matches, t.max_rmse, where)
-    design = local_search.basin_design(virtual, config.basin)
     coarse_start = np.linalg.inv(coarse.transform)
-    found = local_search.search(design, scan, coarse_start, config.basin, t.match / 2)
 
-    def icp_from(start: np.ndarray) -> Registration:
+    def icp_from(start: np.ndarray, give_up: bool) -> Registration:
         """The report's ICP from ``start`` (scan -> design), the transform split as coarse then the rest."""
         fit = register_point_to_point(
             virtual.points,
@@ -54,11 +52,9 @@ def register(
         )
         return dataclasses.replace(fit, coarse=coarse.transform, fine=fit.transform @ coarse_start)
 
-    registration = icp_from(found.start)
-    if np.isfinite(registration.rmse):
-        fine = np.linalg.inv(registration.transform)
-        figures = local_search.judge(found, fine, design.corners, config.basin, config.gate, where)
-        registration = dataclasses.replace(registration, figures=figures)
+    registration = local_search.register(
+        virtual, scan, coarse.transform, config.basin, config.gate, where, icp_from, t.match / 2, False
+    )
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 
 

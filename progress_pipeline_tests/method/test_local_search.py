@@ -4,12 +4,15 @@ scanned as the same surfaces resampled with 1 cm noise on open ground, the scan 
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from progress_pipeline.config import BasinConfig, GateConfig
 from progress_pipeline.errors import RegistrationError
 from progress_pipeline.method import local_search
+from progress_pipeline.method.point_to_plane import estimate_normals
 from progress_pipeline.method.transforms import from_rotation_translation, pose_gap, rotation_z
 
 
@@ -99,3 +102,78 @@ def test_a_fine_pose_that_agrees_neither_with_the_search_nor_the_other_start_is_
         local_search.judge(found, slid, design.corners, BasinConfig(), GateConfig(), "d", second=(other, 0.5, 0.5))
     figures = local_search.judge(found, found.best, design.corners, BasinConfig(), GateConfig(), "d")
     assert figures["gate_fine_vs_search_m"] == 0.0
+
+
+def _corridor(rng, spacing: float, length: float = 30.0):
+    """Points and normals of two 2 m walls 4 m apart along x, their tops and a 0.5 m slab between them: nothing
+    faces along x, so nothing pins a pose along the corridor."""
+    out_p, out_n = [], []
+
+    def plane(origin, u, v, nu, nv, normal):
+        n = int(nu * nv / spacing**2)
+        a, b = rng.uniform(0, nu, n), rng.uniform(0, nv, n)
+        out_p.append(np.asarray(origin, float) + np.outer(a, u) + np.outer(b, v))
+        out_n.append(np.tile(normal, (n, 1)))
+
+    x, y, z = np.eye(3)
+    plane([0, 0, 0], x, z, length, 2, y)
+    plane([0, 0, 2], x, y, length, 0.3, z)
+    plane([0, 4, 0], x, z, length, 2, -y)
+    plane([0, 3.7, 2], x, y, length, 0.3, z)
+    plane([0, 1, 0.5], x, y, length, 2, z)
+    return np.vstack(out_p), np.vstack(out_n)
+
+
+def test_a_pose_moved_along_a_direction_no_wall_pins_is_refused():
+    """Along the corridor no face tells where the scan sits, so only the coarse pose does: a pose there is
+    accepted, one 0.3 m along the corridor from it is refused (whatever found it)."""
+    rng = np.random.default_rng(7)
+    design = local_search.BasinDesign(*_corridor(rng, 0.05), 0.2)
+    scan, _ = _corridor(rng, 0.08)
+    ground = np.column_stack([rng.uniform(-5, 35, 40_000), rng.uniform(-6, 10, 40_000), np.zeros(40_000)])
+    scan = np.vstack([scan, ground]) + rng.normal(0, 0.01, (len(scan) + len(ground), 3))
+    found = local_search.search(design, scan, np.eye(4), BasinConfig(), keep_start=0.15)
+
+    def judged(pose):
+        return local_search.judge(
+            dataclasses.replace(found, best=pose, start=np.eye(4)),
+            pose,
+            design.corners,
+            BasinConfig(),
+            GateConfig(),
+            "d",
+        )
+
+    figures = judged(np.eye(4))
+    assert figures["gate_wall_pin"] < GateConfig().min_pin and figures["gate_unpinned_move_m"] < 0.01
+    with pytest.raises(RegistrationError, match="walls do not pin the pose .* date not measured$") as refused:
+        judged(from_rotation_translation(np.eye(3), [0.3, 0.0, 0.0]))
+    assert abs(refused.value.figures["gate_unpinned_move_m"] - 0.3) < 0.01
+    across = judged(from_rotation_translation(np.eye(3), [0.0, 0.03, 0.0]))  # across it the walls pin the pose
+    assert across["gate_unpinned_move_m"] < 0.01
+
+
+def test_a_pose_moved_across_walls_that_pin_it_is_accepted(scene):
+    design, scan = scene
+    moved, truth = _drifted(scan, (0.3, 0.2, 0.0), 0.0)
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    figures = local_search.judge(found, found.best, design.corners, BasinConfig(), GateConfig(), "d")
+    assert pose_gap(truth, found.best, design.corners)[0] < 0.02
+    assert figures["gate_wall_pin"] >= GateConfig().min_pin
+
+
+def test_the_ground_is_no_evidence_of_the_pose_but_a_slab_built_on_it_is():
+    """Open ground (with stray returns 1 m under it) is ground; a 0.4 m slab's top on it is not, nor its sides."""
+    rng = np.random.default_rng(3)
+    n = 60_000
+    ground = np.column_stack([rng.uniform(-20, 30, n), rng.uniform(-20, 26, n), np.zeros(n)])
+    ground = ground[~((ground[:, 0] > 0) & (ground[:, 0] < 10) & (ground[:, 1] > 0) & (ground[:, 1] < 6))]
+    top = np.column_stack([rng.uniform(0, 10, 6000), rng.uniform(0, 6, 6000), np.full(6000, 0.4)])
+    side = np.column_stack([rng.uniform(0, 10, 1500), np.zeros(1500), rng.uniform(0, 0.4, 1500)])
+    stray = np.column_stack([rng.uniform(-20, 30, 300), rng.uniform(-20, 26, 300), np.full(300, -1.0)])
+    points = np.vstack([ground, top, side, stray]) + rng.normal(0, 0.01, (len(ground) + 7800, 3))
+    normals, _ = estimate_normals(points)
+    mask = local_search.ground(points, normals, BasinConfig())
+    g, t = len(ground), len(top)
+    assert mask[:g].mean() > 0.95
+    assert mask[g : g + t].mean() < 0.02 and mask[g + t : g + t + 1500].mean() < 0.02

@@ -34,9 +34,7 @@ def scene(tmp_path_factory) -> tuple[Path, str]:
     work = tmp_path_factory.mktemp("shifted")
     built = {"Parapet_L": [0.0], "Parapet_R": [0.5], "ApproachSlab_N": [0.0]}
     site = scripted_site(SEED, [10], built=built, passes=LANES, **BRIDGE)
-    root = write_project(work / "base", site, points_per_epoch=100_000)
-    with (root / "project.toml").open("a") as f:  # the basin and the gate are opt-in (config.BasinConfig)
-        f.write("\n[basin]\nenabled = true\n")
+    root = write_project(work / "base", site, points_per_epoch=100_000)  # the basin and the gate: on by default
     date = load_project(root).epochs[0].key
     return root, date
 

@@ -211,8 +211,8 @@ def registration_row(scan: AsBuiltCloud, registration: Registration, coarse: Coa
         "fine_rotation_deg": rotation_angle_deg(fine),
         "control_rmse_m": coarse.rmse if len(coarse.residuals) else np.nan,
         "transform": " ".join(f"{v:.9g}" for v in registration.transform.ravel()),
-        **crs_columns(scan.units),
         **registration.figures,  # the gate's evidence (method/local_search.py), gate_* columns
+        **crs_columns(scan.units),  # (trailing)
     }
 
 

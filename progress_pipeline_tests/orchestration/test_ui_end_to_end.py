@@ -263,7 +263,8 @@ def test_a_broken_scan_turns_red_fails_its_check_is_missing_from_the_roll_up_and
     time.sleep(QUIET_TICKS)
     (alert,) = site["hook"].received
     assert alert["run_id"] == failed["runId"] and alert["partition"] == BROKEN and alert["status"] == "failed"
-    assert "matched" in alert["reason"] or "match" in alert["reason"]
+    # the one line the date failed with: the gate's (no pose explains the scattered points) or the match count's
+    assert "date not measured" in alert["reason"] or "match" in alert["reason"]
     assert [c.split(":")[0] for c in alert["failed_checks"]] == [f"{PREFIX}/registration registration_quality"]
 
 

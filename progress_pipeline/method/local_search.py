@@ -23,9 +23,12 @@ What it returns is used twice:
   clearly more of the scan near the design (``gate.min_lead``). Its figures (``gate_*``) go into
   registration.csv and the Dagster metadata of ``registration``.
 
-Measured in docs/accuracy.md ("the registration sweep"): the search alone places 07-24 and 08-22 of the demo
-within 0.8-1.7 cm from every shift up to 1 m and every heading error up to 2 deg; on 06-22 (little built) it
-cannot, and the gate refuses those dates.
+The scan's ground (``ground``) takes no part: it lies level with every unbuilt slab and footing. Two fine
+poses from two starts are told apart by what each explains net of what it leaves unexplained (``_Fit.net``);
+a pose the scan's walls do not pin along some plan direction stays where the coarse step put it along it
+(``_Fit.pinned``). Measured in docs/accuracy.md ("the registration sweep", "After, on by default"): 07-24
+recovered from every measured shift to 1 m and heading error to 2 deg (within 0.4 cm); 06-22 (little built,
+nothing pins it along the bridge) refused whenever its pose moved along the bridge.
 """
 
 from __future__ import annotations

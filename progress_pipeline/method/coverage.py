@@ -43,7 +43,7 @@ from .neighbours import Tree, morton_order, radius_index
 from .point_to_plane import estimate_normals, plane_residual, point_to_plane_icp
 from .registration import Registration, check_registration
 from .sampling import voxel_downsample
-from .transforms import apply, from_rotation_translation
+from .transforms import apply, box_corners, from_rotation_translation
 from .visibility import estimate_trajectory, mesh_self_occlusion, observation_weight
 
 UP, SIDE, DOWN = 0, 1, 2  # face orientations of a design cell
@@ -244,6 +244,9 @@ def walls_consistent(mean: np.ndarray, count: np.ndarray, opposite: np.ndarray, 
     return float(np.mean(np.abs(along - normal[a] @ shift) < cfg.wall_shift_huber)) >= cfg.wall_settle_agreement
 
 
+FIT_NORMAL_AGREEMENT = 0.9  # |cos| of scan and face normals the fine fit pairs (and its figures are taken at)
+
+
 def settle_by_walls(
     to_design: np.ndarray, patch_offsets, opposite: np.ndarray, normal: np.ndarray, cfg: CoverageConfig
 ):
@@ -262,11 +265,6 @@ def settle_by_walls(
             break
         shift = wall_shift(*patch_offsets(to_design), opposite, normal, cfg)
     return to_design
-
-
-def _box_corners(points: np.ndarray) -> np.ndarray:
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def register(
@@ -354,18 +352,19 @@ def fine_fit(
         # not depend on where the start is (a shift moves one face out as far as the other in).
         thicker = _paired(count, opposite, cfg.trim_pair_points) & ((mean + mean[opposite]) / 2 > cfg.trim_thicker)
         usable &= ~thicker[patch_of]
-        result, kept = None, design[usable]
+        result, kept, kept_tree = None, None, None
         for _ in range(cfg.trim_rounds):
             kept = design[usable]
+            kept_tree = Tree(virtual.points[kept])
             result = point_to_plane_icp(
                 moving,
                 moving_normals,
-                Tree(virtual.points[kept]),
+                kept_tree,
                 virtual.points[kept],
                 virtual.normals[kept],
                 initial=to_design,
                 stages=cfg.registration_stages,
-                min_normal_agreement=0.9,
+                min_normal_agreement=FIT_NORMAL_AGREEMENT,
                 fixed_patches=patch_of[usable],
                 patch_kernels=cfg.patch_kernels,
             )
@@ -381,9 +380,9 @@ def fine_fit(
             if np.array_equal(new_usable, usable):
                 break
             usable = new_usable
-        return result, kept
+        return result, kept, kept_tree
 
-    corners = _box_corners(virtual.points[design])
+    corners = box_corners(virtual.points[design])
 
     def settled_fit(to_design):
         """The first trim is only as good as the start it is judged at (control points or the automatic
@@ -432,20 +431,19 @@ def fine_fit(
         result = better(result, settled_fit(to_design))
     if result is None:  # moved farther than the reach: again with every point (``give_up``: None instead)
         return None if give_up else fine_fit(virtual, scan, coarse, config, where, limit_reach=False, start=start)
-    result, kept = result
+    result, kept, kept_tree = result
     settled = settle_by_walls(result.transform, patch_offsets, opposite, patch_normal, cfg)
     rmse, matched = result.rmse, result.inliers
     if not np.array_equal(settled, result.transform):  # moved without refitting: the fit's figures at the new pose
-        kept_points, kept_normals = virtual.points[kept], virtual.normals[kept]
         rmse, matched = plane_residual(
             moving,
             moving_normals,
-            Tree(kept_points),
-            kept_points,
-            kept_normals,
+            kept_tree,
+            kept_tree.points,
+            virtual.normals[kept],
             settled,
             cfg.registration_stages[-1],
-            min_normal_agreement=0.9,
+            min_normal_agreement=FIT_NORMAL_AGREEMENT,
         )
     design_to_scan = np.linalg.inv(settled)
     registration = Registration(

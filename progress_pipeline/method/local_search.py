@@ -47,7 +47,7 @@ from .neighbours import Tree
 from .point_to_plane import estimate_normals
 from .registration import Registration
 from .sampling import voxel_downsample
-from .transforms import apply, from_rotation_translation, pose_gap, rotation_z
+from .transforms import apply, box_corners, from_rotation_translation, pose_gap, rotation_z
 
 
 @dataclass(frozen=True)
@@ -141,8 +141,7 @@ class BasinDesign:
         keep = keep[normals[keep, 2] > -0.7]
         self.points, self.normals = points[keep], normals[keep]
         self.tree = Tree(self.points)
-        a, b = points.min(axis=0), points.max(axis=0)
-        self.corners = np.array([[x, y, z] for x in (a[0], b[0]) for y in (a[1], b[1]) for z in (a[2], b[2])])
+        self.corners = box_corners(points)
 
 
 def basin_design(virtual: VirtualCloud, cfg: BasinConfig) -> BasinDesign:
@@ -197,15 +196,8 @@ class _Fit:
     def explained(self, pose: np.ndarray) -> float:
         """The share of the scan within ``cfg.near`` of the design that lies on a face (within
         ``cfg.explain`` along its normal, normals agreeing) under ``pose`` (scan -> design)."""
-        current = apply(pose, self.scan)
-        d, j = self.tree.query(current, k=1, distance_upper_bound=self.cfg.near)
-        near = np.flatnonzero(np.isfinite(d))
-        if len(near) == 0:
-            return 0.0
-        n = self.normals[j[near]]
-        off = np.abs(np.einsum("ij,ij->i", current[near] - self.points[j[near]], n))
-        agree = np.abs(np.einsum("ij,ij->i", self.scan_normals[near] @ pose[:3, :3].T, n)) >= 0.8
-        return float(np.count_nonzero(agree & (off <= self.cfg.explain)) / len(near))
+        near, explained, _ = self.counts(pose)
+        return float(np.count_nonzero(explained) / len(near)) if len(near) else 0.0
 
     def counts(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Under ``pose`` (scan -> design): the scan points within ``cfg.near`` of the design (indices), which of

@@ -67,3 +67,9 @@ def pose_gap(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, shift=0.0) -> t
     ``shift`` is added to ``b``'s side, for another local scan origin) and the angle between (degrees)."""
     moved = np.linalg.norm(apply(b, vertices) + shift - apply(a, vertices), axis=1).max()
     return float(moved), rotation_angle_deg(np.linalg.inv(a) @ b)
+
+
+def box_corners(points: np.ndarray) -> np.ndarray:
+    """The eight corners of the points' axis-aligned bounding box (what ``pose_gap`` measures a pose by)."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])

@@ -97,8 +97,8 @@ def late_demo(tmp_path_factory):
 def test_demo_scans_register_without_control_points_as_with_them(late_demo, tmp_path):
     with_points = load_project(late_demo)
     automatic = load_project(late_demo, coarse="auto")
-    reference = run_in_lake(late_demo, tmp_path / "with-points")
-    found = run_in_lake(late_demo, tmp_path / "auto", coarse="auto")
+    reference = run_in_lake(late_demo, tmp_path / "with-points", report=False)  # poses and POC: no report needed
+    found = run_in_lake(late_demo, tmp_path / "auto", coarse="auto", report=False)
     gaps = transform_gaps(with_points, reference, automatic, found)
     assert len(gaps) == 2
     assert gaps["gap_m"].max() < 0.02 and gaps["gap_deg"].max() < 0.1, gaps

@@ -113,12 +113,22 @@ def test_control_points_in_feet_against_a_metre_design_fail_naming_control_point
     assert not (out / "poc.csv").exists()
 
 
-def test_right_units_with_a_crs_give_the_same_poc_and_report_the_crs(tmp_path, capsys):
+@pytest.fixture(scope="module")
+def tagged_run(tmp_path_factory) -> tuple[int, Path, Path]:
+    """The tiny bridge with its scans tagged with a metre CRS, ``run`` once for the module: (exit code, export
+    folder, lake)."""
+    base = tmp_path_factory.mktemp("tagged")
+    root = make_project(base / "tagged")
+    _tag_scans(root, METRE_WKT)
+    out, lake = base / "export", base / "lake"
+    code = main(["run", str(root), "--export", str(out), "--no-report", "--lake", str(lake)])
+    return code, out, lake
+
+
+def test_right_units_with_a_crs_give_the_same_poc_and_report_the_crs(tagged_run, tmp_path, capsys):
     plain = make_project(tmp_path / "plain")
-    tagged = make_project(tmp_path / "tagged")
-    _tag_scans(tagged, METRE_WKT)
     code_plain, _, out_plain = _run(plain, tmp_path / "a", capsys)
-    code_tagged, _, out_tagged = _run(tagged, tmp_path / "b", capsys)
+    code_tagged, out_tagged, _ = tagged_run
     assert code_plain == code_tagged == 0
     assert read_csv(out_plain / "poc.csv") == read_csv(out_tagged / "poc.csv")
     plain_rows, tagged_rows = read_csv(out_plain / "registration.csv"), read_csv(out_tagged / "registration.csv")
@@ -133,14 +143,12 @@ def test_right_units_with_a_crs_give_the_same_poc_and_report_the_crs(tmp_path, c
         assert float(a["scan_noise_m"]) == float(b["scan_noise_m"]) > 0
 
 
-def test_the_dates_lake_provenance_names_the_crs(tmp_path, capsys):
+def test_the_dates_lake_provenance_names_the_crs(tagged_run):
     import pyarrow.parquet as pq
 
-    root = make_project(tmp_path / "tagged")
-    _tag_scans(root, METRE_WKT)
-    code, _, _ = _run(root, tmp_path, capsys)
+    code, _, lake = tagged_run
     assert code == 0
-    files = sorted((tmp_path / "lake" / "assets").rglob("as_built_cloud/*.parquet"))
+    files = sorted((lake / "assets").rglob("as_built_cloud/*.parquet"))
     assert len(files) == 2
     import json
 

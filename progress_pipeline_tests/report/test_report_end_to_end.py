@@ -38,7 +38,7 @@ def reported(tmp_path_factory):
     root = make_project(tmp_path_factory.mktemp("project") / "tiny")
     project = load_project(root)
     lake = Lake(tmp_path_factory.mktemp("lake"))
-    result = run_in_lake(root, lake.root, method="spr811")
+    result = run_in_lake(root, lake.root, method="spr811", report=False)  # rendered below, from the stored clouds
     virtual = read_virtual_cloud(lake, "tiny-bridge")
     scans = LakeScans(lake, "tiny-bridge", DATES)
     out = tmp_path_factory.mktemp("export")

@@ -48,6 +48,8 @@ def test_export_holds_the_report_the_run_rendered_in_the_lake(exported, tmp_path
         las = laspy.read(report / date / "asbuilt_labelled.laz")
         assert len(las.points) > 100_000 and "distance_to_design" in las.point_format.dimension_names
     root = make_project(tmp_path / "again")
+    for f in (root / "scans").glob("2018-07-15*"):
+        f.unlink()  # one date is enough to see the report left out
     bare = tmp_path / "bare"
     assert main(["run", str(root), "--export", str(bare), "--no-report", "--lake", str(tmp_path / "lake")]) == 0
     assert (bare / "poc.csv").is_file() and not (bare / "report").exists()

@@ -97,9 +97,10 @@ class CoverageConfig(Section):
     registration_voxel: float = _m(0.10, "m, scan thinning for registration", le=2.0)
     design_registration_voxel: float = _m(0.10, "m, design thinning for registration", le=2.0)
     registration_grid_phase: tuple[float, float, float] = Field(
-        (0.0, 0.0, 0.0),
-        description="m: the scan's thinning grid starts this far before the crop's corner (results should not "
-        "depend on it; benchmarks/grid_phase.py measures how much they do)",
+        (0.00037, 0.00037, 0.00037),
+        description="m: the boundaries of the scan's thinning grid sit this far past multiples of the voxel in the "
+        "local frame (off the mm lattice of LAS coordinates, so no point sits on one; results should not depend "
+        "on it: benchmarks/grid_phase.py measures how much they do)",
     )
     registration_reach: float = _m(0.5, "m: scan points farther from the design at the start never pair", le=50.0)
     registration_stages: tuple[float, ...] = Field(

@@ -38,6 +38,7 @@ SLOWEST_FIRST = (
     "report/test_report_end_to_end.py",  # 64
     "report/test_ifc_outputs.py",  # 52
     "orchestration/test_webserver.py",  # 48
+    "simulate/test_ifc_model.py",  # 36 idle (the IFC demo against the STL demo, added after the profile)
     "simulate/test_family.py",  # 35
     "report/test_report_units.py",  # 27
     "simulate/test_simulate.py",  # 26

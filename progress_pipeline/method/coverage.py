@@ -181,6 +181,9 @@ def opposite_patches(
     return opposite, normal
 
 
+DESIGN_GRID_PHASE = 0.0037  # m the design's thinning grid starts before its corner (``_registration_design``)
+
+
 def _registration_design(
     virtual: VirtualCloud, cfg: CoverageConfig
 ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray], Tree]:
@@ -188,7 +191,10 @@ def _registration_design(
     the normal) of each patch (``opposite_patches``) and their KD-tree (built once per cloud)."""
 
     def build():
-        design = voxel_downsample(virtual.points, cfg.design_registration_voxel)
+        # The grid starts off the design's corner: design faces are sampled on a lattice from their vertices,
+        # and a grid from the corner puts its boundaries on lattice points, which fall in or out with the last
+        # bits of the vertices (the same model as STL, float32, and as IFC: 1.3 mm apart on demo 06-22).
+        design = voxel_downsample(virtual.points, cfg.design_registration_voxel, DESIGN_GRID_PHASE)
         design = design[
             virtual.normals[design, 2] > -0.7
         ]  # bottoms touch the ground: they attract terrain, not concrete
@@ -308,7 +314,7 @@ def fine_fit(
     cfg = config.coverage
     reach = cfg.registration_reach if limit_reach else None
     design, patch_of, (opposite, patch_normal), thinned_tree = _registration_design(virtual, cfg)
-    thin = scan[voxel_downsample(scan, cfg.registration_voxel, cfg.registration_grid_phase)]
+    thin = scan[voxel_downsample(scan, cfg.registration_voxel, cfg.registration_grid_phase, in_frame=True)]
     normals, planarity = estimate_normals(thin)
     planar = planarity > cfg.min_planarity
     moving, moving_normals = thin[planar], normals[planar]

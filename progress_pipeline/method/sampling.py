@@ -40,8 +40,8 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     v = h_vec / height[:, None]
 
     # Interior grid in each triangle's own (u, v) frame: nu x nv candidates, keep those inside.
-    nu = np.maximum(np.ceil(length / spacing).astype(np.int64), 1)
-    nv = np.maximum(np.ceil(height / spacing).astype(np.int64), 1)
+    nu = _steps(length, spacing)
+    nv = _steps(height, spacing)
     counts = (nu + 1) * (nv + 1)
     tri_idx = np.repeat(np.arange(len(tri)), counts)
     local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -50,8 +50,10 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     x = i * (length / nu)[tri_idx]
     y = j * (height / nv)[tri_idx]
     t = y / height[tri_idx]
-    tol = 1e-9
-    inside = (x >= a[tri_idx] * t - tol) & (x <= length[tri_idx] - (length[tri_idx] - a[tri_idx]) * t + tol)
+    # Strictly inside by 0.1 mm: the edges are sampled below, and a grid point on one would be in or out with the
+    # last bits of the vertices (the same mesh stored in float32, as STL, and in float64, as IFC).
+    tol = 1e-4
+    inside = (x >= a[tri_idx] * t + tol) & (x <= length[tri_idx] - (length[tri_idx] - a[tri_idx]) * t - tol)
     tri_idx, x, y = tri_idx[inside], x[inside], y[inside]
     interior = v0[tri_idx] + x[:, None] * u[tri_idx] + y[:, None] * v[tri_idx]
     interior_normals = normals[tri_idx]
@@ -60,7 +62,7 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     edge_pts, edge_normals = [], []
     for start, end in ((v0, v1), (v1, v2), (v2, v0)):
         seg = np.linalg.norm(end - start, axis=1)
-        n = np.maximum(np.ceil(seg / spacing).astype(np.int64), 1)
+        n = _steps(seg, spacing)
         e_idx = np.repeat(np.arange(len(tri)), n + 1)
         k = np.arange((n + 1).sum()) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)
         frac = (k / n[e_idx])[:, None]
@@ -72,15 +74,28 @@ def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) ->
     return deduplicate(points, point_normals, spacing / 4.0)
 
 
-def voxel_downsample(points: np.ndarray, voxel: float, phase=0.0) -> np.ndarray:
+def _steps(length: np.ndarray, spacing: float) -> np.ndarray:
+    """Intervals of at most ``spacing`` along ``length``. Design dimensions are often whole multiples of the
+    spacing, where a plain ceil turns on the last bits: the same edge from a mesh stored in float32 (STL) and in
+    float64 (IFC) would get a step more or fewer, and every sample of its triangle would move. Within a thousandth
+    of a step of a multiple, the multiple is taken (float32 at 100 m from the origin is 8 um off)."""
+    return np.maximum(np.ceil(length / spacing - 1e-3).astype(np.int64), 1)
+
+
+def voxel_downsample(points: np.ndarray, voxel: float, phase=0.0, in_frame: bool = False) -> np.ndarray:
     """Indices of one point per occupied voxel (the first), deterministic, in increasing order. The grid starts
-    ``phase`` (m, per axis) before the cloud's corner.
+    ``phase`` (m, per axis) before the cloud's corner, or with ``in_frame`` its boundaries sit ``phase`` past
+    the frame's multiples of ``voxel``: then two crops of one scan that differ at an edge (another coarse pose,
+    another design file) thin to the same points away from it, where a grid at the corner moves every voxel
+    (demo 06-22: a crop 2 mm wider in y, 1,586 of 106k thinned points other, the fine pose 1.9 mm other).
 
     First occurrences come from a hash table (pandas), 4-5x faster than numpy's sort-based unique; the same
     indices."""
     if len(points) == 0:
         return np.zeros(0, dtype=np.intp)
-    cells = np.floor((points - (points.min(axis=0) - np.asarray(phase, dtype=np.float64))) / voxel).astype(np.int64)
+    phase = np.asarray(phase, dtype=np.float64)
+    cells = np.floor((points - (phase if in_frame else points.min(axis=0) - phase)) / voxel).astype(np.int64)
+    cells -= cells.min(axis=0)
     dims = cells.max(axis=0) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())
@@ -88,7 +103,10 @@ def voxel_downsample(points: np.ndarray, voxel: float, phase=0.0) -> np.ndarray:
 
 def deduplicate(points: np.ndarray, normals: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """Drop points that fall within ``tolerance`` of an earlier one (same grid cell)."""
-    first = voxel_downsample(points, tolerance)
+    # Cells centred on the lattice the samples share (multiples of the spacing from the cloud's corner, a vertex
+    # of the design): a point and its copy from the neighbouring triangle, or the same point from a mesh whose
+    # vertices were rounded (STL's float32), fall in one cell instead of straddling a boundary.
+    first = voxel_downsample(points, tolerance, phase=tolerance / 2)
     return points[first], normals[first]
 
 

@@ -13,7 +13,7 @@ from progress_pipeline.method.completion import (
 )
 from progress_pipeline.method.denoise import statistical_outlier_removal
 from progress_pipeline.method.matching import NeighbourIndex
-from progress_pipeline.method.sampling import sample_triangles, virtual_cloud
+from progress_pipeline.method.sampling import sample_triangles, virtual_cloud, voxel_downsample
 from progress_pipeline.method.segmentation import element_fragment
 from progress_pipeline.model import ElementMesh
 
@@ -37,6 +37,32 @@ def test_sampling_long_sliver_triangle_costs_points_by_area_not_edge_length():
     v = np.array([[0, 0, 0], [30, 0, 0], [15, 0.01, 0.0]])
     points, _ = sample_triangles(v, np.array([[0, 1, 2]]), 0.03)
     assert len(points) < 5000  # edges ~2000 points; a lattice on the long edges would be ~500 000
+
+
+def test_a_mesh_stored_in_float32_samples_to_the_cloud_of_the_same_mesh_in_float64():
+    """An STL stores vertices in float32, an IFC in float64: the same design from both must give one virtual
+    cloud. Dimensions that are whole multiples of the spacing (4.2 m at 3 cm) put a plain ceil and the sample
+    lattice on the last bits of the vertices (demo: ~2,100 points of 2.3 M other)."""
+    exact = box(((96.3, 51.9, 4.0), (112.5, 56.1, 4.6)))
+    rounded = ElementMesh("slab", exact.vertices.astype(np.float32).astype(np.float64), exact.faces)
+    assert np.abs(rounded.vertices - exact.vertices).max() > 1e-7  # float32 does move these vertices
+    a, b = (virtual_cloud([m], 0.03).points for m in (exact, rounded))
+    assert len(a) == len(b)
+    assert np.abs(a - b).max() < 1e-5
+
+
+def test_thinning_in_the_frame_keeps_its_points_when_the_crop_grows_at_an_edge():
+    """A date's crop depends on the coarse pose (control points against a map conversion): a crop a few mm
+    wider must thin to the same points away from its edge, as a grid from the crop's corner does not."""
+    rng = np.random.default_rng(4)
+    scan = np.round(rng.uniform([-5, -5, -0.5], [5, 5, 0.5], (200_000, 3)), 3)  # LAS coordinates: whole mm
+    narrow = scan[scan[:, 1] > -4.995]
+    in_frame = [set(map(tuple, c[voxel_downsample(c, 0.1, 0.00037, in_frame=True)])) for c in (scan, narrow)]
+    at_corner = [set(map(tuple, c[voxel_downsample(c, 0.1)])) for c in (scan, narrow)]
+    away = lambda kept: {p for p in kept if p[1] > -4.8}  # noqa: E731
+    assert away(in_frame[0]) == away(in_frame[1])
+    moved = away(at_corner[0]) ^ away(at_corner[1])
+    assert len(moved) > 0.05 * len(away(at_corner[0]))  # why it matters: a grid at the corner moves
 
 
 def test_top_slice_keeps_points_within_thickness_of_highest():

@@ -242,7 +242,10 @@ def test_opposite_patches_pair_the_two_faces_of_a_wall_or_plate_only():
     patch_of = np.unique(coverage._cell_keys(virtual, CFG.patch), return_inverse=True)[1].ravel()
     opposite, normal = coverage.opposite_patches(virtual.points, virtual.normals, virtual.labels, patch_of, CFG)
     labels = virtual.labels[np.unique(patch_of, return_index=True)[1]]
-    long_faces = (labels == 0) & (np.abs(normal[:, 1]) > 0.99)
+    # patches of a face (the method pairs those with trim_pair_points of support; a corner's single sample,
+    # kept with the normal of whichever face sampled it first, is no face)
+    support = np.bincount(patch_of)
+    long_faces = (labels == 0) & (np.abs(normal[:, 1]) > 0.99) & (support >= CFG.trim_pair_points)
     assert np.all(opposite[long_faces] >= 0)
     assert np.all(np.einsum("ij,ij->i", normal[opposite[long_faces]], normal[long_faces]) < -0.99)  # the face behind
     slab_sides = (labels == 1) & (np.abs(normal[:, 2]) < 0.5)
@@ -318,12 +321,12 @@ def test_segment_and_measure_ask_the_design_tree_once_and_get_what_a_fresh_query
     assert len(queried) == 2
 
 
-# Phases of the scan's thinning grid at which the demo's 08-22 fit collapsed before the fit from the start as
-# given was tried too: the walls read 12 cm in z at the start, the fit paired 2.3 % of the scan and landed
-# 0.2 / 0.5 m off, accepted (benchmarks/grid_phase.py, seed 1).
+# A phase of the scan's thinning grid (in the frame, as since issue 19) at which the demo's 08-22 fit collapses
+# unless the fit from the start as given is tried too: without ``fit_min_share`` the fit lands 0.21 m from the
+# search's pose and the date is refused; with it, 2.2 mm from the truth (the only one of 12 random phases, seed
+# 1, that does; with the grid at the crop's corner phases 3 and 7 of 8 collapsed, accepted 0.2 / 0.5 m off).
 COLLAPSING_PHASES = {
-    "phase-3": (0.08277025938204419, 0.04091991363691613, 0.05495936876730595),
-    "phase-7": (0.020345524067614962, 0.026231334044184953, 0.07503646726300527),
+    "phase-4": (0.002755911324306837, 0.07535131086748066, 0.053814331321927825),
 }
 
 

@@ -222,8 +222,8 @@ def test_half_built_abutment_on_an_early_date_reads_its_share(early_staged):
     _within(early_staged, "Abutment_N")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 13: abutment 60 % up in lifts, forms set for the rest - today reads 41")
 def test_abutment_part_way_up_in_lifts_with_forms_reads_its_share(early_new):
+    """Read 41 (truth 60) until the scan's registration thinning was anchored in the frame (issue 19)."""
     assert early_new.loc["Abutment_S", "category"] == "forms"
     _within(early_new, "Abutment_S")
 

@@ -699,6 +699,8 @@ def write_las(
     if creation_date is not None:
         header.creation_date = creation_date
     header.vlrs.extend(vlrs or [])
+    if any(isinstance(v, laspy.vlrs.known.WktCoordinateSystemVlr) for v in header.vlrs):
+        header.global_encoding.wkt = True  # LAS 1.4: the CRS is the WKT record (required for point format 6+)
     for name, values in (extra or {}).items():
         values = np.asarray(values)
         if values.shape != (len(pts),):

@@ -16,6 +16,7 @@ import shutil
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+import laspy
 import numpy as np
 import pandas as pd
 
@@ -23,7 +24,7 @@ from ..io._atomic import atomic_output
 from ..io.meshes import write_stl
 from ..io.scans import write_las
 from .bridge import ELEMENT_NAMES, BridgeLayout, control_points_design, design_elements, get_layout
-from .georef import Drift, Georef, apply, apply_relative, random_drift
+from .georef import SCAN_CRS_WKT, Drift, Georef, apply, apply_relative, random_drift
 from .ifc_model import write_bridge_ifc
 from .lidar import (
     CATEGORY_CODES,
@@ -144,10 +145,12 @@ def _csv(df: pd.DataFrame) -> str:
     return df.to_csv(index=False, lineterminator="\n")
 
 
-def _write_scan(path: Path, points: np.ndarray, origin: np.ndarray, date: dt.date) -> None:
+def _write_scan(path: Path, points: np.ndarray, origin: np.ndarray, date: dt.date, crs: bool) -> None:
     """LAS/LAZ (atomic, via io.scans.write_las), classification 0, header creation date = the scan date
-    (laspy would stamp today's date, and the files would differ from one day to the next)."""
-    write_las(path, points, origin, classification=np.zeros(len(points), dtype=np.uint8), creation_date=date)
+    (laspy would stamp today's date, and the files would differ from one day to the next); with ``crs`` the
+    CRS's WKT record."""
+    vlrs = [laspy.vlrs.known.WktCoordinateSystemVlr(SCAN_CRS_WKT)] if crs else []
+    write_las(path, points, origin, classification=np.zeros(len(points), dtype=np.uint8), creation_date=date, vlrs=vlrs)
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:
@@ -258,6 +261,7 @@ def generate_demo_project(
     scanner: ScannerConfig | None = None,
     design: str = "stl",
     name: str | None = None,
+    scan_crs: bool = True,
 ) -> Path:
     """Write a demo project folder at ``dest`` and return its path.
 
@@ -275,6 +279,8 @@ def generate_demo_project(
                       contract); "ifc": one IFC 4.3 model (design/<project>.ifc: tessellated elements, a map
                       conversion to the scans' CRS, the plan as a work schedule) and nothing else, coarse = none
     name              the project's name (default truax-creek-demo, or <layout>-demo; -ifc appended for an IFC)
+    scan_crs          the scan files carry their CRS (NAD83 / UTM zone 10N, metres; a LAS 1.4 WKT record), so a
+                      project.toml with the wrong ``units`` fails on it; False: no CRS (only the data can tell)
     """
     dest = Path(dest)
     L = get_layout(layout)
@@ -314,7 +320,7 @@ def generate_demo_project(
         for k, p in enumerate(epoch.passes, start=1):
             suffix = ".laz" if k % 2 == 0 else ".las"
             fname = f"{d.isoformat()}_pass{k}{suffix}"
-            _write_scan(dest / "scans" / fname, apply_relative(S, p.points, scan_origin), scan_origin, d)
+            _write_scan(dest / "scans" / fname, apply_relative(S, p.points, scan_origin), scan_origin, d, scan_crs)
             _atomic_bytes(dest / "truth" / "hits" / f"{d.isoformat()}_pass{k}.npy", _npy_bytes(p.categories))
             tr = p.trajectory
             n_rev = tr.revolutions(epoch.scanner.rotation_hz)

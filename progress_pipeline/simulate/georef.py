@@ -13,6 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# The scans' CRS as the demo's LAS files carry it (LAS 1.4 WKT record, as mobile-lidar deliverables do): its
+# eastings and northings are NAD83 / UTM zone 10N's (Oregon), metres; the IFC model's map conversion names it too.
+SCAN_CRS_EPSG = 26910
+SCAN_CRS_WKT = (
+    'PROJCS["NAD83 / UTM zone 10N",GEOGCS["NAD83",DATUM["North_American_Datum_1983",SPHEROID["GRS 1980",6378137,'
+    '298.257222101,AUTHORITY["EPSG","7019"]],AUTHORITY["EPSG","6269"]],PRIMEM["Greenwich",0,AUTHORITY["EPSG","8901"]],'
+    'UNIT["degree",0.0174532925199433,AUTHORITY["EPSG","9122"]],AUTHORITY["EPSG","4269"]],'
+    'PROJECTION["Transverse_Mercator"],PARAMETER["latitude_of_origin",0],PARAMETER["central_meridian",-123],'
+    'PARAMETER["scale_factor",0.9996],PARAMETER["false_easting",500000],PARAMETER["false_northing",0],'
+    'UNIT["metre",1,AUTHORITY["EPSG","9001"]],AXIS["Easting",EAST],AXIS["Northing",NORTH],AUTHORITY["EPSG","26910"]]'
+)
+
 # Drift magnitudes at drift scale 1 (each component is drawn with a random sign and 40-100 % of this).
 DRIFT_TRANSLATION_M = 0.03
 DRIFT_YAW_DEG = 0.05

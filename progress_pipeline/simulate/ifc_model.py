@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from .bridge import ELEMENT_NAMES, BridgeLayout, design_elements
-from .georef import Georef
+from .georef import SCAN_CRS_EPSG, Georef
 from .timeline import DATES, PLANNED, PRECEDENCE
 
 PERCENT_PER_DAY = 10
 FIRST_STAGE_LEAD = dt.timedelta(days=7)
-CRS_NAME = "EPSG:26910"  # NAD83 / UTM zone 10N: the demo's UTM-like metres
+CRS_NAME = f"EPSG:{SCAN_CRS_EPSG}"  # NAD83 / UTM zone 10N: the demo's UTM-like metres, as its scans carry it
 _NAMESPACE = uuid.UUID("0b7c5f0e-2d4a-4d8e-9a61-5e3f2a811811")
 
 # IFC 4.3 class, predefined type (object type for USERDEFINED) and bridge part of each element.

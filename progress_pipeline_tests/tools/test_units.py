@@ -162,7 +162,9 @@ def test_the_dates_lake_provenance_names_the_crs(tagged_run):
 def _demo(root: Path, noise: float) -> Path:
     from progress_pipeline.simulate.demo import generate_demo_project
 
-    return generate_demo_project(root, dates=["2018-07-24"], noise=noise, points_per_epoch=150_000, passes=1)
+    return generate_demo_project(
+        root, dates=["2018-07-24"], noise=noise, points_per_epoch=150_000, passes=1, scan_crs=False
+    )
 
 
 def _to_feet(root: Path) -> None:
@@ -177,6 +179,19 @@ def _to_feet(root: Path) -> None:
         origin = np.round(laspy.open(scan).header.offsets)
         points = read_scan(scan, 1.0, origin)
         write_las(scan, points, origin, scale=0.3048)
+
+
+def test_the_demo_with_units_ft_fails_on_the_crs_its_scans_carry(tmp_path, capsys):
+    """Issue 14's case, on the demo itself (its default 3.5 cm noise reads 2.9 mm in feet, plausible: only the
+    CRS can tell there): the scans carry NAD83 / UTM 10N in metres, and the date fails before a point is read."""
+    from progress_pipeline.simulate.demo import generate_demo_project
+
+    root = generate_demo_project(tmp_path / "demo", dates=["2018-07-24"], points_per_epoch=20_000, passes=1)
+    _set_units(root, "ft")
+    code, errors, out = _run(root, tmp_path, capsys)
+    assert code == 2 and len(errors) == 1, errors
+    assert 'its CRS (NAD83 / UTM zone 10N, EPSG:26910) is in metres but project.toml says units = "ft"' in errors[0]
+    assert not (out / "poc.csv").exists()
 
 
 def test_metre_scans_without_crs_and_units_ft_fail_naming_metres(tmp_path, capsys):

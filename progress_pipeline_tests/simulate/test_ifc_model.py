@@ -77,32 +77,17 @@ def test_the_demo_from_ifc_registers_and_measures_as_the_demo_from_stl(tmp_path)
     """Issue 19's acceptance on the demo's 06-22 (the date the two differed on: poses 3.4 mm apart,
     BridgeEndPanel_S 40/38, Wingwall_NR 98/100): the STLs hold float32 vertices, the IFC float64 ones, and the
     IFC's map conversion crops the scan 2 mm wider than the control points do; neither may move the answer."""
-    from progress_pipeline import stages
-    from progress_pipeline.method import build_method
     from progress_pipeline.method.transforms import pose_gap
+    from progress_pipeline.tools.offset_sweep import run_case  # the stages as the assets compose them
 
     runs = {}
     for design in ("stl", "ifc"):
         folder = generate_demo_project(tmp_path / design, preset="test", dates=["2018-06-22"], design=design)
         project = load_project(folder)
-        config = project.config
-        virtual = stages.virtual_cloud(project.elements, config)
-        coarse = stages.coarse_registration(
-            config,
-            project.control_points,
-            project.epochs,
-            project.scan_origin,
-            virtual,
-            folder / "scans",
-            project.crs_transform,
-        )
-        scan = stages.ingest(project.epochs[0], config, project.scan_origin, stages.scan_box(virtual, coarse))
-        method = build_method(config)
-        registration = stages.register(method, virtual, scan, coarse)
-        segments = stages.segment(method, virtual, registration, scan)
-        raw = stages.measure(method, virtual, registration, segments, scan, project.elements)
+        row, poc = run_case(folder, "coverage")
+        transform = np.array(row["transform"].split(), dtype=float).reshape(4, 4)
         vertices = np.vstack([e.vertices for e in project.elements])
-        runs[design] = registration.transform, project.scan_origin, vertices, raw.set_index("element")["poc_raw"]
+        runs[design] = transform, project.scan_origin, vertices, poc.set_index("element")[["poc_raw", "poc"]]
     (stl, stl_origin, vertices, stl_poc), (ifc, ifc_origin, _, ifc_poc) = runs["stl"], runs["ifc"]
     gap, _ = pose_gap(ifc, stl, vertices, shift=stl_origin - ifc_origin)  # the two local origins differ
     assert gap < 1e-4, f"poses {gap * 1000:.2f} mm apart"

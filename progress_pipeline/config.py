@@ -96,6 +96,13 @@ class CoverageConfig(Section):
     min_seen_empty: float = Field(0.10, ge=0, le=1, description="share of its faces seen empty to say not started")
     registration_voxel: float = _m(0.10, "m, scan thinning for registration", le=2.0)
     design_registration_voxel: float = _m(0.10, "m, design thinning for registration", le=2.0)
+    design_registration_grid_phase: float = _m(
+        0.0037,
+        "m the design's thinning grid starts before its corner: off the lattice its faces are sampled on, where "
+        "a boundary would take a sample in or out with the last bits of the vertices (STL's float32 against IFC)",
+        ge=0.0,
+        le=1.0,
+    )
     registration_grid_phase: tuple[float, float, float] = Field(
         (0.00037, 0.00037, 0.00037),
         description="m: the boundaries of the scan's thinning grid sit this far past multiples of the voxel in the "

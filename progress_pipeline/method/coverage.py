@@ -181,9 +181,6 @@ def opposite_patches(
     return opposite, normal
 
 
-DESIGN_GRID_PHASE = 0.0037  # m the design's thinning grid starts before its corner (``_registration_design``)
-
-
 def _registration_design(
     virtual: VirtualCloud, cfg: CoverageConfig
 ) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray], Tree]:
@@ -193,8 +190,8 @@ def _registration_design(
     def build():
         # The grid starts off the design's corner: design faces are sampled on a lattice from their vertices,
         # and a grid from the corner puts its boundaries on lattice points, which fall in or out with the last
-        # bits of the vertices (the same model as STL, float32, and as IFC: 1.3 mm apart on demo 06-22).
-        design = voxel_downsample(virtual.points, cfg.design_registration_voxel, DESIGN_GRID_PHASE)
+        # bits of the vertices (the same model as STL, float32, and as IFC: 1.3 mm apart on demo 06-22; ``design_registration_grid_phase``).
+        design = voxel_downsample(virtual.points, cfg.design_registration_voxel, cfg.design_registration_grid_phase)
         design = design[
             virtual.normals[design, 2] > -0.7
         ]  # bottoms touch the ground: they attract terrain, not concrete

@@ -188,9 +188,9 @@ def _registration_design(
     the normal) of each patch (``opposite_patches``) and their KD-tree (built once per cloud)."""
 
     def build():
-        # The grid starts off the design's corner: design faces are sampled on a lattice from their vertices,
-        # and a grid from the corner puts its boundaries on lattice points, which fall in or out with the last
-        # bits of the vertices (the same model as STL, float32, and as IFC: 1.3 mm apart on demo 06-22; ``design_registration_grid_phase``).
+        # The grid starts off the design's corner (``design_registration_grid_phase``): faces are sampled on a
+        # lattice from their vertices, and a grid from the corner puts its boundaries on lattice points, which
+        # fall in or out with the last bits of the vertices (one model as STL and as IFC: 1.3 mm apart on 06-22).
         design = voxel_downsample(virtual.points, cfg.design_registration_voxel, cfg.design_registration_grid_phase)
         design = design[
             virtual.normals[design, 2] > -0.7

@@ -59,7 +59,10 @@ def test_thinning_in_the_frame_keeps_its_points_when_the_crop_grows_at_an_edge()
     narrow = scan[scan[:, 1] > -4.995]
     in_frame = [set(map(tuple, c[voxel_downsample(c, 0.1, 0.00037, in_frame=True)])) for c in (scan, narrow)]
     at_corner = [set(map(tuple, c[voxel_downsample(c, 0.1)])) for c in (scan, narrow)]
-    away = lambda kept: {p for p in kept if p[1] > -4.8}  # noqa: E731
+
+    def away(kept):  # the points more than 0.2 m from the edge the crops differ at
+        return {p for p in kept if p[1] > -4.8}
+
     assert away(in_frame[0]) == away(in_frame[1])
     moved = away(at_corner[0]) ^ away(at_corner[1])
     assert len(moved) > 0.05 * len(away(at_corner[0]))  # why it matters: a grid at the corner moves

@@ -233,13 +233,27 @@ class UnitsCheckConfig(Section):
     evidence: bool = Field(
         True, description="without a CRS in the files, judge the units from the data (false: trust units)"
     )
-    noise_cell_points: int = Field(
-        60, gt=5, description="scan points per cell (median) of the planar fits: sizes the cells"
+    noise_neighbours: int = Field(
+        30, gt=5, description="scan points in each neighbourhood of the planar fits (its nearest neighbours)"
+    )
+    noise_neighbourhoods: int = Field(
+        5000, gt=0, description="neighbourhoods fitted, their centres spread evenly over the scan's points"
+    )
+    noise_min_spread: float = Field(
+        1 / 6, gt=0, lt=1, description="a neighbourhood's in-plane sigma at least this times its radius (not a line)"
+    )
+    noise_flatness: float = Field(
+        1 / 3,
+        gt=0,
+        le=1,
+        description="a neighbourhood's sigma across at most this times its in-plane sigma (a surface)",
     )
     noise_quantile: float = Field(
-        0.25, gt=0, lt=1, description="the cells' noise taken at this quantile (the flattest)"
+        0.25, gt=0, lt=1, description="the neighbourhoods' noise taken at this quantile (the flattest)"
     )
-    noise_min_cells: int = Field(100, gt=0, description="fewer fitted cells than this: no verdict from the noise")
+    noise_min_neighbourhoods: int = Field(
+        100, gt=0, description="fewer surface neighbourhoods than this: no verdict from the noise"
+    )
     noise_points: int = Field(200_000, gt=0, description="scan points the noise is measured on at most (every k-th)")
     noise_min: float = _m(0.0007, "m: planar-fit noise below this is no lidar scan read in its own units", le=1.0)
     noise_max: float = _m(0.03, "m: planar-fit noise above this is no lidar scan read in its own units", le=1.0)

@@ -5,7 +5,7 @@ Geometry alone is scale-free: a project read 3.28x too large or too small is sel
 control points all scale together). Two kinds of evidence still tell:
 
 - **Scanner noise** is a physical constant: a mobile lidar's planar-fit noise is millimetres to a couple of
-  centimetres in metres. Measured over small cells (the flattest quantile of them), a scan read in the wrong unit
+  centimetres in metres. Measured over small neighbourhoods (the flattest quantile of them), a scan read in the wrong unit
   shows a noise no scanner has, while the other reading shows a plausible one. Only the tails decide: a scan whose
   noise is plausible in both readings passes (say so, don't guess).
 - **Control points** pair design and scan coordinates: their spreads about the centroids agree under a rigid
@@ -19,53 +19,41 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import UNIT_TO_METRES, UnitsCheckConfig
+from .neighbours import Tree
 
 FOOT = UNIT_TO_METRES["ft"]
 METRE_UNITS, FOOT_UNITS = ("m",), ("ft", "us-ft")
 
 
-def _cells(pts: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(cell of each point, points per cell, each point's integer cell corner)."""
-    ij = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
-    dims = ij.max(axis=0) + 1
-    keys = (ij[:, 0] * dims[1] + ij[:, 1]) * dims[2] + ij[:, 2]
-    _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    return inverse.ravel(), counts, ij
+def planar_noise(points: np.ndarray, cfg: UnitsCheckConfig) -> tuple[float, int, float]:
+    """(noise, neighbourhoods judged, their median radius): the ``noise_quantile`` of the plane-fit residual sigma
+    (square root of the smallest eigenvalue of the covariance) of ``noise_neighbourhoods`` neighbourhoods of
+    ``noise_neighbours`` points each, over at most ``noise_points`` points (every k-th: the scan pattern kept).
 
-
-def planar_noise(points: np.ndarray, cell_points: int, quantile: float, max_points: int) -> tuple[float, int, float]:
-    """(noise, cells, cell edge): the ``quantile`` of the cells' plane-fit residual sigma (square root of the
-    smallest eigenvalue of each cell's covariance) over at most ``max_points`` points (every k-th: the scan
-    pattern kept). The cell edge is sized from the data so that the median occupied cell holds ``cell_points``
-    points: the same cells in whatever unit the coordinates are read, so the noise scales exactly with the unit.
-    Cells with at least half that many points whose points spread over a surface (the middle eigenvalue's sigma
-    at least cell / 6, not one scan line) count. NaN and 0 cells when none qualifies."""
+    Nearest-neighbour sets, not a grid: they are the same points in whatever unit the coordinates are read (so
+    the noise scales exactly with the unit), and they shrink where the scan is dense, so the surfaces' own shape
+    (edges, curvature, terrain roughness) stays out of the fits there. A neighbourhood counts when it spreads
+    over a surface (the middle eigenvalue's sigma at least ``noise_min_spread`` times its radius: not one scan
+    line) and is thin across it (the smallest sigma at most ``noise_flatness`` times the middle one: not foliage,
+    a blob of noise or a corner). NaN and 0 when none qualifies."""
+    neighbours = cfg.noise_neighbours
     pts = np.asarray(points, dtype=np.float64)
-    pts = pts[:: max(1, len(pts) // max_points)]
-    extent = np.sort(np.ptp(pts, axis=0))[::-1] if len(pts) else np.zeros(3)
-    if len(pts) < 2 * cell_points or extent[1] <= 0:
+    pts = pts[:: max(1, len(pts) // cfg.noise_points)]
+    if len(pts) < 2 * neighbours:
         return float("nan"), 0, float("nan")
-    cell = float(np.sqrt(extent[0] * extent[1] * cell_points / len(pts)))  # points spread over the plan box
-    for _ in range(2):  # ... then sized on the occupied cells (a surface: points per cell ~ edge squared)
-        _, counts, _ = _cells(pts, cell)
-        cell *= float(np.sqrt(cell_points / max(np.median(counts), 1.0)))
-    inverse, counts, ij = _cells(pts, cell)
-    local = pts - pts.min(axis=0) - ij * cell  # within the cell: small numbers, exact second moments
-    k = len(counts)
-    keep = counts >= max(3, cell_points // 2)
-    n = counts[keep][:, None]
-    means = np.column_stack([np.bincount(inverse, local[:, a], k)[keep] for a in range(3)]) / n
-    cov = np.empty((int(keep.sum()), 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            m = np.bincount(inverse, local[:, a] * local[:, b], k)[keep] / n[:, 0]
-            cov[:, a, b] = cov[:, b, a] = m - means[:, a] * means[:, b]
-    eig = np.clip(np.linalg.eigvalsh(cov), 0.0, None) if len(cov) else np.zeros((0, 3))
-    surface = np.sqrt(eig[:, 1]) >= cell / 6
-    sigma = np.sqrt(eig[surface, 0])
-    if len(sigma) == 0:
-        return float("nan"), 0, cell
-    return float(np.quantile(sigma, quantile)), int(len(sigma)), cell
+    pts = pts - pts.mean(axis=0)  # small numbers: exact second moments
+    seeds = np.linspace(0, len(pts) - 1, min(cfg.noise_neighbourhoods, len(pts))).astype(np.intp)
+    distance, index = Tree(pts).query(pts[seeds], k=neighbours)
+    near = pts[index]
+    near -= near.mean(axis=1, keepdims=True)
+    cov = np.einsum("mki,mkj->mij", near, near) / neighbours
+    sigma = np.sqrt(np.clip(np.linalg.eigvalsh(cov), 0.0, None))  # ascending: across, along, along
+    radius = distance[:, -1]
+    surface = (sigma[:, 1] >= cfg.noise_min_spread * radius) & (sigma[:, 0] <= cfg.noise_flatness * sigma[:, 1])
+    if not surface.any():
+        return float("nan"), 0, float(np.median(radius))
+    noise = float(np.quantile(sigma[surface, 0], cfg.noise_quantile))
+    return noise, int(surface.sum()), float(np.median(radius[surface]))
 
 
 @dataclass(frozen=True)
@@ -80,16 +68,16 @@ class UnitsEvidence:
 
     @property
     def figures(self) -> dict:
-        return {"scan_noise_m": self.noise, "scan_noise_cells": self.cells}
+        return {"scan_noise_m": self.noise, "scan_noise_neighbourhoods": self.cells}
 
 
 def noise_evidence(points: np.ndarray, units: str, cfg: UnitsCheckConfig) -> UnitsEvidence:
     """Judge ``points`` (metres as read with ``units``) by their planar-fit noise: ``likely`` is set only when the
     noise is implausible in ``units`` (outside [noise_min, noise_max]) and plausible read in the other family's
     unit (the same cells: the noise times the ratio of the units)."""
-    sigma, cells, _ = planar_noise(points, cfg.noise_cell_points, cfg.noise_quantile, cfg.noise_points)
+    sigma, cells, _ = planar_noise(points, cfg)
     evidence = UnitsEvidence(sigma, cells)
-    if not cfg.evidence or cells < cfg.noise_min_cells or not np.isfinite(sigma):
+    if not cfg.evidence or cells < cfg.noise_min_neighbourhoods or not np.isfinite(sigma):
         return evidence
     if units in METRE_UNITS and sigma > cfg.noise_max:
         other, alt = "ft", sigma * FOOT  # the file's numbers are feet: metres = numbers * 0.3048

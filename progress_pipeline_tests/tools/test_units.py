@@ -56,10 +56,10 @@ def _plane(sigma: float, n: int = 200_000, seed: int = 3) -> np.ndarray:
 def test_planar_noise_of_a_noisy_plane_is_its_sigma_and_scales_exactly_with_the_unit():
     cfg = UnitsCheckConfig()
     points = _plane(0.005)
-    sigma, cells, _ = planar_noise(points, cfg.noise_cell_points, cfg.noise_quantile, cfg.noise_points)
+    sigma, cells, _ = planar_noise(points, cfg)
     normal_sigma = 0.005 / np.sqrt(1 + 0.1**2)  # the noise is vertical; the fit measures it along the normal
     assert cells > 1000 and sigma == pytest.approx(normal_sigma, rel=0.15)  # the flattest quarter: a bit below
-    feet, _, _ = planar_noise(points / 0.3048, cfg.noise_cell_points, cfg.noise_quantile, cfg.noise_points)
+    feet, _, _ = planar_noise(points / 0.3048, cfg)
     assert feet == pytest.approx(sigma / 0.3048, rel=1e-6)  # the same cells in either reading
 
 
@@ -211,3 +211,28 @@ def test_feet_scans_without_crs_and_units_m_fail_naming_feet(tmp_path, capsys):
     assert code == 2 and len(errors) == 1, errors
     assert 'the data look like feet, project.toml says units = "m"' in errors[0]
     assert not (out / "poc.csv").exists()
+
+
+def test_a_family_bridge_in_metres_is_not_taken_for_feet_and_its_feet_reading_is(tmp_path):
+    """Family bridge 106 (development set; metres, no CRS; three passes at 2-5 cm range noise, terrain, clutter):
+    one of its dates read 84 mm on the old grid cells, whose 4 m edges at this density held edges, slopes and
+    foliage, so the date was refused as "feet". Nearest-neighbour planes read its scanner's ~13 mm: plausible in
+    metres, so the right units pass; the same scan's numbers taken as feet read as metres (41 mm) still fail."""
+    from progress_pipeline import stages
+    from progress_pipeline.errors import InputError
+    from progress_pipeline.io.project import load_project
+    from progress_pipeline.simulate.family import generate_family_project
+
+    root = generate_family_project(tmp_path / "b106", 106, points_per_epoch=200_000, dates=[2])
+    project = load_project(root)
+    config = project.config
+    assert config.units == "m" and [e.key for e in project.epochs] == ["2023-02-13"]
+    virtual = stages.virtual_cloud(project.elements, config)
+    coarse = stages.coarse_registration(
+        config, project.control_points, project.epochs, project.scan_origin, virtual, root / "scans"
+    )
+    scan = stages.ingest(project.epochs[0], config, project.scan_origin, stages.scan_box(virtual, coarse))
+    noise = scan.units["scan_noise_m"]
+    assert 0.008 < noise < 0.02 and scan.units["scan_noise_neighbourhoods"] >= 1000
+    with pytest.raises(InputError, match='the data look like feet, project.toml says units = "m"'):
+        stages.check_scan_units("2023-02-13", scan.points / 0.3048, config)

@@ -361,11 +361,14 @@ def run_in_lake(
     report: bool = True,
     reuse: bool = True,
     project=None,
+    keep_going: bool = False,
 ) -> ProjectResult:
     """``progress-pipeline run``: register the folder in the lake, materialize every date in-process into
     the persistent instance (``instance.open_instance``), return the tables built from the lake. Any failed
-    date raises its reason. ``method`` and ``coarse`` override project.toml's for this run; ``reuse``: what the
-    lake already holds for unchanged inputs and code is kept (``reuse.py``)."""
+    date raises its reason; with ``keep_going`` (``evaluate``'s scoring) the roll-ups are built from the dates
+    that were measured and the others are listed in the result's ``refused``. ``method`` and ``coarse``
+    override project.toml's for this run; ``reuse``: what the lake already holds for unchanged inputs and code
+    is kept (``reuse.py``)."""
     lake = Lake(lake_root)
     project = project or load_project(Path(project_dir))  # input errors surface here, before anything lands
     name = project.config.name
@@ -381,12 +384,13 @@ def run_in_lake(
                 method=method,
                 on_date=on_date,
                 coarse=coarse,
-                rollups_after_failure=False,
+                rollups_after_failure=keep_going,
                 report=report,
                 reuse=reuse,
             )
-        if out.failed:
+        if out.failed and (not keep_going or len(out.failed) == len(out.outcomes)):
             raise RunFailed(None, user_paths(out.failed[0].error, lake, name, project_dir))
         if out.rollup_error:
             raise RunFailed(None, user_paths(out.rollup_error, lake, name, project_dir))
-        return read_result(lake, name)
+        refused = {o.date: user_paths(o.error, lake, name, project_dir) for o in out.failed}
+        return dataclasses.replace(read_result(lake, name), refused=refused)

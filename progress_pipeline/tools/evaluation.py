@@ -376,8 +376,8 @@ def evaluate_family(
             row = {"set": set_name, "seed": seed, "method": method, **facts, "patterns": " ".join(present)}
             try:
                 lake = Path(work) / "lakes" / f"{folder.name}-{method}-{project.config.registration.coarse}"
-                result = run_in_lake(folder, lake, method=method, coarse=coarse, report=False)
-            except PipelineError as err:  # a refused date is a result too: its cells count as unknown
+                result = run_in_lake(folder, lake, method=method, coarse=coarse, report=False, keep_going=True)
+            except PipelineError as err:  # no date measured (or no roll-up): every cell counts as unknown
                 row.update({"failed": str(err), "seconds": round(time.perf_counter() - started, 1)})
                 bridges.append(row)
                 part = truth[["element", "scan_date", "true_poc", *FAMILY_CELL_COLUMNS]].copy()
@@ -389,10 +389,11 @@ def evaluate_family(
                     log(json.dumps(row))
                 continue
             seconds = time.perf_counter() - started
-            compared = compare(result.poc, truth[["element", "scan_date", "true_poc"]])
-            compared = compared.merge(
-                truth[["element", "scan_date", *FAMILY_CELL_COLUMNS]], on=["element", "scan_date"]
+            # truth first: a refused date is a result too, its cells count as unknown (no POC row)
+            compared = truth[["element", "scan_date", "true_poc", *FAMILY_CELL_COLUMNS]].merge(
+                result.poc, on=["element", "scan_date"], how="left"
             )
+            compared["error"] = compared["poc"] - compared["true_poc"]
             keep = ["element", "scan_date", "poc", "poc_raw", "true_poc", "error", *FAMILY_CELL_COLUMNS]
             keep += [c for c in ("status", "confidence") if c in compared.columns]
             reg = registration_errors(project, result.registration)
@@ -402,6 +403,9 @@ def evaluate_family(
             cells.append(part)
             stats = summary(compared, reg)
             row.update({**stats, "seconds": round(seconds, 1), "generate_seconds": round(gen_seconds, 1)})
+            if result.refused:  # how many dates, and the first one's reason
+                first = next(iter(result.refused.items()))
+                row["refused"] = f"{len(result.refused)} of {len(truth['scan_date'].unique())}: {first[0]}: {first[1]}"
             bridges.append(row)
             if log:
                 log(json.dumps(row))
@@ -434,13 +438,14 @@ def family_tables(cells: pd.DataFrame, bridges: pd.DataFrame) -> dict[str, pd.Da
     composition_cols += ["passes", "drives", "noise_m", "patterns"]
     composition = bridges.drop_duplicates("seed")[[c for c in composition_cols if c in bridges.columns]]
     per_bridge_cols = ["seed", "method", "cells", "cells_unknown", "mean_abs_error", "max_abs_error"]
-    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds", "failed"]
+    per_bridge_cols += ["cells_over_10", "registration_error_max_m", "seconds", "refused", "failed"]
     per_bridge = bridges[[c for c in per_bridge_cols if c in bridges.columns]].copy()
     for c in ("cells", "cells_unknown", "cells_over_10"):
         if c in per_bridge.columns:
             per_bridge[c] = per_bridge[c].astype("Int64")
-    if "failed" in per_bridge.columns:  # the reason, short: the first clause of the one-line error
-        per_bridge["failed"] = per_bridge["failed"].map(lambda v: v.split(";")[0] if isinstance(v, str) else v)
+    for c in ("refused", "failed"):  # the reason, short: the first clause of the one-line error
+        if c in per_bridge.columns:
+            per_bridge[c] = per_bridge[c].map(lambda v: v.split(";")[0] if isinstance(v, str) else v)
     aggregate = pd.DataFrame([{"method": m, **cell_stats(group)} for m, group in cells.groupby("method", sort=False)])
     failed = set(bridges.loc[bridges["failed"].notna(), "seed"]) if "failed" in bridges.columns else set()
     common = cells[~cells["seed"].isin(failed)]
@@ -484,8 +489,8 @@ def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.
     ]
     if len(tables["aggregate_common"]):
         lines += [
-            "A refused date fails a method's whole run on a bridge, whose cells then count as unknown; over the "
-            "bridges every method scored:",
+            "A method that measured no date of a bridge (or built no roll-up) leaves all its cells unknown; over "
+            "the bridges every method scored:",
             "",
             markdown_table(tables["aggregate_common"]),
             "",
@@ -509,6 +514,11 @@ def family_markdown(set_name: str, tables: dict[str, pd.DataFrame], bridges: pd.
         "",
         f"Scoring time (sum over bridges): {timing}.",
     ]
+    refused = bridges[bridges["refused"].notna()] if "refused" in bridges.columns else bridges.iloc[0:0]
+    if len(refused):
+        lines += ["", "Dates refused (their cells count as unknown; how many, then the first):", ""] + [
+            f"- {r['seed']} {r['method']}: {r['refused']}" for _, r in refused.iterrows()
+        ]
     if len(failed):
         lines += ["", "Failed runs:", ""] + [
             f"- {r['seed']} {r['method']}: {r['failed']}" for _, r in failed.iterrows()

@@ -625,3 +625,20 @@ def test_a_date_whose_scans_are_deleted_leaves_the_roll_ups(copy):
     assert pd.isna(retired.output_hash) and "no longer in landing" in retired.parameters
     pd.testing.assert_frame_equal(lake.read_asset(retired.version_file).to_pandas(), old_poc.to_pandas())
     assert verify(lake) == [] and (lake.report_dir(NAME) / "report" / "index.html").is_file()  # kept, listed
+
+
+def test_keep_going_measures_the_other_dates_and_names_the_refused_one(tiny_project, tmp_path):
+    """``evaluate`` scores a bridge with a refused date (its cells count as unknown) instead of dropping the whole
+    bridge: ``run_in_lake(keep_going=True)`` builds the roll-ups from the dates measured and lists the refused
+    date with its one-line reason; ``run`` (the default) still fails on it."""
+    from progress_pipeline.orchestration.runner import run_in_lake
+
+    origin = np.array([2_345_000.0, 456_000.0, 0.0])
+    for path in sorted((tiny_project / "scans").glob("2018-07-15_*")):  # a date of another site: 500 m away
+        write_las(path, read_scan(path, 1.0, origin), origin + [500.0, 0.0, 0.0])
+    with pytest.raises(PipelineError, match="2018-07-15.*none of its .* points lies within"):
+        run_in_lake(tiny_project, tmp_path / "strict", report=False)
+    result = run_in_lake(tiny_project, tmp_path / "lake", report=False, keep_going=True)
+    assert set(result.poc["scan_date"]) == {"2018-07-01"} and len(result.poc) == 4  # the four elements
+    assert list(result.refused) == ["2018-07-15"] and "none of its" in result.refused["2018-07-15"]
+    assert set(result.registration["scan_date"]) == {"2018-07-01"}

@@ -62,7 +62,8 @@ class SearchResult:
     pinning: float  # ``_Fit.pinning`` at the best pose
     start_explained: float  # ... the coarse pose (refined by the search's ICP) explains
     runner_up: float  # ... the best pose distinct from it (0: none)
-    at_edge: bool  # the best correlation peak lies on the edge of the searched range
+    at_edge: bool  # the best pose came from a correlation peak on the edge of the searched range, or lies beyond it
+    peak_at_edge: bool  # the strongest correlation peak lies on that edge (the scan's best overlap may lie beyond)
     peak_led: bool  # the best pose came from a correlation peak (not from the coarse pose refined)
     fit: _Fit  # the thinned scan the search fitted (in the coarse frame), to judge poses by
     frame: np.ndarray  # the coarse pose: ``fit``'s points are the scan under it
@@ -297,6 +298,7 @@ def search(
         start_explained=float(scores[0]),
         runner_up=float(runner_up),
         at_edge=bool(at_edge),
+        peak_at_edge=bool(peaks[0][2]) if peaks else False,
         peak_led=bool(order[0] != 0),
         fit=fit,
         frame=start,
@@ -319,14 +321,18 @@ def judge(
 ) -> dict:
     """The gate: the date's pose ``fine`` (scan -> design, after the fine step) is accepted only when
 
-    - the search's best pose lies inside the searched range (on its edge the true pose may lie beyond);
+    - the search's best pose lies inside the searched range (on its edge the true pose may lie beyond), and so
+      does its strongest correlation peak, whichever pose the refinement preferred (the sweep's 07-24 x +2 m:
+      every one of the best peaks on the edge, the coarse pose refined explaining most, the fine step 2.1 m off);
     - an independent estimate agrees with it: the search's best (a 4-DOF fit on 0.2 m voxels from a correlation
       peak) within ``gate.max_gap``, or, with ``second`` = (the fine step's pose from the other start, net of
       ``fine``, net of that pose: ``_Fit.net``), that pose within ``gate.max_gap``, or ``fine`` explaining
       ``gate.min_lead`` times its net (the pose then depends on where the fit starts, and the one found must
       be clearly better). When the search's best is only the coarse pose refined by its own fit (no peak led
       elsewhere) and the start was not moved, there is no independent estimate to agree with: the fine step's
-      fit from the coarse pose is the finer estimate of the same start;
+      fit from the coarse pose is the finer estimate of the same start (``gate_search_net``, the search's fit's
+      net, beside ``gate_fine_net``, does not tell which is right: docs/accuracy.md, the sweep's re-run on main
+      5900822);
     - the walls pin it in plan: sliding it ``gate.pin_distance`` along their weakest direction loses at least
       ``gate.min_pin`` of their explained points, or else it lies within ``gate.max_unpinned_move`` of the
       coarse pose along that direction (the scan does not say where the date sits along it: only the control
@@ -347,10 +353,12 @@ def judge(
         "gate_start_explained": round(found.start_explained, 4),
         "gate_runner_up": round(found.runner_up, 4),
         "gate_at_edge": bool(found.at_edge),
+        "gate_peak_at_edge": bool(found.peak_at_edge),
         "gate_peak_led": bool(found.peak_led),
         "gate_fine_vs_search_m": round(float(gap), 4),
         "gate_fine_vs_other_start_m": float("nan"),  # (with ``second`` only)
-        "gate_fine_net": float("nan"),
+        "gate_fine_net": net_of(found, fine),
+        "gate_search_net": net_of(found, found.best),
         "gate_other_start_net": float("nan"),
         "gate_wall_pin": round(pin, 4),
         "gate_unpinned_move_m": round(along, 4),
@@ -372,7 +380,13 @@ def judge(
         f"its best pose explains {100 * found.explained:.0f} % of the scan near the design, the best other "
         f"{100 * found.runner_up:.0f} %"
     )
-    if found.at_edge:
+    if found.peak_at_edge and not found.at_edge:
+        problem = (
+            f"the strongest correlation peak of the search lies on the edge of the {basin.window:g} m / "
+            f"{basin.heading_range:g} deg searched around the coarse pose ({seen}), so the scan may sit beyond "
+            "it; date not measured"
+        )
+    elif found.at_edge:
         problem = (
             f"the scan sits {found.moved_m:.2f} m / {found.moved_deg:.1f} deg or more from where the coarse step puts "
             f"it: the best pose lies on the edge of the {basin.window:g} m / {basin.heading_range:g} deg searched "

@@ -177,3 +177,22 @@ def test_the_ground_is_no_evidence_of_the_pose_but_a_slab_built_on_it_is():
     g, t = len(ground), len(top)
     assert mask[:g].mean() > 0.95
     assert mask[g : g + t].mean() < 0.02 and mask[g + t : g + t + 1500].mean() < 0.02
+
+
+def test_a_drift_beyond_the_range_is_refused_even_when_the_coarse_pose_refined_explains_most(scene):
+    """2.2 m off (1.5 m searched): the strongest correlation peak lies on the edge. Had the search's refinement
+    preferred the coarse pose refined (no peak led elsewhere; the demo's 07-24 x +2 m), the gate still refuses."""
+    design, scan = scene
+    moved, _ = _drifted(scan, (2.2, 0.0, 0.0), 0.0)
+    found = local_search.search(design, moved, np.eye(4), BasinConfig(), keep_start=0.15)
+    assert found.peak_at_edge
+    stayed = dataclasses.replace(found, best=np.eye(4), start=np.eye(4), at_edge=False, peak_led=False)
+    with pytest.raises(RegistrationError, match="strongest correlation peak .* on the edge .* date not measured$"):
+        local_search.judge(stayed, np.eye(4), design.corners, BasinConfig(), GateConfig(), "d")
+
+
+def test_a_drift_within_the_range_leaves_the_strongest_peak_inside_it(scene):
+    design, scan = scene
+    for shift in ((0.0, 0.0, 0.0), (0.7, -0.6, 0.3)):
+        found = local_search.search(design, _drifted(scan, shift, 0.0)[0], np.eye(4), BasinConfig(), keep_start=0.15)
+        assert not found.peak_at_edge

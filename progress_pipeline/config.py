@@ -98,7 +98,7 @@ class CoverageConfig(Section):
     design_registration_voxel: float = _m(0.10, "m, design thinning for registration", le=2.0)
     design_registration_grid_phase: float = _m(
         0.0037,
-        "m the design's thinning grid starts before its corner: off the lattice its faces are sampled on, where "
+        "m: the design's thinning grid starts before its corner: off the lattice its faces are sampled on, where "
         "a boundary would take a sample in or out with the last bits of the vertices (STL's float32 against IFC)",
         ge=0.0,
         le=1.0,

@@ -5,9 +5,9 @@ Geometry alone is scale-free: a project read 3.28x too large or too small is sel
 control points all scale together). Two kinds of evidence still tell:
 
 - **Scanner noise** is a physical constant: a mobile lidar's planar-fit noise is millimetres to a couple of
-  centimetres in metres. Measured over small neighbourhoods (the flattest quantile of them), a scan read in the wrong unit
-  shows a noise no scanner has, while the other reading shows a plausible one. Only the tails decide: a scan whose
-  noise is plausible in both readings passes (say so, don't guess).
+  centimetres in metres. Measured over small neighbourhoods (the flattest quantile of them), a scan read in the
+  wrong unit shows a noise no scanner has, while the other reading shows a plausible one. Only the tails decide: a
+  scan whose noise is plausible in both readings passes (say so, don't guess).
 - **Control points** pair design and scan coordinates: their spreads about the centroids agree under a rigid
   transform, whatever the unit. A ratio of 3.281 (or 0.3048) means the two sides are in different units.
 """
@@ -25,8 +25,8 @@ FOOT = UNIT_TO_METRES["ft"]
 METRE_UNITS, FOOT_UNITS = ("m",), ("ft", "us-ft")
 
 
-def planar_noise(points: np.ndarray, cfg: UnitsCheckConfig) -> tuple[float, int, float]:
-    """(noise, neighbourhoods judged, their median radius): the ``noise_quantile`` of the plane-fit residual sigma
+def planar_noise(points: np.ndarray, cfg: UnitsCheckConfig) -> tuple[float, int]:
+    """(noise, neighbourhoods judged): the ``noise_quantile`` of the plane-fit residual sigma
     (square root of the smallest eigenvalue of the covariance) of ``noise_neighbourhoods`` neighbourhoods of
     ``noise_neighbours`` points each, over at most ``noise_points`` points (every k-th: the scan pattern kept).
 
@@ -40,7 +40,7 @@ def planar_noise(points: np.ndarray, cfg: UnitsCheckConfig) -> tuple[float, int,
     pts = np.asarray(points, dtype=np.float64)
     pts = pts[:: max(1, len(pts) // cfg.noise_points)]
     if len(pts) < 2 * neighbours:
-        return float("nan"), 0, float("nan")
+        return float("nan"), 0
     pts = pts - pts.mean(axis=0)  # small numbers: exact second moments
     seeds = np.linspace(0, len(pts) - 1, min(cfg.noise_neighbourhoods, len(pts))).astype(np.intp)
     distance, index = Tree(pts).query(pts[seeds], k=neighbours)
@@ -51,33 +51,32 @@ def planar_noise(points: np.ndarray, cfg: UnitsCheckConfig) -> tuple[float, int,
     radius = distance[:, -1]
     surface = (sigma[:, 1] >= cfg.noise_min_spread * radius) & (sigma[:, 0] <= cfg.noise_flatness * sigma[:, 1])
     if not surface.any():
-        return float("nan"), 0, float(np.median(radius))
-    noise = float(np.quantile(sigma[surface, 0], cfg.noise_quantile))
-    return noise, int(surface.sum()), float(np.median(radius[surface]))
+        return float("nan"), 0
+    return float(np.quantile(sigma[surface, 0], cfg.noise_quantile)), int(surface.sum())
 
 
 @dataclass(frozen=True)
 class UnitsEvidence:
-    """What the scan's noise says: the noise (m) read in the project's units, the cells it was judged on, and when
-    the units look wrong, the likely unit ("m" or "ft") and the noise read in it."""
+    """What the scan's noise says: the noise (m) read in the project's units, the neighbourhoods it was judged on,
+    and when the units look wrong, the likely unit ("m" or "ft") and the noise read in it."""
 
     noise: float
-    cells: int
+    neighbourhoods: int
     likely: str | None = None
     noise_as_likely: float | None = None
 
     @property
     def figures(self) -> dict:
-        return {"scan_noise_m": self.noise, "scan_noise_neighbourhoods": self.cells}
+        return {"scan_noise_m": self.noise, "scan_noise_neighbourhoods": self.neighbourhoods}
 
 
 def noise_evidence(points: np.ndarray, units: str, cfg: UnitsCheckConfig) -> UnitsEvidence:
     """Judge ``points`` (metres as read with ``units``) by their planar-fit noise: ``likely`` is set only when the
     noise is implausible in ``units`` (outside [noise_min, noise_max]) and plausible read in the other family's
-    unit (the same cells: the noise times the ratio of the units)."""
-    sigma, cells, _ = planar_noise(points, cfg)
-    evidence = UnitsEvidence(sigma, cells)
-    if not cfg.evidence or cells < cfg.noise_min_neighbourhoods or not np.isfinite(sigma):
+    unit (the same neighbourhoods: the noise times the ratio of the units)."""
+    sigma, neighbourhoods = planar_noise(points, cfg)
+    evidence = UnitsEvidence(sigma, neighbourhoods)
+    if not cfg.evidence or neighbourhoods < cfg.noise_min_neighbourhoods or not np.isfinite(sigma):
         return evidence
     if units in METRE_UNITS and sigma > cfg.noise_max:
         other, alt = "ft", sigma * FOOT  # the file's numbers are feet: metres = numbers * 0.3048
@@ -86,7 +85,7 @@ def noise_evidence(points: np.ndarray, units: str, cfg: UnitsCheckConfig) -> Uni
     else:
         return evidence
     if cfg.noise_min <= alt <= cfg.noise_max:
-        return UnitsEvidence(sigma, cells, other, alt)
+        return UnitsEvidence(sigma, neighbourhoods, other, alt)
     return evidence
 
 

@@ -405,7 +405,7 @@ def evaluate_family(
             row.update({**stats, "seconds": round(seconds, 1), "generate_seconds": round(gen_seconds, 1)})
             if result.refused:  # how many dates, and the first one's reason
                 first = next(iter(result.refused.items()))
-                row["refused"] = f"{len(result.refused)} of {len(truth['scan_date'].unique())}: {first[0]}: {first[1]}"
+                row["refused"] = f"{len(result.refused)} of {truth['scan_date'].nunique()}: {first[0]}: {first[1]}"
             bridges.append(row)
             if log:
                 log(json.dumps(row))

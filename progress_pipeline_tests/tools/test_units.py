@@ -56,10 +56,10 @@ def _plane(sigma: float, n: int = 200_000, seed: int = 3) -> np.ndarray:
 def test_planar_noise_of_a_noisy_plane_is_its_sigma_and_scales_exactly_with_the_unit():
     cfg = UnitsCheckConfig()
     points = _plane(0.005)
-    sigma, cells, _ = planar_noise(points, cfg)
+    sigma, cells = planar_noise(points, cfg)
     normal_sigma = 0.005 / np.sqrt(1 + 0.1**2)  # the noise is vertical; the fit measures it along the normal
     assert cells > 1000 and sigma == pytest.approx(normal_sigma, rel=0.15)  # the flattest quarter: a bit below
-    feet, _, _ = planar_noise(points / 0.3048, cfg)
+    feet, _ = planar_noise(points / 0.3048, cfg)
     assert feet == pytest.approx(sigma / 0.3048, rel=1e-6)  # the same cells in either reading
 
 

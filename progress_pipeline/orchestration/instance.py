@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import sqlite3
 import sys
 from collections.abc import Iterator, Mapping
 from collections.abc import Set as AbstractSet
@@ -124,4 +125,46 @@ def execute_job(
         remote_job_origin=job_origin(job_def.name),
         status=dg.DagsterRunStatus.NOT_STARTED,
     )
-    return execute_run(job, run, instance)
+    with _wal_kept_open(instance, run.run_id):
+        return execute_run(job, run, instance)
+
+
+@contextlib.contextmanager
+def _wal_kept_open(instance: dg.DagsterInstance, run_id: str) -> Iterator[None]:
+    """While the run executes, hold one idle connection to the run's and the index's SQLite event log, and
+    open Dagster's own connections with ``synchronous=NORMAL``.
+
+    Dagster's SQLite event log opens, commits and closes a connection for every event (~90 a date run). The
+    close of a WAL database's last connection checkpoints it and deletes the WAL (syncs every time); with ours
+    open it is not the last, and the checkpoint waits for ours to close. ``synchronous=NORMAL`` is SQLite's
+    setting for WAL databases (safe from corruption; a power cut may lose the last events, an application
+    crash none): the commit no longer waits for its own sync. Together 6.1-6.6 -> ~1 s of event writes for a
+    two-date project on this machine under load (docs/performance.md, "Dagster's event writes"). Nothing
+    changes in what is written; on other storage (Postgres) this does nothing."""
+    from dagster._core.storage.event_log.sqlite.sqlite_event_log import INDEX_SHARD_NAME, SqliteEventLogStorage
+    from sqlalchemy import event
+    from sqlalchemy.engine import Engine
+
+    storage = instance.event_log_storage
+    if not isinstance(storage, SqliteEventLogStorage):
+        yield
+        return
+
+    def normal_sync(dbapi_connection, _record) -> None:
+        if isinstance(dbapi_connection, sqlite3.Connection):
+            dbapi_connection.execute("PRAGMA synchronous=NORMAL")
+
+    kept = []
+    event.listen(Engine, "connect", normal_sync)
+    try:
+        for shard in (run_id, INDEX_SHARD_NAME):
+            path = storage.path_for_shard(shard)
+            if os.path.exists(path):  # (both are: the run's planned events were stored when it was created)
+                conn = sqlite3.connect(path, timeout=30)
+                conn.execute("SELECT count(*) FROM sqlite_master").fetchall()  # maps the WAL index, holds no lock
+                kept.append(conn)
+        yield
+    finally:
+        event.remove(Engine, "connect", normal_sync)
+        for conn in kept:
+            conn.close()

@@ -8,6 +8,7 @@ import logging
 import warnings
 from pathlib import Path
 
+import dagster as dg
 import pytest
 
 from progress_pipeline.errors import InputError
@@ -120,3 +121,49 @@ def test_backfill_daemon_submits_a_dagster_backfill_of_inputs_dates_and_roll_ups
         unpartitioned = {k.path[-1] for k in target.non_partitioned_asset_keys}
         assert {"registration_settings", "virtual_cloud", "poc_table", "progress_report"} <= unpartitioned
         assert instance.get_runs() == []  # nothing ran here: the daemon runs it
+
+
+def test_a_run_keeps_its_sqlite_event_log_open_and_writes_it_with_normal_sync(tmp_path):
+    """Dagster's SQLite event log opens and closes a connection per event; while ``execute_job`` runs, one held
+    connection keeps the run's WAL from being checkpointed and deleted at every close, and Dagster's
+    connections commit with ``synchronous=NORMAL`` (1). Outside the run both are as Dagster leaves them: the
+    WAL checkpointed away, new connections at SQLite's default FULL (2). Every event is still recorded."""
+    import os
+
+    import sqlalchemy
+
+    def synchronous() -> int:
+        engine = sqlalchemy.create_engine(f"sqlite:///{tmp_path / 'probe.db'}")
+        with engine.connect() as conn:
+            value = conn.exec_driver_sql("PRAGMA synchronous").scalar()
+        engine.dispose()
+        return value
+
+    seen = {}
+
+    @dg.asset
+    def first(context) -> int:
+        shard = context.instance.event_log_storage.path_for_shard(context.run.run_id)
+        seen["wal_during_run"] = os.path.exists(shard + "-wal")  # several events were stored and closed by now
+        seen["sync_during_run"] = synchronous()
+        return 1
+
+    @dg.asset
+    def second(first):
+        return first + 1
+
+    job = dg.Definitions(
+        assets=[first, second], jobs=[dg.define_asset_job("both", executor_def=dg.in_process_executor)]
+    ).resolve_job_def("both")
+    with inst.open_instance(tmp_path / "lake") as instance:
+        result = inst.execute_job(instance, job)
+        assert result.success
+        shard = instance.event_log_storage.path_for_shard(result.run_id)
+        stored = instance.get_records_for_run(result.run_id).records
+        materialized = [
+            r for r in stored if r.event_log_entry.dagster_event_type == dg.DagsterEventType.ASSET_MATERIALIZATION
+        ]
+    assert seen == {"wal_during_run": True, "sync_during_run": 1}
+    assert len(materialized) == 2
+    assert not os.path.exists(shard + "-wal")  # checkpointed once, when the held connection closed
+    assert synchronous() == 2

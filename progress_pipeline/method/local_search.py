@@ -318,6 +318,7 @@ def judge(
     gate: GateConfig,
     where: str,
     second: tuple[np.ndarray, int, int] | None = None,
+    fine_travels: bool = True,
 ) -> dict:
     """The gate: the date's pose ``fine`` (scan -> design, after the fine step) is accepted only when
 
@@ -329,10 +330,12 @@ def judge(
       ``fine``, net of that pose: ``_Fit.net``), that pose within ``gate.max_gap``, or ``fine`` explaining
       ``gate.min_lead`` times its net (the pose then depends on where the fit starts, and the one found must
       be clearly better). When the search's best is only the coarse pose refined by its own fit (no peak led
-      elsewhere) and the start was not moved, there is no independent estimate to agree with: the fine step's
-      fit from the coarse pose is the finer estimate of the same start (``gate_search_net``, the search's fit's
-      net, beside ``gate_fine_net``, does not tell which is right: docs/accuracy.md, the sweep's re-run on main
-      5900822);
+      elsewhere) and the start was not moved, there is no independent estimate to agree with: with
+      ``fine_travels`` (the default method, whose fine step reaches far from where it starts) the fine step's
+      fit from the coarse pose is the finer estimate of the same start and is taken (``gate_search_net``, the
+      search's fit's net, beside ``gate_fine_net``, does not tell which is right: docs/accuracy.md, the sweep's
+      re-run on main 5900822); without it (spr811, whose 7 cm pairs cannot move the pose farther than that)
+      the fine pose must lie within ``gate.max_gap`` of the search's like any other;
     - the walls pin it in plan: sliding it ``gate.pin_distance`` along their weakest direction loses at least
       ``gate.min_pin`` of their explained points, or else it lies within ``gate.max_unpinned_move`` of the
       coarse pose along that direction (the scan does not say where the date sits along it: only the control
@@ -364,7 +367,7 @@ def judge(
         "gate_unpinned_move_m": round(along, 4),
     }
     moved_start = not np.array_equal(found.start, found.frame)
-    confirmed = gap <= gate.max_gap or (not found.peak_led and not moved_start)
+    confirmed = gap <= gate.max_gap or (fine_travels and not found.peak_led and not moved_start)
     lead = None
     if second is not None:
         other = pose_gap(np.linalg.inv(second[0]), np.linalg.inv(fine), corners)[0]
@@ -434,6 +437,7 @@ def register(
     fit: Callable[[np.ndarray, bool], Registration | None],
     keep_start: float,
     second_opinion: bool,
+    fine_travels: bool = True,
 ) -> Registration:
     """The basin, a method's fine step, the gate, for both methods. Every pose within ``basin`` of the coarse one
     is searched first (``search``); ``fit(start, give_up)`` (the method's fine step from ``start``, scan ->
@@ -441,7 +445,7 @@ def register(
     that is farther than ``keep_start`` from the coarse pose and a correlation peak led there, else from the
     coarse pose. With ``second_opinion`` the fit from the coarse pose is made too when the start was moved: the
     one of the two that explains ``gate.min_lead`` times the other's net (``_Fit.net``) is taken, and the gate
-    (``judge``) refuses the date when neither does and they land apart."""
+    (``judge``) refuses the date when neither does and they land apart. ``fine_travels``: see ``judge``."""
     coarse_start = np.linalg.inv(coarse_transform)
     found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start)
     corners = basin_design(virtual, basin).corners
@@ -458,5 +462,5 @@ def register(
             second = (pose, nets[0], nets[1])
             if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
                 registration, fine, second = other, pose, (fine, nets[1], nets[0])
-    figures = judge(found, fine, corners, basin, gate, where, second=second)
+    figures = judge(found, fine, corners, basin, gate, where, second=second, fine_travels=fine_travels)
     return dataclasses.replace(registration, figures=figures)

@@ -31,7 +31,9 @@ def register(
     start to its best pose when that lies more than half the match distance from the coarse pose; the ICP
     and everything after it are the report's. The gate then judges the ICP's pose against the search's (no
     second opinion from the coarse pose: from there the report's 7 cm pairs cannot move the pose, so it is no
-    competing estimate, and that ICP took up to 285 s on a 0.5 M-point date 25 cm off)."""
+    competing estimate, and that ICP took up to 285 s on a 0.5 M-point date 25 cm off). For the same reason its
+    pose from an unmoved start is never taken unchecked (``fine_travels=False``): it must agree with the
+    search's within ``gate.max_gap``."""
     t, r = config.thresholds, config.registration
     if not config.basin.enabled:
         registration = register_point_to_point(
@@ -53,7 +55,16 @@ def register(
         return dataclasses.replace(fit, coarse=coarse.transform, fine=fit.transform @ coarse_start)
 
     registration = local_search.register(
-        virtual, scan, coarse.transform, config.basin, config.gate, where, icp_from, t.match / 2, False
+        virtual,
+        scan,
+        coarse.transform,
+        config.basin,
+        config.gate,
+        where,
+        icp_from,
+        t.match / 2,
+        False,
+        fine_travels=False,
     )
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 

@@ -112,3 +112,21 @@ def test_a_scan_2_m_off_is_refused_with_one_line(scene, tmp_path):
     message = str(failed.value)
     assert "\n" not in message
     assert scene[1] in message and "date not measured" in message
+
+
+def test_spr811_refuses_a_demo_date_shifted_farther_than_its_pairs_reach(tmp_path):
+    """The demo's 2018-06-22 (test preset) with its scans 0.25 m off in x: no correlation peak leads away from the
+    coarse pose, so the report's ICP starts there and, with 7 cm pairs, cannot move 25 cm; the search's own fit
+    lands 0.17 m from it. That pose was taken unchecked (accepted 26.7 cm from the truth, POC up to 8 points off:
+    docs/accuracy.md, spr811's capped sweep); it must be refused with the one line instead."""
+    from progress_pipeline.errors import RegistrationError
+    from progress_pipeline.simulate import generate_demo_project
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    base = generate_demo_project(tmp_path / "demo", preset="test", dates=["2018-06-22"])
+    folder = make_case(base, "2018-06-22", Case(shift=(0.25, 0.0, 0.0)), tmp_path / "x")
+    with pytest.raises(RegistrationError) as refused:
+        run_case(folder, "spr811")
+    message = str(refused.value)
+    assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
+    assert "from the pose the correlation search found" in message

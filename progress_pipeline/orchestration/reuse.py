@@ -9,7 +9,7 @@ have written): the provenance every asset file carries in its Parquet footer.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 
 from ..io.lake import Lake
 from ..io.project import load_project
@@ -89,3 +89,35 @@ def current_dates(lake: Lake, project: str, dates: Iterable[str], assets: Iterab
         if ok:
             current.add(date)
     return current
+
+
+def _dated_inputs(provenance: dict, project: str) -> set[str]:
+    """The scan dates of the per-date asset files a roll-up read (``assets/<project>/<asset>/<date>.parquet``)."""
+    prefix = f"assets/{project}/"
+    return {
+        rel[len(prefix) :].split("/", 1)[1].removesuffix(".parquet")
+        for rel in provenance.get("inputs", {})
+        if rel.startswith(prefix) and rel[len(prefix) :].count("/") == 1
+    }
+
+
+def rollups_current(lake: Lake, project: str, dates: Iterable[str], assets: Mapping[str, bool]) -> bool:
+    """Whether every roll-up of ``assets`` (name -> whether it reads every date's files) is in the lake as
+    materializing it now would give: the same code, the same input files by sha256 — for a roll-up of the dates,
+    read for exactly ``dates`` (a date added or withdrawn since changes the set) — and every file its listing
+    names (the report's pages and clouds, the owners' files) still there with the bytes it recorded."""
+    hash_of = _hashes(lake)
+    wanted = set(dates)
+    for asset, reads_dates in assets.items():
+        rel = lake.asset_rel(project, asset)
+        provenance = _provenance(lake, rel, hash_of)
+        if not _matches(lake, provenance, asset, hash_of):
+            return False
+        if reads_dates and _dated_inputs(provenance, project) != wanted:
+            return False
+        listing = lake.read_asset(rel, hash_of(rel)).table
+        if {"file", "sha256"} <= set(listing.column_names):
+            for file, sha in zip(listing["file"].to_pylist(), listing["sha256"].to_pylist(), strict=True):
+                if file is not None and hash_of(file) != sha:
+                    return False
+    return True

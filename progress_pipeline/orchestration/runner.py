@@ -36,7 +36,7 @@ from .instance import execute_job, open_instance
 from .io_manager import LakeIOManager
 from .lineage_checks import CHECK as LINEAGE_CHECK
 from .resources import LakeResource, PipelineSettings
-from .reuse import current_dates, inputs_current
+from .reuse import current_dates, inputs_current, rollups_current
 from .sensors import TAG_PROJECT, TAG_TRIGGER
 
 QUIET = {"loggers": {"console": {"config": {"log_level": "CRITICAL"}}}}  # the CLI prints tables, not logs
@@ -177,8 +177,9 @@ def materialize_project(
     """The project inputs, then one run per scan date (all of landing's, or ``dates``), then the roll-ups;
     ``report=False`` leaves out the report's assets (the labelled clouds and pages). ``reuse``: the project
     inputs and the dates whose files in the lake are what a new materialization would give (``reuse.py``) are
-    kept, not computed again. With ``rollups_after_failure`` False no roll-up is written when a date failed
-    (the lake keeps the last ones)."""
+    kept, not computed again, and so are the roll-ups when every file they read is (``reuse.rollups_current``).
+    With ``rollups_after_failure`` False no roll-up is written when a date failed (the lake keeps the last
+    ones)."""
     pa = project_assets(project)
     skip = set() if report else {pa.key(n) for n in REPORT_ASSETS}
     date_assets = [k for k in pa.date_keys if k not in skip]
@@ -226,6 +227,10 @@ def materialize_project(
     if not rollups_after_failure and any(not o.ok for o in outcomes):
         return LakeRun(project, outcomes, None)
     lake.retire_dates_not_in(project, landing_dates, GONE_FROM_LANDING)
+    dated = {key for d in pa.assets for key, deps in d.asset_deps.items() if deps & set(pa.date_keys)}
+    rollup_assets = {k.path[-1]: k in dated for k in pa.rollup_keys if k not in skip}
+    if reuse and all(o.ok for o in outcomes) and rollups_current(lake, project, landing_dates, rollup_assets):
+        return LakeRun(project, outcomes, None)  # nothing they read has changed: kept, as the dates are
     rollups = run("rollups")
     return LakeRun(project, outcomes, None if rollups.success else failure_message(rollups))
 

@@ -535,7 +535,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-report", action="store_true", help="with --export: only the CSV tables, no pictures/HTML/clouds"
     )
     run.add_argument(
-        "--recompute", action="store_true", help="compute every date again (default: keep what is unchanged)"
+        "--recompute",
+        action="store_true",
+        help="compute the inputs, every date and the roll-ups again (default: keep what is unchanged)",
     )
     run.set_defaults(func=cmd_run)
     backfill = sub.add_parser(

@@ -134,3 +134,40 @@ def test_a_rerun_keeps_what_is_unchanged_and_computes_a_new_date(tmp_path):
     assert runs() == ["2018-07-01", "2018-07-15"]  # only the new date
     assert main(["run", str(root), "--lake", str(lake.root), "--no-report", "--recompute"]) == 0
     assert sorted(runs()) == ["2018-07-01", "2018-07-01", "2018-07-15", "2018-07-15"]
+
+
+def test_a_rerun_keeps_the_roll_ups_until_a_file_they_read_or_wrote_changes(tmp_path, capsys):
+    """With nothing new, `run` again writes no roll-up (the POC and registration tables, the report, the owners'
+    files: their inputs are the same files for the same dates); a report file deleted from the lake, or a new
+    scan date, makes them run again, and the deleted file is back."""
+    import shutil
+
+    from progress_pipeline.io.lake import Lake
+
+    root = make_project(tmp_path / "tiny")
+    later = tmp_path / "later"
+    later.mkdir()
+    for f in sorted((root / "scans").glob("2018-07-15*")):
+        shutil.move(f, later / f.name)
+    lake = Lake(tmp_path / "lake")
+
+    def written(asset: str) -> int:
+        rows = lake.read_lineage()
+        return int((rows["asset"] == asset).sum())
+
+    rollups = ("poc_table", "registration_table", "progress_report", "owner_exports")
+    assert main(["run", str(root), "--lake", str(lake.root)]) == 0
+    assert [written(a) for a in rollups] == [1, 1, 1, 1]
+    first = capsys.readouterr().out
+    assert main(["run", str(root), "--lake", str(lake.root)]) == 0
+    assert [written(a) for a in rollups] == [1, 1, 1, 1]  # kept
+    assert capsys.readouterr().out == first  # the same tables, read from the lake
+    pages = sorted(lake.root.glob("reports/*/report/index.html"))
+    assert len(pages) == 1
+    pages[0].unlink()
+    assert main(["run", str(root), "--lake", str(lake.root)]) == 0
+    assert written("progress_report") == 2 and pages[0].is_file()
+    for f in later.iterdir():
+        shutil.copy(f, root / "scans" / f.name)
+    assert main(["run", str(root), "--lake", str(lake.root)]) == 0
+    assert [written(a) for a in rollups] == [3, 3, 3, 3]

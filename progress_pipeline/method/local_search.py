@@ -135,18 +135,22 @@ def ground(points: np.ndarray, normals: np.ndarray, cfg: BasinConfig) -> np.ndar
 
 class BasinDesign:
     """The design side of the search, thinned to ``cfg.voxel`` (faces turned down left out: they sit on the
-    ground and are never seen): points, normals, KD-tree. Built once per virtual cloud (``basin_design``)."""
+    ground and are never seen): points, normals, the element of each (``labels``; one element when none are
+    given), KD-tree. Built once per virtual cloud (``basin_design``)."""
 
-    def __init__(self, points: np.ndarray, normals: np.ndarray, voxel: float):
+    def __init__(self, points: np.ndarray, normals: np.ndarray, voxel: float, labels: np.ndarray | None = None):
         keep = voxel_downsample(points, voxel)
         keep = keep[normals[keep, 2] > -0.7]
         self.points, self.normals = points[keep], normals[keep]
+        self.labels = np.zeros(len(keep), dtype=np.int64) if labels is None else np.asarray(labels)[keep].astype(np.int64)
         self.tree = Tree(self.points)
         self.corners = box_corners(points)
 
 
 def basin_design(virtual: VirtualCloud, cfg: BasinConfig) -> BasinDesign:
-    return virtual.derived(("basin-design", cfg.voxel), lambda: BasinDesign(virtual.points, virtual.normals, cfg.voxel))
+    return virtual.derived(
+        ("basin-design", cfg.voxel), lambda: BasinDesign(virtual.points, virtual.normals, cfg.voxel, virtual.labels)
+    )
 
 
 class _Fit:
@@ -154,7 +158,7 @@ class _Fit:
 
     def __init__(self, design: BasinDesign, scan: np.ndarray, cfg: BasinConfig):
         self.cfg = cfg
-        self.points, self.normals, self.tree = design.points, design.normals, design.tree
+        self.points, self.normals, self.tree, self.labels = design.points, design.normals, design.tree, design.labels
         thin = scan[voxel_downsample(scan, cfg.voxel)]
         normals, planarity = estimate_normals(thin)
         keep = (planarity > 0.5) & ~ground(thin, normals, cfg)
@@ -203,21 +207,33 @@ class _Fit:
     def counts(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Under ``pose`` (scan -> design): the scan points within ``cfg.near`` of the design (indices), which of
         them are explained (on a face, normals agreeing), and the normals of their nearest design points."""
+        return self.counts_by_element(pose)[:3]
+
+    def counts_by_element(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``counts``, and the element of each near scan point's nearest design point."""
         current = apply(pose, self.scan)
         d, j = self.tree.query(current, k=1, distance_upper_bound=self.cfg.near)
         near = np.flatnonzero(np.isfinite(d))
         n = self.normals[j[near]]
         off = np.abs(np.einsum("ij,ij->i", current[near] - self.points[j[near]], n))
         agree = np.abs(np.einsum("ij,ij->i", self.scan_normals[near] @ pose[:3, :3].T, n)) >= 0.8
-        return near, agree & (off <= self.cfg.explain), n
+        return near, agree & (off <= self.cfg.explain), n, self.labels[j[near]]
 
     def net(self, pose: np.ndarray) -> int:
-        """Scan points near the design that ``pose`` explains, less those it leaves unexplained: a pose that
-        puts the scan's clutter, forms or misplaced concrete next to the design pays for it (a shelter 0.5 m
-        around a block: the pose moving its wall onto the block's face explains more, and leaves more
-        unexplained)."""
-        near, explained, _ = self.counts(pose)
-        return int(2 * np.count_nonzero(explained) - len(near))
+        """Per element, the scan points near it that ``pose`` explains less those it leaves unexplained, summed
+        over the elements where that is positive. A pose that puts the scan's clutter, forms or misplaced
+        concrete next to an element the scan shows pays for it (a shelter 0.5 m around a block: the pose moving
+        its wall onto the block's face explains more, and leaves more unexplained). An element the scan
+        explains no more than it leaves unexplained near it is most likely not built yet: what lies near its
+        faces (ground, fill, the girders under an unbuilt deck) is neither evidence for nor against a pose,
+        and a pose that lines the scan up with it instead of with what is built gains nothing (dev bridge 105,
+        2017-11-18: the fit 28 cm off, the design 27 cm down, puts the girders' tops on the unbuilt deck's top
+        and the fill on the unbuilt approach slabs'; its net over the whole design is 4533 against 3858 of the
+        fit from the coarse pose, 0.2 cm from the truth; per element 5233 against 6178)."""
+        _, explained, _, element = self.counts_by_element(pose)
+        size = int(self.labels.max()) + 1 if len(self.labels) else 1
+        net = 2 * np.bincount(element, explained, minlength=size) - np.bincount(element, minlength=size)
+        return int(np.maximum(net, 0).sum())
 
     def walls(self, pose: np.ndarray, shift: np.ndarray | None = None) -> tuple[int, np.ndarray]:
         """(Explained scan points on the design's walls, |n_z| < 0.5, under ``pose`` moved by ``shift`` in the

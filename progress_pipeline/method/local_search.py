@@ -142,7 +142,9 @@ class BasinDesign:
         keep = voxel_downsample(points, voxel)
         keep = keep[normals[keep, 2] > -0.7]
         self.points, self.normals = points[keep], normals[keep]
-        self.labels = np.zeros(len(keep), dtype=np.int64) if labels is None else np.asarray(labels)[keep].astype(np.int64)
+        self.labels = (
+            np.zeros(len(keep), dtype=np.int64) if labels is None else np.asarray(labels)[keep].astype(np.int64)
+        )
         self.tree = Tree(self.points)
         self.corners = box_corners(points)
 

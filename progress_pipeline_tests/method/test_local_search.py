@@ -196,3 +196,37 @@ def test_a_drift_within_the_range_leaves_the_strongest_peak_inside_it(scene):
     for shift in ((0.0, 0.0, 0.0), (0.7, -0.6, 0.3)):
         found = local_search.search(design, _drifted(scan, shift, 0.0)[0], np.eye(4), BasinConfig(), keep_start=0.15)
         assert not found.peak_at_edge
+
+
+def test_a_pose_lining_the_scan_up_with_unbuilt_elements_does_not_win_over_the_built_ones(tmp_path):
+    """Development bridge 105, 2017-11-18 (girders of span 3 up, deck and approach slabs not started; one date at
+    150 k points): the search's fit slides the design 27 cm down, the girders' tops onto the unbuilt deck's top
+    and the fill onto the unbuilt approach slabs', and explains more of the scan over the whole design than the
+    true pose; the fine step from there lands 28 cm off, from the coarse pose 0.3 cm. The two fits are told apart
+    per element (``_Fit.net``): the date lands within 2 cm of the truth or is refused, never 28 cm off (it was)."""
+    from progress_pipeline import stages
+    from progress_pipeline.io.project import load_project
+    from progress_pipeline.method import build_method
+    from progress_pipeline.simulate.family import generate_family_project
+    from progress_pipeline.tools.evaluation import true_transforms
+
+    root = generate_family_project(tmp_path / "b105", 105, points_per_epoch=150_000, dates=[1])
+    project = load_project(root)
+    config = project.config
+    assert [e.key for e in project.epochs] == ["2017-11-18"]
+    virtual = stages.virtual_cloud(project.elements, config)
+    coarse = stages.coarse_registration(
+        config, project.control_points, project.epochs, project.scan_origin, virtual, root / "scans"
+    )
+    scan = stages.ingest(project.epochs[0], config, project.scan_origin, stages.scan_box(virtual, coarse))
+    truth = true_transforms(project)["2017-11-18"]
+    vertices = np.vstack([e.vertices for e in project.elements])
+    try:
+        registration = stages.register(build_method(config), virtual, scan, coarse)
+    except RegistrationError as refused:
+        assert "date not measured" in str(refused)
+        return
+    error, degrees = pose_gap(truth, registration.transform, vertices)
+    assert error < 0.02 and degrees < 0.1
+    assert registration.figures["gate_fine_vs_other_start_m"] > 0.2  # the two fits did land apart
+    assert registration.figures["gate_fine_net"] > registration.figures["gate_other_start_net"]

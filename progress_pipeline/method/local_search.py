@@ -203,16 +203,13 @@ class _Fit:
     def explained(self, pose: np.ndarray) -> float:
         """The share of the scan within ``cfg.near`` of the design that lies on a face (within
         ``cfg.explain`` along its normal, normals agreeing) under ``pose`` (scan -> design)."""
-        near, explained, _ = self.counts(pose)
+        near, explained, _, _ = self.counts(pose)
         return float(np.count_nonzero(explained) / len(near)) if len(near) else 0.0
 
-    def counts(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def counts(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Under ``pose`` (scan -> design): the scan points within ``cfg.near`` of the design (indices), which of
-        them are explained (on a face, normals agreeing), and the normals of their nearest design points."""
-        return self.counts_by_element(pose)[:3]
-
-    def counts_by_element(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``counts``, and the element of each near scan point's nearest design point."""
+        them are explained (on a face, normals agreeing), and the normals and elements of their nearest design
+        points."""
         current = apply(pose, self.scan)
         d, j = self.tree.query(current, k=1, distance_upper_bound=self.cfg.near)
         near = np.flatnonzero(np.isfinite(d))
@@ -232,7 +229,7 @@ class _Fit:
         2017-11-18: the fit 28 cm off, the design 27 cm down, puts the girders' tops on the unbuilt deck's top
         and the fill on the unbuilt approach slabs'; its net over the whole design is 4533 against 3858 of the
         fit from the coarse pose, 0.2 cm from the truth; per element 5233 against 6178)."""
-        _, explained, _, element = self.counts_by_element(pose)
+        _, explained, _, element = self.counts(pose)
         size = int(self.labels.max()) + 1 if len(self.labels) else 1
         net = 2 * np.bincount(element, explained, minlength=size) - np.bincount(element, minlength=size)
         return int(np.maximum(net, 0).sum())
@@ -242,7 +239,7 @@ class _Fit:
         design frame; the 2x2 scatter of those walls' horizontal normals)."""
         if shift is not None:
             pose = from_rotation_translation(np.eye(3), shift) @ pose
-        _, explained, n = self.counts(pose)
+        _, explained, n, _ = self.counts(pose)
         on_walls = explained & (np.abs(n[:, 2]) < 0.5)
         h = n[on_walls, :2]
         return int(np.count_nonzero(on_walls)), h.T @ h

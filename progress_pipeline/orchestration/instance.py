@@ -138,8 +138,8 @@ def _wal_kept_open(instance: dg.DagsterInstance, run_id: str) -> Iterator[None]:
     close of a WAL database's last connection checkpoints it and deletes the WAL (syncs every time); with ours
     open it is not the last, and the checkpoint waits for ours to close. ``synchronous=NORMAL`` is SQLite's
     setting for WAL databases (safe from corruption; a power cut may lose the last events, an application
-    crash none): the commit no longer waits for its own sync. Together 6.1-6.6 -> ~1 s of event writes for a
-    two-date project on this machine under load (docs/performance.md, "Dagster's event writes"). Nothing
+    crash none): the commit no longer waits for its own sync. Together 3.1-4.0 -> 1.7-3.1 s of event writes
+    for a two-date project on this machine under load (docs/performance.md, "Dagster's event writes"). Nothing
     changes in what is written; on other storage (Postgres) this does nothing."""
     from dagster._core.storage.event_log.sqlite.sqlite_event_log import INDEX_SHARD_NAME, SqliteEventLogStorage
     from sqlalchemy import event

@@ -8,6 +8,8 @@ warnings (accepted, but worth a look) are lines starting ``progress-pipeline: wa
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import os
 import sys
 import time
@@ -652,6 +654,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # At exit the interpreter collects every object still tracked (~0.4 M after a run: Dagster's, pandas',
+    # matplotlib's; ~1 s); frozen, they are freed with the process instead, unexamined.
+    atexit.register(gc.freeze)
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

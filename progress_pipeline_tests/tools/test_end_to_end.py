@@ -171,3 +171,20 @@ def test_a_rerun_keeps_the_roll_ups_until_a_file_they_read_or_wrote_changes(tmp_
         shutil.copy(f, root / "scans" / f.name)
     assert main(["run", str(root), "--lake", str(lake.root)]) == 0
     assert [written(a) for a in rollups] == [3, 3, 3, 3]
+
+
+def test_the_command_leaves_its_objects_frozen_for_the_interpreters_exit():
+    """The interpreter's exit collects every tracked object (~0.4 M after a run, ~1 s); ``main`` freezes them
+    at exit first, so the last collections skip them. Checked from an exit handler that runs after main's."""
+    import subprocess
+    import sys
+
+    code = (
+        "import atexit, gc\n"
+        "atexit.register(lambda: print('frozen at exit:', gc.get_freeze_count()))\n"
+        "from progress_pipeline.tools.cli import main\n"
+        "main(['verify', '--help'])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120).stdout
+    frozen = int(out.strip().splitlines()[-1].split(":")[1])
+    assert frozen > 10_000  # the imported modules' objects and more, not a handful

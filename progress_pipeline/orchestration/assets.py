@@ -21,7 +21,6 @@ import dataclasses
 import functools
 import hashlib
 import os
-import tempfile
 from pathlib import Path
 
 import dagster as dg
@@ -136,28 +135,18 @@ def _pictures(
     when ``report_url`` is set) and embedded in the metadata."""
     if poc.empty:
         return {}
-    from ..io._atomic import atomic_output
-    from ..report import element_table, plots
+    from ..report import draw_headline_pictures, element_table
 
-    table = element_table(poc, schedule)
-    weights = plots.element_weights(design.elements, by="area")
     out = lake.report_dir(project) / UI_PICTURES
     out.mkdir(parents=True, exist_ok=True)
+    # recorded with their inputs' digests there: the report's progress_report copies them, not draws them again
+    table = element_table(poc, schedule)
+    rendered = draw_headline_pictures(table, design.elements, schedule, out)
     pngs, links = {}, {}
-    with tempfile.TemporaryDirectory() as scratch:
-        rendered = {
-            "heat_map": plots.heat_map_png(table, Path(scratch) / "heat_map.png"),
-            "difference_map": plots.difference_map_png(table, Path(scratch) / "difference_map.png"),
-            "s_curve": plots.s_curve_png(
-                table, weights, Path(scratch) / "s_curve.png", schedule=schedule, weights_label="design surface area"
-            ),
-        }
-        for name, path in rendered.items():
-            pngs[name] = path.read_bytes()
-            with atomic_output(out / path.name) as f:
-                f.write(pngs[name])
-            version = hashlib.sha256(pngs[name]).hexdigest()[:8]  # a new picture is never an old cached one
-            links[name] = f"{report_url.rstrip('/')}/{project}/{UI_PICTURES}/{path.name}?v={version}"
+    for name, path in rendered.items():
+        pngs[name] = path.read_bytes()
+        version = hashlib.sha256(pngs[name]).hexdigest()[:8]  # a new picture is never an old cached one
+        links[name] = f"{report_url.rstrip('/')}/{project}/{UI_PICTURES}/{path.name}?v={version}"
     return dagster_metadata(
         table, pngs["heat_map"], pngs["difference_map"], pngs["s_curve"], links if report_url else None
     )
@@ -638,7 +627,12 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
                 with one_line_failures():
                     transforms = {d: registration[d].registration.transform for d in registration}
                     files = write_reports(
-                        result, view, report_dir, transforms=transforms, date_clouds=dict(labelled_cloud)
+                        result,
+                        view,
+                        report_dir,
+                        transforms=transforms,
+                        date_clouds=dict(labelled_cloud),
+                        drawn=report_dir / UI_PICTURES,  # poc_table's pictures of the same table: copied
                     )
             # every file under the report folder, named ones first (verify checks each against this listing)
             named = {Path(path).resolve(): name for name, path in files.items()}

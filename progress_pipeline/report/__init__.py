@@ -46,6 +46,7 @@ __all__ = [
     "DateClouds",
     "RenderCache",
     "ReportProject",
+    "draw_headline_pictures",
     "element_table",
     "label_asbuilt",
     "label_counts",
@@ -100,24 +101,60 @@ class ReportProject:
     scan_origin: np.ndarray
 
 
-def write_project_pictures(
-    table: pd.DataFrame, project: ReportProject | Project, out: Path, weights_by: str = "area"
-) -> dict[str, Path]:
-    """The project-wide pictures and tables (``table`` from ``element_table``) into ``out``."""
-    out = Path(out)
-    weights = plots.element_weights(project.elements, by=weights_by)
-    files = {
-        "heat_map": plots.heat_map_png(table, out / "heat_map.png"),
-        "difference_map": plots.difference_map_png(table, out / "difference_map.png"),
-        "s_curve": plots.s_curve_png(
-            table,
-            weights,
-            out / "s_curve.png",
-            schedule=project.schedule,
-            weights_label="design surface area" if weights_by == "area" else "design volume",
+def _headline(table: pd.DataFrame, weights: Mapping[str, float], schedule: pd.DataFrame | None, weights_by: str):
+    """name -> (digest of its inputs, draw(path)) of the heat map, difference map and S-curve of ``table``."""
+    label = "design surface area" if weights_by == "area" else "design volume"
+    draws = {
+        "heat_map": ((table,), lambda path: plots.heat_map_png(table, path)),
+        "difference_map": ((table,), lambda path: plots.difference_map_png(table, path)),
+        "s_curve": (
+            (table, sorted(weights.items()), schedule, label),
+            lambda path: plots.s_curve_png(table, weights, path, schedule=schedule, weights_label=label),
         ),
-        "schedule_variance_png": plots.schedule_variance_png(table, out / "schedule_variance.png"),
     }
+    return {name: (RenderCache.digest((name, inputs)), draw) for name, (inputs, draw) in draws.items()}
+
+
+def draw_headline_pictures(
+    table: pd.DataFrame, elements, schedule: pd.DataFrame | None, out: Path, weights_by: str = "area"
+) -> dict[str, Path]:
+    """The heat map, difference map and S-curve of ``table`` (``element_table``) drawn into ``out``
+    (``heat_map.png``, ...), each one's input digest recorded in ``out``'s render cache, so that a report drawn
+    from the same table copies them (``write_project_pictures(..., drawn=out)``) instead of drawing them again."""
+    out = Path(out)
+    cache, files = RenderCache(out), {}
+    weights = plots.element_weights(elements, by=weights_by)
+    for name, (digest, draw) in _headline(table, weights, schedule, weights_by).items():
+        files[name] = Path(draw(out / f"{name}.png"))
+        cache.record(files[name], digest)
+    cache.save()
+    return files
+
+
+def write_project_pictures(
+    table: pd.DataFrame,
+    project: ReportProject | Project,
+    out: Path,
+    weights_by: str = "area",
+    drawn: Path | None = None,
+) -> dict[str, Path]:
+    """The project-wide pictures and tables (``table`` from ``element_table``) into ``out``. ``drawn``: a folder
+    of ``draw_headline_pictures`` (the poc_table roll-up's, for the UI): a picture it holds from the same inputs
+    is copied from there, byte for byte what drawing it gives, not drawn a second time."""
+    out = Path(out)
+    files = {}
+    weights = plots.element_weights(project.elements, by=weights_by)
+    previous = RenderCache(drawn) if drawn is not None else None
+    for name, (digest, draw) in _headline(table, weights, project.schedule, weights_by).items():
+        path = out / f"{name}.png"
+        source = previous.holds(f"{name}.png", digest) if previous is not None else None
+        if source is not None:
+            with atomic_output(path) as f:
+                f.write(source.read_bytes())
+            files[name] = path
+        else:
+            files[name] = Path(draw(path))
+    files["schedule_variance_png"] = plots.schedule_variance_png(table, out / "schedule_variance.png")
     s_curve = plots.s_curve_table(table, weights)
     write_csv_atomic(s_curve, out / "s_curve.csv")
     files["s_curve_csv"] = out / "s_curve.csv"
@@ -347,6 +384,7 @@ def write_reports(
     on_date=None,
     transforms: Mapping[str, np.ndarray] | None = None,
     date_clouds: Mapping[str, DateClouds] | None = None,
+    drawn: Path | None = None,
 ) -> dict[str, Path]:
     """Every picture, table, report and cloud of a ``ProjectResult`` into ``directory/report/``.
 
@@ -356,12 +394,13 @@ def write_reports(
     the date's exact composite transform) to write them here. Pictures whose inputs did not change since the
     last call on the same folder are kept (a new date redraws only its own). Returns name -> path of every
     file (``index``, ``heat_map``, ..., ``report:<date>``, ``cloud:<date>``, ``meshes:<date>``, ...).
-    ``on_date(date)`` is called as each date's page starts (a progress bar)."""
+    ``on_date(date)`` is called as each date's page starts (a progress bar). ``drawn``: a folder of
+    ``draw_headline_pictures`` to copy the pictures of the same table from (``write_project_pictures``)."""
     out = Path(directory) / REPORT_DIR
     out.mkdir(parents=True, exist_ok=True)
     cache = RenderCache(out)
     table = element_table(result.poc, project.schedule)
-    files = write_project_pictures(table, project, out, weights_by=weights_by)
+    files = write_project_pictures(table, project, out, weights_by=weights_by, drawn=drawn)
     registration = result.registration
     rows = {str(r["scan_date"])[:10]: r.to_dict() for _, r in registration.iterrows()}
     transforms = dict(transforms or {})
@@ -455,6 +494,15 @@ class RenderCache:
         drawn = Path(draw(path))
         self._digests[key] = digest
         return drawn
+
+    def record(self, path: Path, digest: str) -> None:
+        """``path`` (in the folder) was just drawn from inputs of ``digest``."""
+        self._digests[Path(path).relative_to(self.folder).as_posix()] = digest
+
+    def holds(self, key: str, digest: str) -> Path | None:
+        """The folder's file ``key`` when it is there and was drawn from inputs of ``digest``; else None."""
+        path = self.folder / key
+        return path if self._digests.get(key) == digest and path.is_file() else None
 
     def save(self) -> None:
         with atomic_output(self.folder / self.NAME) as f:

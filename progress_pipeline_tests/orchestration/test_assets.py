@@ -294,3 +294,28 @@ def test_progress_report_asset_writes_the_index_and_pages_into_the_lake(ran):
     for _, row in listing.iterrows():  # every listed file exists with the recorded content hash
         assert sha256(lake.root / row["file"]) == row["sha256"]
     assert {f"report:{d}" for d in DATES} <= set(listing["name"])
+
+
+def test_the_headline_pictures_are_drawn_once_for_the_ui_and_the_report(tiny_project, tmp_path, monkeypatch):
+    """poc_table draws the heat map, difference map and S-curve for the UI; progress_report, on the same table,
+    copies those bytes into the report instead of drawing them a second time."""
+    from progress_pipeline.report import plots
+
+    drawn = []
+
+    def counting(real):
+        def draw(*args, **kwargs):
+            drawn.extend(Path(a).name for a in args if isinstance(a, Path))  # date pages draw "so far" maps too
+            return real(*args, **kwargs)
+
+        return draw
+
+    for name in ("heat_map_png", "difference_map_png", "s_curve_png"):
+        monkeypatch.setattr(plots, name, counting(getattr(plots, name)))
+    lake = tmp_path / "lake"
+    assert main(["run", str(tiny_project), "--lake", str(lake)]) == 0
+    headline = [n for n in drawn if n in ("heat_map.png", "difference_map.png", "s_curve.png")]
+    assert sorted(headline) == ["difference_map.png", "heat_map.png", "s_curve.png"]
+    ui, report = lake / "reports" / NAME / "dagster", lake / "reports" / NAME / "report"
+    for png in ("heat_map.png", "difference_map.png", "s_curve.png"):
+        assert (report / png).read_bytes() == (ui / png).read_bytes()

@@ -319,3 +319,33 @@ def test_classification_mapping_fits_las():
 
     assert element_classes(np.array([-1, 0, 1, 191, 250])).tolist() == [1, 64, 65, 255, 255]
     assert class_table(["A", "B"]) == {1: "not on an element", 64: "A", 65: "B"}
+
+
+def test_a_report_copies_the_headline_pictures_only_when_drawn_from_its_own_inputs(tmp_path):
+    """``write_project_pictures(..., drawn=folder)`` takes a picture from a ``draw_headline_pictures`` folder
+    only when that folder drew it from the same table and weights: the bytes are then those drawing gives; a
+    picture drawn from another table, or deleted, is drawn anew (never a stale copy)."""
+    from progress_pipeline.config import ProjectConfig
+    from progress_pipeline.report import ReportProject, draw_headline_pictures, element_table, write_project_pictures
+
+    elements = tuple(ElementMesh(n, *box_mesh((3.0 * i, 0, 0), (1, 1, 1 + i))) for i, n in enumerate(ELEMENTS))
+    project = ReportProject(ProjectConfig(name="p"), elements, None, np.zeros(3), np.zeros(3))
+    table = element_table(poc_table(), None)
+    fresh = write_project_pictures(table, project, tmp_path / "fresh")  # nothing to copy: all drawn
+    ui = draw_headline_pictures(table, elements, None, tmp_path / "ui")
+    for name in ("heat_map", "difference_map", "s_curve"):
+        assert ui[name].read_bytes() == fresh[name].read_bytes()
+    other = poc_table().assign(poc=lambda t: t["poc"].where(t["element"] != "Deck", 100.0))
+    draw_headline_pictures(element_table(other, None), elements, None, tmp_path / "other")
+    (tmp_path / "ui" / "s_curve.png").unlink()
+    for name in ("heat_map", "difference_map", "s_curve"):  # a copy would show up as these marked bytes
+        for folder in ("ui", "other"):
+            if (tmp_path / folder / f"{name}.png").is_file():
+                (tmp_path / folder / f"{name}.png").write_bytes(b"copied " + name.encode())
+    copied = write_project_pictures(table, project, tmp_path / "copied", drawn=tmp_path / "ui")
+    assert copied["heat_map"].read_bytes() == b"copied heat_map"  # same inputs: taken as drawn there
+    assert copied["difference_map"].read_bytes() == b"copied difference_map"
+    assert copied["s_curve"].read_bytes() == fresh["s_curve"].read_bytes()  # gone there: drawn
+    redrawn = write_project_pictures(table, project, tmp_path / "redrawn", drawn=tmp_path / "other")
+    for name in ("heat_map", "difference_map", "s_curve"):  # another table's pictures: all drawn
+        assert redrawn[name].read_bytes() == fresh[name].read_bytes()

@@ -59,7 +59,7 @@ __all__ = [
 
 REPORT_DIR = "report"
 CLOUD_NAME = "asbuilt_labelled.laz"
-DATE_CLOUD_THREADS = 3  # the labelled cloud and its pictures, written side by side
+DATE_CLOUD_THREADS = 3  # the labelled cloud, its plan and its oblique views, written side by side
 REPORT_PAGE_THREADS = 2  # dates' pages drawn at once
 MESH_NAME = "design_status.ply"
 
@@ -197,23 +197,14 @@ def write_date_clouds(
     points = np.asarray(points, dtype=np.float64)
     names = list(virtual.names)
     labels, distance = label_asbuilt(points, virtual, transform, match)
-    # The LAZ file and the four pictures are independent: written side by side (the LAZ encoder, the z-buffer
-    # sorts and PNG compression release the GIL).
-    by_distance = {"distance": distance, "color_by": "distance"}
-    pictures = {
-        "Plan view (north up) of the as-built points, coloured by element": (
-            views.plan_view_png,
-            "plan_by_element",
-            {},
-        ),
-        "Oblique view of the as-built points, coloured by element": (views.oblique_view_png, "oblique_by_element", {}),
-        "Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)": (
-            views.plan_view_png,
-            "plan_by_distance",
-            by_distance,
-        ),
-        "Oblique view coloured by distance to the design": (views.oblique_view_png, "oblique_by_distance", by_distance),
-    }
+    # The LAZ file and the two views are independent: written side by side (the LAZ encoder, the z-buffer sorts
+    # and PNG compression release the GIL). Each view is rasterised once for both its colourings.
+    captions = {
+        ("plan", "element"): "Plan view (north up) of the as-built points, coloured by element",
+        ("oblique", "element"): "Oblique view of the as-built points, coloured by element",
+        ("plan", "distance"): "Plan view coloured by distance to the design (0-10 cm; grey beyond 0.5 m)",
+        ("oblique", "distance"): "Oblique view coloured by distance to the design",
+    }  # in page order
     with ThreadPoolExecutor(max_workers=DATE_CLOUD_THREADS) as pool:
         las = pool.submit(
             clouds.write_labelled_las,
@@ -227,11 +218,19 @@ def write_date_clouds(
             date=date,
         )
         drawn = {
-            caption: pool.submit(view, points, labels, names, folder / f"{stem}.png", **how)
-            for caption, (view, stem, how) in pictures.items()
+            kind: pool.submit(
+                view,
+                points,
+                labels,
+                names,
+                {c: folder / f"{kind}_by_{c}.png" for c in ("element", "distance")},
+                distance,
+            )
+            for kind, view in (("plan", views.plan_views), ("oblique", views.oblique_views))
         }
         cloud = las.result()
-        images = {caption: future.result() for caption, future in drawn.items()}
+        pictures = {kind: future.result() for kind, future in drawn.items()}
+    images = {caption: pictures[kind][color_by] for (kind, color_by), caption in captions.items()}
     sidecar = cloud.with_name(f"{cloud.stem}.classes.json")
     files = {"cloud": cloud, "cloud_classes": sidecar} | {f"image:{path.stem}": path for path in images.values()}
     downloads = {

@@ -16,7 +16,7 @@ date and in both views); points on no element are light grey. Distance to the de
 from __future__ import annotations
 
 import functools
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -77,15 +77,34 @@ def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
 def rasterise(
     u: np.ndarray, v: np.ndarray, depth: np.ndarray, rgb: np.ndarray, size: tuple[int, int], bounds, splat: int = 1
 ):
-    """Z-buffer points at screen coordinates (u right, v up; metres) into a ``size`` (W, H) image.
+    """Z-buffer points at screen coordinates (u right, v up; metres) into a ``size`` (W, H) image coloured by
+    ``rgb`` (``raster_sources``, then each pixel painted with its point's colour).
+
+    Returns (image (H, W, 3) float 0..1, white where empty; depth (H, W), inf where empty; extent
+    (left, right, bottom, top) in u, v units for imshow)."""
+    source, zbuf, extent = raster_sources(u, v, depth, size, bounds, splat)
+    return paint(source, rgb), zbuf, extent
+
+
+def paint(source: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    """(H, W, 3) image: each pixel the colour ``rgb`` of the point it shows (``source``), white where empty."""
+    image = np.ones(source.shape + (3,))
+    shown = source >= 0
+    image[shown] = rgb[source[shown]]
+    return image
+
+
+def raster_sources(u: np.ndarray, v: np.ndarray, depth: np.ndarray, size: tuple[int, int], bounds, splat: int = 1):
+    """Which point each pixel of a ``size`` (W, H) z-buffer of points at screen coordinates (u right, v up;
+    metres) shows: colour-free, so one raster serves every colouring of the same view.
 
     Each pixel shows its nearest point (smallest ``depth``; ties to the lower index). Then a pixel takes the
     nearest of its neighbours within ``splat`` pixels when several neighbours are nearer by more than a
     tolerance: empty pixels fill (sparse surfaces close up) and far points seen through gaps of a near
     surface hide.
 
-    Returns (image (H, W, 3) float 0..1, white where empty; depth (H, W), inf where empty; extent
-    (left, right, bottom, top) in u, v units for imshow)."""
+    Returns (source (H, W) intp, the index of the point shown, -1 where empty; depth (H, W), inf where empty;
+    extent (left, right, bottom, top) in u, v units for imshow)."""
     W, H = size
     umin, umax, vmin, vmax = bounds
     res = max((umax - umin) / W, (vmax - vmin) / H, 1e-9)
@@ -99,11 +118,11 @@ def rasterise(
     first = np.ones(len(order), dtype=bool)
     first[1:] = pix_sorted[1:] != pix_sorted[:-1]
     winners = order[first]
-    image = np.ones((H * W, 3))
+    source = np.full(H * W, -1, dtype=np.intp)
     zbuf = np.full(H * W, np.inf)
-    image[pix[winners]] = rgb[inside[winners]]
+    source[pix[winners]] = inside[winners]
     zbuf[pix[winners]] = depth[inside[winners]]
-    image, zbuf = image.reshape(H, W, 3), zbuf.reshape(H, W)
+    source, zbuf = source.reshape(H, W), zbuf.reshape(H, W)
     if splat > 0:
         # A pixel takes its nearest neighbour's point when enough neighbours are nearer by more than `tol`:
         # empty pixels with >= 2 such neighbours fill (sparse surfaces close up), occupied pixels with >= 3
@@ -111,7 +130,7 @@ def rasterise(
         # covered. A lone point (one neighbour) stays one pixel instead of growing into a square. `tol`
         # keeps scanner noise from counting as a step.
         tol = max(0.15, 4 * res)
-        best_z, best_rgb = np.full_like(zbuf, np.inf), np.ones_like(image)
+        best_z, best_source = np.full_like(zbuf, np.inf), np.full_like(source, -1)
         nearer = np.zeros(zbuf.shape, dtype=np.int32)
         for dy in range(-splat, splat + 1):
             for dx in range(-splat, splat + 1):
@@ -122,13 +141,13 @@ def rasterise(
                 nearer += closer
                 take = closer & (nz < best_z)
                 best_z[take] = nz[take]
-                best_rgb[take] = _shift(image, dy, dx, 1.0)[take]
+                best_source[take] = _shift(source, dy, dx, -1)[take]
         empty = ~np.isfinite(zbuf)
         cover = (empty & (nearer >= 2)) | (~empty & (nearer >= 3))
         zbuf = np.where(cover, best_z, zbuf)
-        image = np.where(cover[..., None], best_rgb, image)
+        source = np.where(cover, best_source, source)
     extent = (cu - W / 2 * res, cu + W / 2 * res, cv - H / 2 * res, cv + H / 2 * res)
-    return image, zbuf, extent
+    return source, zbuf, extent
 
 
 def eye_dome_shade(zbuf: np.ndarray, strength: float = EDL_STRENGTH) -> np.ndarray:
@@ -255,13 +274,23 @@ def _empty_figure(title: str, path: Path) -> Path:
 # --------------------------------------------------------------------------------------------- views
 
 
-def _shaded_image(u, v, depth, labels, distance, color_by, n_names, clip, near):
-    """Points projected to (u, v) with ``depth`` (smaller is nearer) -> eye-dome-shaded image and its extent,
-    framed on the points on elements when there are enough of them."""
-    rgb = _colours(labels, distance, color_by, n_names, clip, near)
+def _shaded_views(u, v, depth, labels, distance, colourings, n_names, clip, near):
+    """Points projected to (u, v) with ``depth`` (smaller is nearer) -> one eye-dome-shaded image per colouring
+    (``colourings``: "element", "distance"), all from one raster, and its extent; framed on the points on
+    elements when there are enough of them."""
     focus = labels >= 0 if np.count_nonzero(labels >= 0) >= 100 else np.ones(len(labels), bool)
-    image, zbuf, extent = rasterise(u, v, depth, rgb, _AXES_PX, _robust_bounds(u[focus], v[focus], pad=0.08))
-    return image * eye_dome_shade(zbuf)[..., None], extent
+    source, zbuf, extent = raster_sources(u, v, depth, _AXES_PX, _robust_bounds(u[focus], v[focus], pad=0.08))
+    shade = eye_dome_shade(zbuf)[..., None]
+    images = {c: paint(source, _colours(labels, distance, c, n_names, clip, near)) * shade for c in colourings}
+    return images, extent
+
+
+def _check_colourings(paths, distance) -> None:
+    for color_by in paths:
+        if color_by not in ("element", "distance"):
+            raise ValueError(f"unknown colouring {color_by!r}; expected 'element' or 'distance'")
+        if color_by == "distance" and distance is None:
+            raise ValueError("color_by='distance' needs the distance of every point")
 
 
 def plan_view_png(
@@ -273,39 +302,61 @@ def plan_view_png(
     color_by: str = "element",
 ) -> Path:
     """Top-down view (x east, y north, metres in the scan frame), highest point per pixel, north up."""
-    title = "Plan view by element" if color_by == "element" else "Plan view: distance to design"
+    return plan_views(points, labels, names, {color_by: path}, distance)[color_by]
+
+
+def plan_views(
+    points: np.ndarray,
+    labels: np.ndarray,
+    names: Sequence[str],
+    paths: Mapping[str, Path],
+    distance: np.ndarray | None = None,
+) -> dict[str, Path]:
+    """``plan_view_png`` in each colouring of ``paths`` (colouring -> path: "element", "distance"), the points
+    rasterised once for all of them."""
+    titles = {"element": "Plan view by element", "distance": "Plan view: distance to design"}
     points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
-        return _empty_figure(title, path)
+        return {c: _empty_figure(titles["element" if c == "element" else "distance"], p) for c, p in paths.items()}
+    _check_colourings(paths, distance)
     p = points[keep]
-    image, extent = _shaded_image(
+    images, extent = _shaded_views(
         p[:, 0],
         p[:, 1],
         -p[:, 2],
         labels[keep],
         None if distance is None else distance[keep],
-        color_by,
+        list(paths),
         len(names),
         DISTANCE_CLIP,
         NEAR,
     )
-    fig = figure(*VIEW_SIZE)
-    ax = _draw(
-        fig, image, extent, title, axes=True, xlabel="x, east (m, scan frame)", ylabel="y, north (m, scan frame)"
-    )
-    ax.annotate(
-        "N",
-        xy=(0.96, 0.95),
-        xytext=(0.96, 0.83),
-        xycoords="axes fraction",
-        ha="center",
-        va="center",
-        fontsize=11,
-        weight="bold",
-        arrowprops=dict(arrowstyle="-|>", color="black", lw=1.5),
-    )
-    _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
-    return write_png(fig, path)
+    out = {}
+    for color_by, path in paths.items():
+        fig = figure(*VIEW_SIZE)
+        ax = _draw(
+            fig,
+            images[color_by],
+            extent,
+            titles[color_by],
+            axes=True,
+            xlabel="x, east (m, scan frame)",
+            ylabel="y, north (m, scan frame)",
+        )
+        ax.annotate(
+            "N",
+            xy=(0.96, 0.95),
+            xytext=(0.96, 0.83),
+            xycoords="axes fraction",
+            ha="center",
+            va="center",
+            fontsize=11,
+            weight="bold",
+            arrowprops=dict(arrowstyle="-|>", color="black", lw=1.5),
+        )
+        _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
+        out[color_by] = write_png(fig, path)
+    return out
 
 
 def _long_axis_angle(xy: np.ndarray) -> float:
@@ -329,10 +380,23 @@ def oblique_view_png(
 ) -> Path:
     """Orthographic oblique view from OBLIQUE_ELEVATION degrees up, OBLIQUE_AZIMUTH degrees off the broadside of the
     cloud's long axis (of the points on elements when there are some), nearest point per pixel."""
-    title = "Oblique view by element" if color_by == "element" else "Oblique view: distance to design"
+    return oblique_views(points, labels, names, {color_by: path}, distance)[color_by]
+
+
+def oblique_views(
+    points: np.ndarray,
+    labels: np.ndarray,
+    names: Sequence[str],
+    paths: Mapping[str, Path],
+    distance: np.ndarray | None = None,
+) -> dict[str, Path]:
+    """``oblique_view_png`` in each colouring of ``paths`` (colouring -> path), the points projected and
+    rasterised once for all of them."""
+    titles = {"element": "Oblique view by element", "distance": "Oblique view: distance to design"}
     points, labels, distance, keep = _prepare(points, labels, distance, MAX_POINTS)
     if len(points) == 0:
-        return _empty_figure(title, path)
+        return {c: _empty_figure(titles["element" if c == "element" else "distance"], p) for c, p in paths.items()}
+    _check_colourings(paths, distance)
     on = points[labels >= 0] if np.any(labels >= 0) else points
     theta = _long_axis_angle(on[subsample(len(on), 100_000), :2])
     az = theta - np.pi / 2 + np.radians(OBLIQUE_AZIMUTH)  # direction from the scene towards the viewer, in plan
@@ -342,26 +406,29 @@ def oblique_view_png(
     up = np.cross(to_viewer, right)
     p = points[keep] - on.mean(axis=0)
     u, v, depth = p @ right, p @ up, -(p @ to_viewer)
-    image, extent = _shaded_image(
+    images, extent = _shaded_views(
         u,
         v,
         depth,
         labels[keep],
         None if distance is None else distance[keep],
-        color_by,
+        list(paths),
         len(names),
         DISTANCE_CLIP,
         NEAR,
     )
-    fig = figure(*VIEW_SIZE)
-    _draw(fig, image, extent, title, axes=False)
     w, h = VIEW_SIZE
-    fig.text(
-        _AXES_AT[0] / w,
-        (_AXES_AT[1] - 22) / h,
-        f"orthographic view from {OBLIQUE_ELEVATION:.0f}\u00b0 above the horizon",
-        fontsize=8,
-        color="#757575",
-    )
-    _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
-    return write_png(fig, path)
+    out = {}
+    for color_by, path in paths.items():
+        fig = figure(*VIEW_SIZE)
+        _draw(fig, images[color_by], extent, titles[color_by], axes=False)
+        fig.text(
+            _AXES_AT[0] / w,
+            (_AXES_AT[1] - 22) / h,
+            f"orthographic view from {OBLIQUE_ELEVATION:.0f}\u00b0 above the horizon",
+            fontsize=8,
+            color="#757575",
+        )
+        _legend(fig, labels, names, color_by, DISTANCE_CLIP, NEAR, distance)
+        out[color_by] = write_png(fig, path)
+    return out

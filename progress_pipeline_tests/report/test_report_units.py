@@ -231,6 +231,54 @@ def test_views_have_fixed_size_and_colour(tmp_path):
     assert views.subsample(3, 5).tolist() == [0, 1, 2]
 
 
+def test_raster_sources_show_the_nearest_point_of_each_pixel_and_fill_one_gap():
+    """Pixels of 1 m over a 4 x 3 m frame: two points in one pixel (the nearer, index 1, wins), one far point
+    alone; a pixel between two near points (> 0.15 m nearer than nothing) takes the nearer neighbour's."""
+    u = np.array([0.5, 0.5, 3.5, 0.5, 2.5])
+    v = np.array([0.5, 0.5, 2.5, 2.5, 0.5])
+    depth = np.array([5.0, 1.0, 9.0, 2.0, 3.0])
+    source, zbuf, extent = views.raster_sources(u, v, depth, (4, 3), (0.0, 4.0, 0.0, 3.0), splat=0)
+    assert extent == (0.0, 4.0, 0.0, 3.0)
+    assert source.tolist() == [[3, -1, -1, 2], [-1, -1, -1, -1], [1, -1, 4, -1]]  # row 0 at the top
+    assert zbuf[2, 0] == 1.0 and np.isinf(zbuf[1, 1])
+    filled, _, _ = views.raster_sources(u, v, depth, (4, 3), (0.0, 4.0, 0.0, 3.0), splat=1)
+    assert filled[2, 1] == 1 and filled[1, 0] == 1  # empty, with >= 2 nearer neighbours: the nearest's point
+    assert filled[0, 2] == -1  # one neighbour only (the far corner point): stays empty
+    rgb = np.array([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6], [0.7, 0.8, 0.9], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    image, _, _ = views.rasterise(u, v, depth, rgb, (4, 3), (0.0, 4.0, 0.0, 3.0), splat=1)
+    assert np.array_equal(image, views.paint(filled, rgb))
+    assert image[2, 1].tolist() == [0.4, 0.5, 0.6] and image[0, 1].tolist() == [1.0, 1.0, 1.0]
+
+
+def test_each_view_is_rasterised_once_for_both_colourings(tmp_path, monkeypatch):
+    """``plan_views`` / ``oblique_views`` draw both colourings from one raster, byte for byte the pictures
+    ``plan_view_png`` / ``oblique_view_png`` draw one colouring at a time."""
+    rng = np.random.default_rng(2)
+    points = rng.uniform([0, 0, 0], [20, 10, 3], (30000, 3))
+    labels = np.where(points[:, 2] > 0.5, (points[:, 0] // 10).astype(np.int64), -1)
+    distance = np.abs(points[:, 2] - 2.0) / 10
+    names = ["Deck", "Parapet"]
+    calls = []
+    real = views.raster_sources
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(views, "raster_sources", counted)
+    for one, both in ((views.plan_view_png, views.plan_views), (views.oblique_view_png, views.oblique_views)):
+        alone = {
+            c: one(points, labels, names, tmp_path / f"{one.__name__}_{c}.png", distance=distance, color_by=c)
+            for c in ("element", "distance")
+        }
+        del calls[:]
+        paths = {c: tmp_path / f"{both.__name__}_{c}.png" for c in ("element", "distance")}
+        drawn = both(points, labels, names, paths, distance)
+        assert len(calls) == 1
+        for c in ("element", "distance"):
+            assert drawn[c].read_bytes() == alone[c].read_bytes()
+
+
 def test_html_is_self_contained(tmp_path):
     poc = poc_table().assign(status=lambda d: element_status(d))
     png = plots.heat_map_png(poc, tmp_path / "heat.png")

@@ -16,8 +16,9 @@
         design_status.elements.json
 
 Everything is deterministic and offline; matplotlib draws with the Agg canvas, without pyplot. Pieces for
-other callers: ``element_table``, ``write_project_pictures``, ``write_date_report`` (one date, e.g. a
-Dagster partition) and ``write_index_page``,
+other callers: ``element_table``, ``draw_headline_pictures`` (the heat map, difference map and S-curve with
+their inputs' digests, which ``write_project_pictures`` then copies rather than draws again),
+``write_project_pictures``, ``write_date_report`` (one date, e.g. a Dagster partition) and ``write_index_page``,
 Pure: no Dagster and no terminal output here (``orchestration.metadata`` and ``tools.progress`` hold those).
 """
 

@@ -102,6 +102,7 @@ def execute_job(
     result (``success``, ``run_id``, ``all_events``)."""
     from dagster._core.definitions.job_base import InMemoryJob
     from dagster._core.execution.api import create_execution_plan, execute_run
+    from dagster._core.utils import make_new_run_id
 
     run_tags = {**job_def.run_tags, **(tags or {})}
     if partition is not None:
@@ -116,30 +117,34 @@ def execute_job(
     planned = job.get_subset(asset_selection=selected, asset_check_selection=checks) if selected else job
     ref = instance.get_ref() if instance.is_persistent else None  # tests may pass an ephemeral instance
     plan = create_execution_plan(planned, run_config=dict(run_config or {}), instance_ref=ref, tags=run_tags)
-    run = instance.create_run_for_job(
-        job_def=planned.get_definition(),
-        execution_plan=plan,
-        run_config=dict(run_config or {}),
-        tags=run_tags,
-        asset_selection=selected,
-        remote_job_origin=job_origin(job_def.name),
-        status=dg.DagsterRunStatus.NOT_STARTED,
-    )
-    with _wal_kept_open(instance, run.run_id):
+    run_id = make_new_run_id()
+    with _wal_kept_open(instance, run_id):  # from the run's creation on: its planned events are written too
+        run = instance.create_run_for_job(
+            job_def=planned.get_definition(),
+            execution_plan=plan,
+            run_id=run_id,
+            run_config=dict(run_config or {}),
+            tags=run_tags,
+            asset_selection=selected,
+            remote_job_origin=job_origin(job_def.name),
+            status=dg.DagsterRunStatus.NOT_STARTED,
+        )
         return execute_run(job, run, instance)
 
 
 @contextlib.contextmanager
 def _wal_kept_open(instance: dg.DagsterInstance, run_id: str) -> Iterator[None]:
-    """While the run executes, hold one idle connection to the run's and the index's SQLite event log, and
-    open Dagster's own connections with ``synchronous=NORMAL``.
+    """While the run is created and executes, hold one idle connection to the run's and the index's SQLite
+    event log and to the run storage, and open Dagster's own connections with ``synchronous=NORMAL``.
 
     Dagster's SQLite event log opens, commits and closes a connection for every event (~90 a date run). The
     close of a WAL database's last connection checkpoints it and deletes the WAL (syncs every time); with ours
     open it is not the last, and the checkpoint waits for ours to close. ``synchronous=NORMAL`` is SQLite's
     setting for WAL databases (safe from corruption; a power cut may lose the last events, an application
     crash none): the commit no longer waits for its own sync. Together 3.1-4.0 -> 1.7-3.1 s of event writes
-    for a two-date project on this machine under load (docs/performance.md, "Dagster's event writes"). Nothing
+    for a two-date project on this machine under load (docs/performance.md, "Dagster's event writes"). The
+    run's shard is made by the run's creation (which stores its planned events): it is held from the first of
+    Dagster's connections that finds it in WAL mode, so those events are written the same way. Nothing
     changes in what is written; on other storage (Postgres) this does nothing."""
     from dagster._core.storage.event_log.sqlite.sqlite_event_log import INDEX_SHARD_NAME, SqliteEventLogStorage
     from sqlalchemy import event
@@ -150,19 +155,32 @@ def _wal_kept_open(instance: dg.DagsterInstance, run_id: str) -> Iterator[None]:
         yield
         return
 
+    waiting = {os.path.realpath(storage.path_for_shard(shard)) for shard in (run_id, INDEX_SHARD_NAME)}
+    # Beside them (Dagster's SQLite layout: history/runs/<shard>.db), the run storage's history/runs.db, written
+    # the same way as the run starts, runs, ends.
+    history = os.path.dirname(os.path.dirname(storage.path_for_shard(INDEX_SHARD_NAME)))
+    waiting.add(os.path.realpath(os.path.join(history, "runs.db")))
+    kept = []
+
+    def hold(path: str) -> None:
+        conn = sqlite3.connect(path, timeout=30)
+        conn.execute("SELECT count(*) FROM sqlite_master").fetchall()  # maps the WAL index, holds no lock
+        kept.append(conn)
+        waiting.discard(path)
+
     def normal_sync(dbapi_connection, _record) -> None:
         if isinstance(dbapi_connection, sqlite3.Connection):
             dbapi_connection.execute("PRAGMA synchronous=NORMAL")
+            if waiting:  # the run's shard is made with the run: held from its first connection in WAL mode on
+                path = os.path.realpath(dbapi_connection.execute("PRAGMA database_list").fetchone()[2] or "")
+                if path in waiting and dbapi_connection.execute("PRAGMA journal_mode").fetchone()[0] == "wal":
+                    hold(path)
 
-    kept = []
     event.listen(Engine, "connect", normal_sync)
     try:
-        for shard in (run_id, INDEX_SHARD_NAME):
-            path = storage.path_for_shard(shard)
-            if os.path.exists(path):  # (both are: the run's planned events were stored when it was created)
-                conn = sqlite3.connect(path, timeout=30)
-                conn.execute("SELECT count(*) FROM sqlite_master").fetchall()  # maps the WAL index, holds no lock
-                kept.append(conn)
+        for path in sorted(waiting):
+            if os.path.exists(path):  # the index, the runs (the run's shard is made when the run is created)
+                hold(path)
         yield
     finally:
         event.remove(Engine, "connect", normal_sync)

@@ -126,8 +126,9 @@ def test_backfill_daemon_submits_a_dagster_backfill_of_inputs_dates_and_roll_ups
 def test_a_run_keeps_its_sqlite_event_log_open_and_writes_it_with_normal_sync(tmp_path):
     """Dagster's SQLite event log opens and closes a connection per event; while ``execute_job`` runs, one held
     connection keeps the run's WAL from being checkpointed and deleted at every close, and Dagster's
-    connections commit with ``synchronous=NORMAL`` (1). Outside the run both are as Dagster leaves them: the
-    WAL checkpointed away, new connections at SQLite's default FULL (2). Every event is still recorded."""
+    connections commit with ``synchronous=NORMAL`` (1), from the run's creation on (its planned events). Outside
+    the run both are as Dagster leaves them: the WAL checkpointed away, new connections at SQLite's default
+    FULL (2). Every event is still recorded."""
     import os
 
     import sqlalchemy
@@ -145,6 +146,9 @@ def test_a_run_keeps_its_sqlite_event_log_open_and_writes_it_with_normal_sync(tm
     def first(context) -> int:
         shard = context.instance.event_log_storage.path_for_shard(context.run.run_id)
         seen["wal_during_run"] = os.path.exists(shard + "-wal")  # several events were stored and closed by now
+        seen["runs_wal_during_run"] = os.path.exists(
+            os.path.join(context.instance.root_directory, "history", "runs.db-wal")
+        )
         seen["sync_during_run"] = synchronous()
         return 1
 
@@ -156,6 +160,16 @@ def test_a_run_keeps_its_sqlite_event_log_open_and_writes_it_with_normal_sync(tm
         assets=[first, second], jobs=[dg.define_asset_job("both", executor_def=dg.in_process_executor)]
     ).resolve_job_def("both")
     with inst.open_instance(tmp_path / "lake") as instance:
+        create = instance.create_run_for_job
+
+        def created(*args, **kwargs):  # the run's shard is made here, its planned events stored: held already
+            run = create(*args, **kwargs)
+            shard = instance.event_log_storage.path_for_shard(run.run_id)
+            seen["wal_after_creation"] = os.path.exists(shard + "-wal")
+            seen["sync_at_creation"] = synchronous()
+            return run
+
+        instance.create_run_for_job = created
         result = inst.execute_job(instance, job)
         assert result.success
         shard = instance.event_log_storage.path_for_shard(result.run_id)
@@ -163,7 +177,17 @@ def test_a_run_keeps_its_sqlite_event_log_open_and_writes_it_with_normal_sync(tm
         materialized = [
             r for r in stored if r.event_log_entry.dagster_event_type == dg.DagsterEventType.ASSET_MATERIALIZATION
         ]
-    assert seen == {"wal_during_run": True, "sync_during_run": 1}
+    assert seen == {
+        "wal_after_creation": True,
+        "sync_at_creation": 1,
+        "wal_during_run": True,
+        "runs_wal_during_run": True,  # the run storage's too (the run's status was written by now)
+        "sync_during_run": 1,
+    }
+    planned = [
+        r for r in stored if r.event_log_entry.dagster_event_type == dg.DagsterEventType.ASSET_MATERIALIZATION_PLANNED
+    ]
+    assert len(planned) == 2  # written while held, recorded all the same
     assert len(materialized) == 2
     assert not os.path.exists(shard + "-wal")  # checkpointed once, when the held connection closed
     assert synchronous() == 2

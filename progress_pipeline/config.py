@@ -186,6 +186,16 @@ class GateConfig(Section):
     max_unpinned_move: float = _m(
         0.05, "m: else the registration may place the design at most this far from the coarse pose along it", le=5.0
     )
+    profile_distance: float = _m(
+        0.3,
+        "m: the pose slid this far or farther (to profile_reach) along the walls' weakest direction",
+        le=5.0,
+    )
+    profile_reach: float = _m(0.5, "m: ... to this far, in profile_step steps (local_search._Fit.profile)", le=10.0)
+    profile_step: float = _m(0.05, "m", le=1.0)
+    min_profile_drop: float = Field(
+        0.01, ge=0, le=1, description="along: the pose is pinned too when each way it leaves this share less net"
+    )
 
 
 class AutoRegistrationConfig(Section):

@@ -25,8 +25,8 @@ What it returns is used twice:
 
 The scan's ground (``ground``) takes no part: it lies level with every unbuilt slab and footing. Two fine
 poses from two starts are told apart by what each explains net of what it leaves unexplained (``_Fit.net``);
-a pose the scan's walls do not pin along some plan direction stays where the coarse step put it along it
-(``_Fit.pinned``). Measured in docs/accuracy.md ("the registration sweep", "After, on by default"): 07-24
+a pose neither the scan's walls (``_Fit.pinned``) nor its net slid along it (``_Fit.profile``) pin along some
+plan direction stays where the coarse step put it along it. Measured in docs/accuracy.md ("the registration sweep", "After, on by default"): 07-24
 recovered from every measured shift to 1 m and heading error to 2 deg (within 0.4 cm); 06-22 (little built,
 nothing pins it along the bridge) refused whenever its pose moved along the bridge.
 """
@@ -256,6 +256,18 @@ class _Fit:
         kept = max(self.walls(pose, s * distance * weak)[0] for s in (-1.0, 1.0))
         return float(max(0.0, 1.0 - kept / count)), weak
 
+    def profile(self, pose: np.ndarray, direction: np.ndarray, gate: GateConfig) -> tuple[np.ndarray, np.ndarray]:
+        """``net`` of ``pose`` slid ``gate.profile_distance`` to ``gate.profile_reach`` either way along
+        ``direction`` (design frame), in ``gate.profile_step`` steps: (the slides, signed; their nets). Farther
+        than a correction the fine step makes, nearer than the searched range. Along a direction the scan pins
+        every slide explains less; where it does not, some slide explains as much. Not a test of a local minimum:
+        a slide that lines forms up with the element in them explains more (a wall in forms, nothing of its
+        concrete showing: slid 0.47 m, 1.53x the net of the true pose)."""
+        one_way = np.arange(gate.profile_distance, gate.profile_reach + gate.profile_step / 2, gate.profile_step)
+        slides = np.concatenate([-one_way[::-1], one_way])
+        nets = [self.net(from_rotation_translation(np.eye(3), s * direction) @ pose) for s in slides]
+        return slides, np.array(nets, dtype=float)
+
     def pinning(self, pose: np.ndarray) -> float:
         """How well the explained scan points pin the pose in its weakest translation direction: the smallest
         eigenvalue of the mean n n^T of their faces' normals (1/3 when every direction is pinned alike, 0 when
@@ -343,23 +355,32 @@ def judge(
     - an independent estimate agrees with it: the search's best (a 4-DOF fit on 0.2 m voxels from a correlation
       peak) within ``gate.max_gap``, or, with ``second`` = (the fine step's pose from the other start, net of
       ``fine``, net of that pose: ``_Fit.net``), that pose within ``gate.max_gap``, or ``fine`` explaining
-      ``gate.min_lead`` times its net (the pose then depends on where the fit starts, and the one found must
-      be clearly better). When the search's best is only the coarse pose refined by its own fit (no peak led
+      ``gate.min_lead`` times its net, or 1 / (1 - ``gate.min_profile_drop``) times where the net slid along the
+      weak direction pins it (below) (the pose then depends on where the fit starts, and the one found must be
+      clearly better). When the search's best is only the coarse pose refined by its own fit (no peak led
       elsewhere) and the start was not moved, there is no independent estimate to agree with: with
       ``fine_travels`` (the default method, whose fine step reaches far from where it starts) the fine step's
       fit from the coarse pose is the finer estimate of the same start and is taken (``gate_search_net``, the
       search's fit's net, beside ``gate_fine_net``, does not tell which is right: docs/accuracy.md, the sweep's
       re-run on main 5900822); without it (spr811, whose 7 cm pairs cannot move the pose farther than that)
       the fine pose must lie within ``gate.max_gap`` of the search's like any other;
-    - the walls pin it in plan: sliding it ``gate.pin_distance`` along their weakest direction loses at least
-      ``gate.min_pin`` of their explained points, or else it lies within ``gate.max_unpinned_move`` of the
-      coarse pose along that direction (the scan does not say where the date sits along it: only the control
-      points do).
+    - the scan pins it in plan: sliding it ``gate.pin_distance`` along the walls' weakest direction loses at
+      least ``gate.min_pin`` of their explained points, or sliding it ``gate.profile_distance`` to
+      ``gate.profile_reach`` each way (``_Fit.profile``) leaves at least ``gate.min_profile_drop`` less net
+      (the ends of a deck, of parapets and wingwalls pin
+      it too: the sweep's 08-22, the walls losing 3-4 %, the net 1.4 %), or else it lies within
+      ``gate.max_unpinned_move`` of the coarse pose along that direction (the scan does not say where the date
+      sits along it: only the control points do).
 
     Else the date is refused (``RegistrationError`` with the figures). Returns the figures (``gate_*``:
     registration.csv and the registration asset's metadata)."""
     gap, _ = pose_gap(np.linalg.inv(found.best), np.linalg.inv(fine), corners)
-    pin, weak = found.fit.pinned(fine @ np.linalg.inv(found.frame), gate.pin_distance)
+    in_fit = fine @ np.linalg.inv(found.frame)
+    pin, weak = found.fit.pinned(in_fit, gate.pin_distance)
+    fine_net = found.fit.net(in_fit)
+    # The net slid along the weak direction: its drop each way says whether the scan pins the pose there too.
+    slides, along_nets = found.fit.profile(in_fit, weak, gate)
+    drop = min(fine_net - along_nets[slides < 0].max(), fine_net - along_nets[slides > 0].max()) / max(fine_net, 1)
     # How far the fine pose places the design from the coarse pose along the weak direction (at its centre).
     centre = corners.mean(axis=0)
     along = abs(float((apply(found.frame @ np.linalg.inv(fine), centre[None])[0] - centre) @ weak))
@@ -375,11 +396,12 @@ def judge(
         "gate_peak_led": bool(found.peak_led),
         "gate_fine_vs_search_m": round(float(gap), 4),
         "gate_fine_vs_other_start_m": float("nan"),  # (with ``second`` only)
-        "gate_fine_net": net_of(found, fine),
+        "gate_fine_net": fine_net,
         "gate_search_net": net_of(found, found.best),
         "gate_other_start_net": float("nan"),
         "gate_wall_pin": round(pin, 4),
         "gate_unpinned_move_m": round(along, 4),
+        "gate_profile_drop": round(float(drop), 4),
     }
     moved_start = not np.array_equal(found.start, found.frame)
     confirmed = gap <= gate.max_gap or (fine_travels and not found.peak_led and not moved_start)
@@ -393,7 +415,10 @@ def judge(
             confirmed = True
         else:  # the pose depends on where the fit starts: the one taken must explain clearly more
             lead = second[1] / max(second[2], 1)
-            confirmed = lead >= gate.min_lead and second[1] > 0
+            # ... by min_lead, or by the share every pose slid along the weak direction explains less when that
+            # pins it (the sweep's 08-22 y +0.5 m: 0.3 cm from the truth, the other fit 0.69 m along, 1.012x)
+            pinned_lead = drop >= gate.min_profile_drop and lead >= 1 / (1 - gate.min_profile_drop)
+            confirmed = (lead >= gate.min_lead or pinned_lead) and second[1] > 0
     seen = (
         f"its best pose explains {100 * found.explained:.0f} % of the scan near the design, the best other "
         f"{100 * found.runner_up:.0f} %"
@@ -415,7 +440,8 @@ def judge(
             f"the scan sits {found.moved_m:.2f} m from where the coarse step puts it, and the fine step lands "
             f"{figures['gate_fine_vs_other_start_m']:.2f} m apart from the search's pose and from the coarse pose; "
             f"the better explains {lead:.3f}x as much of the scan near the design, net of what it leaves "
-            f"unexplained (at least {gate.min_lead:g}x needed to tell): date not measured"
+            f"unexplained (at least {gate.min_lead:g}x needed to tell, or {1 / (1 - gate.min_profile_drop):.3f}x "
+            f"where the net slid along the walls' weakest direction pins the pose): date not measured"
         )
     elif not confirmed:
         other = (
@@ -428,11 +454,12 @@ def judge(
             f"{found.moved_m:.2f} m from the coarse one{other} (at most {gate.max_gap:g} m; {seen}): no two "
             "estimates of the pose agree; date not measured"
         )
-    elif pin < gate.min_pin and along > gate.max_unpinned_move:
+    elif pin < gate.min_pin and drop < gate.min_profile_drop and along > gate.max_unpinned_move:
         problem = (
             f"the scan's walls do not pin the pose along the design's bearing {np.degrees(np.arctan2(weak[1], weak[0])) % 180:.0f} deg "
             f"(sliding {gate.pin_distance:g} m along it loses {100 * pin:.0f} % of their explained points, "
-            f"{100 * gate.min_pin:.0f} % needed), and the registration places the design {along:.2f} m from where "
+            f"{100 * gate.min_pin:.0f} % needed; slid {gate.profile_distance:g}-{gate.profile_reach:g} m it explains "
+            f"{100 * drop:.1f} % less net, {100 * gate.min_profile_drop:g} % needed), and the registration places the design {along:.2f} m from where "
             f"the coarse step puts it along that bearing (at most {gate.max_unpinned_move:g} m): date not measured"
         )
     else:

@@ -104,9 +104,10 @@ def test_a_fine_pose_that_agrees_neither_with_the_search_nor_the_other_start_is_
     assert figures["gate_fine_vs_search_m"] == 0.0
 
 
-def _corridor(rng, spacing: float, length: float = 30.0):
+def _corridor(rng, spacing: float, length: float = 30.0, end: float = 0.0):
     """Points and normals of two 2 m walls 4 m apart along x, their tops and a 0.5 m slab between them: nothing
-    faces along x, so nothing pins a pose along the corridor."""
+    faces along x, so nothing pins a pose along the corridor; with ``end``, a wall that high closes it at x =
+    ``length`` (a deck's end, an end panel's face)."""
     out_p, out_n = [], []
 
     def plane(origin, u, v, nu, nv, normal):
@@ -121,6 +122,8 @@ def _corridor(rng, spacing: float, length: float = 30.0):
     plane([0, 4, 0], x, z, length, 2, -y)
     plane([0, 3.7, 2], x, y, length, 0.3, z)
     plane([0, 1, 0.5], x, y, length, 2, z)
+    if end:
+        plane([length, 0, 0], y, z, 4, end, -x)
     return np.vstack(out_p), np.vstack(out_n)
 
 
@@ -151,6 +154,50 @@ def test_a_pose_moved_along_a_direction_no_wall_pins_is_refused():
     assert abs(refused.value.figures["gate_unpinned_move_m"] - 0.3) < 0.01
     across = judged(from_rotation_translation(np.eye(3), [0.0, 0.03, 0.0]))  # across it the walls pin the pose
     assert across["gate_unpinned_move_m"] < 0.01
+
+
+@pytest.fixture(scope="module")
+def closed_corridor():
+    """The corridor closed at one end by a 0.5 m wall, scanned 0.3 m along it from where the coarse pose (the
+    identity) puts it; the search around the coarse pose."""
+    rng = np.random.default_rng(7)
+    design = local_search.BasinDesign(*_corridor(rng, 0.05, end=0.5), 0.2)
+    scan, _ = _corridor(rng, 0.08, end=0.5)
+    ground = np.column_stack([rng.uniform(-5, 35, 40_000), rng.uniform(-6, 10, 40_000), np.zeros(40_000)])
+    scan = np.vstack([scan, ground]) + rng.normal(0, 0.01, (len(scan) + len(ground), 3)) + [0.3, 0.0, 0.0]
+    found = local_search.search(design, scan, np.eye(4), BasinConfig(), keep_start=0.15)
+    truth = from_rotation_translation(np.eye(3), [-0.3, 0.0, 0.0])  # scan -> design
+
+    def judged(pose, second=None):  # the pose as the search's best and the fine step's: nothing else to disagree
+        found_it = dataclasses.replace(found, best=pose, start=np.eye(4))
+        return local_search.judge(found_it, pose, design.corners, BasinConfig(), GateConfig(), "d", second=second)
+
+    return judged, truth
+
+
+def test_of_two_fits_landing_apart_one_the_net_profile_pins_needs_a_smaller_lead(closed_corridor):
+    """The sweep's 08-22 y +0.5 m: the fit from the search's start 0.3 cm from the truth, the one from the coarse
+    pose 0.69 m along the bridge, explaining 1.012x less net: refused for want of 1.02x. Where every pose slid
+    0.3-0.5 m along explains 1 % less, a lead of 1/0.99 tells; where it does not, it is still refused."""
+    judged, truth = closed_corridor
+    other = from_rotation_translation(np.eye(3), [0.6, 0.0, 0.0]) @ truth
+    figures = judged(truth, second=(other, 1012, 1000))
+    assert figures["gate_profile_drop"] >= GateConfig().min_profile_drop
+    with pytest.raises(RegistrationError, match="needed to tell, or 1.010x where the net slid"):
+        judged(truth, second=(other, 1008, 1000))
+
+
+def test_a_pose_the_walls_leave_free_is_taken_where_the_end_of_the_corridor_puts_it(closed_corridor):
+    """The closing wall is 2.5 % of the walls the scan explains, too few for the walls' share (6 %), but every
+    pose slid 0.3-0.5 m along the corridor explains 3 % less net (the sweep's 08-22, an end panel's and the
+    deck's ends against the parapets: the fine step 0.3 cm from the truth, refused). The pose is accepted 0.3 m
+    from the coarse pose; one 0.3 m past it, which the end does not put there, is refused."""
+    judged, truth = closed_corridor
+    figures = judged(truth)
+    assert figures["gate_wall_pin"] < GateConfig().min_pin and abs(figures["gate_unpinned_move_m"] - 0.3) < 0.01
+    assert figures["gate_profile_drop"] >= GateConfig().min_profile_drop
+    with pytest.raises(RegistrationError, match="walls do not pin the pose .* 0.60 m from where the coarse step"):
+        judged(from_rotation_translation(np.eye(3), [-0.3, 0.0, 0.0]) @ truth)
 
 
 def test_a_pose_moved_across_walls_that_pin_it_is_accepted(scene):

@@ -130,3 +130,27 @@ def test_spr811_refuses_a_demo_date_shifted_farther_than_its_pairs_reach(tmp_pat
     message = str(refused.value)
     assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
     assert "from the pose the correlation search found" in message
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory) -> Path:
+    from progress_pipeline.simulate import generate_demo_project
+
+    return generate_demo_project(tmp_path_factory.mktemp("demo") / "demo", preset="test", dates=["2018-08-22"])
+
+
+def test_a_demo_date_the_deck_ends_pin_is_recovered_from_a_shift_along_the_bridge(demo, tmp_path):
+    """The demo's 2018-08-22 with its scans 0.1 m off in y (0.11 m along the bridge): the fine step lands 0.3 cm
+    from the truth, but the walls across the bridge are 3-4 % of those the scan explains (6 % needed), and the
+    date was refused. Slid 0.3-0.5 m along the bridge every pose explains 1.4 % less net: accepted, within 2 cm
+    of the truth."""
+    from progress_pipeline.config import GateConfig
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    folder = make_case(demo, "2018-08-22", Case(shift=(0.0, 0.1, 0.0)), tmp_path / "y")
+    row, _ = run_case(folder, "coverage")
+    error = registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]
+    assert error["registration_error_m"] < 0.02
+    gate = GateConfig()
+    assert row["gate_wall_pin"] < gate.min_pin and row["gate_unpinned_move_m"] > gate.max_unpinned_move  # walls alone
+    assert row["gate_profile_drop"] >= gate.min_profile_drop

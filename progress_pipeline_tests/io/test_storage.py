@@ -143,7 +143,8 @@ def test_same_content_on_a_multipart_object_compares_the_bytes(s3_env, tmp_path)
     assert "-" in storage.stat("landing/p/scans/big.laz").token
     assert storage.same_content(big, "landing/p/scans/big.laz")
     other = tmp_path / "other.laz"
-    other.write_bytes(big.read_bytes()[:-1] + b"\0")
+    data = big.read_bytes()
+    other.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))  # the last byte changed (a zero put there may not)
     assert not storage.same_content(other, "landing/p/scans/big.laz")
 
 

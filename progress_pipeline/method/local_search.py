@@ -26,8 +26,8 @@ What it returns is used twice:
 The scan's ground (``ground``) takes no part: it lies level with every unbuilt slab and footing. Two fine
 poses from two starts are told apart by what each explains net of what it leaves unexplained (``_Fit.net``);
 a pose neither the scan's walls (``_Fit.pinned``) nor its net slid along it (``_Fit.profile``) pin along some
-plan direction stays where the coarse step put it along it. Measured in docs/accuracy.md ("the registration sweep", "After, on by default"): 07-24
-recovered from every measured shift to 1 m and heading error to 2 deg (within 0.4 cm); 06-22 (little built,
+plan direction stays where the coarse step put it along it. Measured in docs/accuracy.md ("the registration
+sweep", "After, on by default"): 07-24 recovered from every measured shift to 1 m and heading error to 2 deg (within 0.4 cm); 06-22 (little built,
 nothing pins it along the bridge) refused whenever its pose moved along the bridge.
 """
 
@@ -367,10 +367,9 @@ def judge(
     - the scan pins it in plan: sliding it ``gate.pin_distance`` along the walls' weakest direction loses at
       least ``gate.min_pin`` of their explained points, or sliding it ``gate.profile_distance`` to
       ``gate.profile_reach`` each way (``_Fit.profile``) leaves at least ``gate.min_profile_drop`` less net
-      (the ends of a deck, of parapets and wingwalls pin
-      it too: the sweep's 08-22, the walls losing 3-4 %, the net 1.4 %), or else it lies within
-      ``gate.max_unpinned_move`` of the coarse pose along that direction (the scan does not say where the date
-      sits along it: only the control points do).
+      (the ends of a deck, of parapets and wingwalls pin it too: the sweep's 08-22 y +0.1 m, the walls losing
+      3.7 %, the net 1.4 %), or else it lies within ``gate.max_unpinned_move`` of the coarse pose along that
+      direction (the scan does not say where the date sits along it: only the control points do).
 
     Else the date is refused (``RegistrationError`` with the figures). Returns the figures (``gate_*``:
     registration.csv and the registration asset's metadata)."""
@@ -459,7 +458,8 @@ def judge(
             f"the scan's walls do not pin the pose along the design's bearing {np.degrees(np.arctan2(weak[1], weak[0])) % 180:.0f} deg "
             f"(sliding {gate.pin_distance:g} m along it loses {100 * pin:.0f} % of their explained points, "
             f"{100 * gate.min_pin:.0f} % needed; slid {gate.profile_distance:g}-{gate.profile_reach:g} m it explains "
-            f"{100 * drop:.1f} % less net, {100 * gate.min_profile_drop:g} % needed), and the registration places the design {along:.2f} m from where "
+            f"{100 * drop:.1f} % less net, {100 * gate.min_profile_drop:g} % needed), and the registration places "
+            f"the design {along:.2f} m from where "
             f"the coarse step puts it along that bearing (at most {gate.max_unpinned_move:g} m): date not measured"
         )
     else:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -533,16 +534,26 @@ class CellEvidence:
     formed: np.ndarray  # (C,) bool: off a side face and proud of it (a form skin)
 
 
+def sight_lines(
+    scan_in_design: np.ndarray, meshes: list[tuple[np.ndarray, np.ndarray]] | None, scanner: ScannerModel
+) -> tuple[np.ndarray, np.ndarray, object]:
+    """What the visibility model looks through, apart from the cells: the scanner's stations along its path,
+    the scan thinned to 5 cm as occluders, and the design meshes' self-occlusion test (None without meshes)."""
+    stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
+    occluders = scan_in_design[voxel_downsample(scan_in_design, 0.05)]
+    return stations, occluders, (mesh_self_occlusion(meshes) if meshes else None)
+
+
 def cell_evidence(
     virtual: VirtualCloud,
     cells: SurfaceCells,
-    scan_in_design: np.ndarray,
     supported: tuple[np.ndarray, np.ndarray],
-    meshes: list[tuple[np.ndarray, np.ndarray]] | None,
+    sight: tuple[np.ndarray, np.ndarray, object],
     scanner: ScannerModel,
     cfg: CoverageConfig,
 ) -> CellEvidence:
-    """``supported``: (design point index, signed offset) of the supporting scan points (``support``)."""
+    """``supported``: (design point index, signed offset) of the supporting scan points (``support``);
+    ``sight``: the date's ``sight_lines``."""
     design_index, offset = supported
     cell = cells.of_point[design_index]
     n_cells = len(cells.area)
@@ -575,9 +586,7 @@ def cell_evidence(
         & (cells.face != DOWN)
     )
 
-    stations = estimate_trajectory(scan_in_design, scanner.sensor_height)
-    occluders = scan_in_design[voxel_downsample(scan_in_design, 0.05)]
-    self_occ = mesh_self_occlusion(meshes) if meshes else None
+    stations, occluders, self_occ = sight
     weight, through = observation_weight(
         cells.centre, cells.normal, cells.element, occluders, stations, scanner, self_occ
     )
@@ -694,13 +703,16 @@ def measure(
     if scan is None:
         raise ValueError("the coverage method measures on the as-built scan; pass scan=")
     t, spacing, cfg = config.thresholds, config.sampling.spacing, config.coverage
-    cells = cells_of(virtual, spacing, cfg)
     to_design = np.linalg.inv(registration.transform)
     in_design = apply(to_design, scan)
-    # The date's segments are its supporting scan points (``segment``): their design points and offsets are
-    # re-derived geometrically, without the local normals that selected them (the costly part).
-    _, design_index, offset = _near_faces(virtual, apply(to_design, segments.points), t.match, spacing)
-    evidence = cell_evidence(virtual, cells, in_design, (design_index, offset), meshes, config.scanner, cfg)
+    # The sight lines do not depend on the cells: made beside them, on the other core (the same values).
+    with ThreadPoolExecutor(1) as pool:
+        sight = pool.submit(sight_lines, in_design, meshes, config.scanner)
+        cells = cells_of(virtual, spacing, cfg)
+        # The date's segments are its supporting scan points (``segment``): their design points and offsets are
+        # re-derived geometrically, without the local normals that selected them (the costly part).
+        _, design_index, offset = _near_faces(virtual, apply(to_design, segments.points), t.match, spacing)
+        evidence = cell_evidence(virtual, cells, (design_index, offset), sight.result(), config.scanner, cfg)
     return [element_poc(cells, evidence, i, name, cfg) for i, name in enumerate(virtual.names)]
 
 

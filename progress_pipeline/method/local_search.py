@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -489,20 +490,28 @@ def register(
     one of the two that explains ``gate.min_lead`` times the other's net (``_Fit.net``) is taken, and the gate
     (``judge``) refuses the date when neither does and they land apart. ``fine_travels``: see ``judge``."""
     coarse_start = np.linalg.inv(coarse_transform)
-    found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start)
+    # The fit from the coarse pose is needed whatever the search finds when there is a second opinion (it is the
+    # fit, or the second opinion): made beside the search, on the other core (numpy and the KD-tree release the
+    # lock; the same arithmetic, so the same pose).
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        from_coarse = pool.submit(fit, coarse_start, True) if second_opinion else None
+        found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start)
+        moved = not np.array_equal(found.start, coarse_start)
+        registration = None if moved or from_coarse is None else from_coarse.result()
+        if registration is None:  # moved, no second opinion, or the fit from the coarse pose slid beyond its reach
+            registration = fit(found.start, False)
+        if registration is None or not np.isfinite(registration.rmse):
+            return registration
+        fine = np.linalg.inv(registration.transform)
+        second = None
+        if second_opinion and moved:
+            other = from_coarse.result()
+            if other is not None and np.isfinite(other.rmse):
+                pose = np.linalg.inv(other.transform)
+                nets = net_of(found, fine), net_of(found, pose)
+                second = (pose, nets[0], nets[1])
+                if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
+                    registration, fine, second = other, pose, (fine, nets[1], nets[0])
     corners = basin_design(virtual, basin).corners
-    registration = fit(found.start, False)
-    if registration is None or not np.isfinite(registration.rmse):
-        return registration
-    fine = np.linalg.inv(registration.transform)
-    second = None
-    if second_opinion and not np.array_equal(found.start, coarse_start):
-        other = fit(coarse_start, True)
-        if other is not None and np.isfinite(other.rmse):
-            pose = np.linalg.inv(other.transform)
-            nets = net_of(found, fine), net_of(found, pose)
-            second = (pose, nets[0], nets[1])
-            if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
-                registration, fine, second = other, pose, (fine, nets[1], nets[0])
     figures = judge(found, fine, corners, basin, gate, where, second=second, fine_travels=fine_travels)
     return dataclasses.replace(registration, figures=figures)

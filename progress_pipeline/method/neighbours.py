@@ -164,6 +164,16 @@ class NearestTracker:
             self.radius = np.sqrt(np.einsum("ij,ij->i", offset, offset))
         self.queries += len(current)
 
+    def _narrow(self, bound: float) -> None:
+        """The reference under a smaller ``bound`` (ICP's next stage), without querying: the nearest and second
+        nearest fixed points within the old reach are those within the new one, where they lie within it."""
+        reach = self._reach(bound)
+        self.has = self.has & (self.d1 < reach)
+        self.d1 = np.where(self.has, self.d1, np.inf)
+        self.d2 = np.minimum(self.d2, reach)
+        self.margin = self.d2 - self.d1 - 1e-9
+        self.bound = bound
+
     def _moved(self, current: np.ndarray, transform) -> np.ndarray:
         if transform is not None and self.transform is not None:
             return _motion_bound(transform, self.transform, self.centre, self.radius)
@@ -177,6 +187,8 @@ class NearestTracker:
         distance inf and index ``tree.n``, as ``Tree.query(current, distance_upper_bound=bound)``.
         ``transform``: see the class."""
         n = len(current)
+        if self.reference is not None and len(current) == len(self.reference) and _narrower(bound, self.bound):
+            self._narrow(bound)
         fresh = self.reference is None or bound != self.bound or len(current) != len(self.reference)
         if not fresh:
             moved2 = 2.0 * self._moved(current, transform)
@@ -204,6 +216,11 @@ class NearestTracker:
             distance[beyond] = np.inf
             index[beyond] = self.tree.n
         return distance, index
+
+
+def _narrower(new, old) -> bool:
+    """A bound strictly inside the one before (None: unbounded)."""
+    return new is not None and (old is None or new < old)
 
 
 class RigidNearest:

@@ -30,6 +30,7 @@ class PlaneIcpResult:
 
 
 NORMALS_CHUNK = 250_000  # query points per block: bounds the (chunk, k) neighbour arrays to ~24 MB each
+PARALLEL_BLOCK = 20_000  # fewer query points than twice this are one block (threads would cost more than they save)
 
 
 def estimate_normals(
@@ -65,21 +66,22 @@ def estimate_normals(
     coords = np.ascontiguousarray(in_order.T)  # (3, n)
     tree = Tree(in_order)
     order = np.argsort(wanted_rank)
-    starts = list(range(0, m, NORMALS_CHUNK))
+    # Blocks on two threads, each its KD-tree query (C, the lock released) then its moments (numpy, released
+    # too): every point's normal is its own rows' arithmetic, so the blocks' split does not change a value.
+    chunk = min(NORMALS_CHUNK, max(PARALLEL_BLOCK, -(-m // 2)))
+    starts = list(range(0, m, chunk))
 
-    def knn(start):
-        pos = order[start : start + NORMALS_CHUNK]
+    def block(start):
+        pos = order[start : start + chunk]
         query = tree.points[wanted_rank[pos]]
-        return pos, query, tree.query(query, k=k, ordered=True)[1]
+        idx = tree.query(query, k=k, ordered=True)[1]
+        _block_normals(coords, query, idx.reshape(len(pos), k), k, pos, normals, planarity)
 
-    # The next block's KD-tree query (C, GIL released) runs while this block's moments are computed.
-    with ThreadPoolExecutor(1) as pool:
-        pending = pool.submit(knn, starts[0])
-        for block in range(len(starts)):
-            pos, query, idx = pending.result()
-            if block + 1 < len(starts):
-                pending = pool.submit(knn, starts[block + 1])
-            _block_normals(coords, query, idx.reshape(len(pos), k), k, pos, normals, planarity)
+    if len(starts) == 1:
+        block(0)
+    else:
+        with ThreadPoolExecutor(2) as pool:
+            list(pool.map(block, starts))
     return normals, planarity
 
 
@@ -166,12 +168,13 @@ def point_to_plane_icp(
             n_fixed = fixed_normals[j[ok]]
             n_moving = np.einsum("ij,kj->ik", moving_normals[ok], transform[:3, :3])
             agreement = np.einsum("ij,ij->i", n_fixed, n_moving)
-            ok_idx = np.flatnonzero(ok)[(agreement if oriented else np.abs(agreement)) >= min_normal_agreement]
+            agree = np.flatnonzero((agreement if oriented else np.abs(agreement)) >= min_normal_agreement)
+            ok_idx = np.flatnonzero(ok)[agree]
             if len(ok_idx) < 6:
                 return PlaneIcpResult(transform, float("inf"), len(ok_idx), total, False)
             p = current[ok_idx]
             q = fixed_points[j[ok_idx]]
-            n = fixed_normals[j[ok_idx]]
+            n = n_fixed[agree]
             residual = np.einsum("ij,ij->i", p - q, n)
             weight = 1.0 / (1.0 + (residual / kernel) ** 2) ** 2  # Geman-McClure
             if fixed_patches is not None:

@@ -7,6 +7,8 @@ edges, which keeps hull outlines exact.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pandas as pd
 
@@ -112,12 +114,12 @@ def deduplicate(points: np.ndarray, normals: np.ndarray, tolerance: float) -> tu
 
 def virtual_cloud(elements: list[ElementMesh] | tuple[ElementMesh, ...], spacing: float) -> VirtualCloud:
     """Sample every element's surfaces; labels index the element order given."""
-    points, normals, labels = [], [], []
-    for index, element in enumerate(elements):
-        p, n = sample_triangles(element.vertices, element.faces, spacing)
-        points.append(p)
-        normals.append(n)
-        labels.append(np.full(len(p), index, dtype=np.int32))
+    # Elements are sampled apart, two at a time (numpy and pandas' hashing release the lock; the same samples).
+    with ThreadPoolExecutor(2) as pool:
+        sampled = list(pool.map(lambda e: sample_triangles(e.vertices, e.faces, spacing), elements))
+    points = [p for p, _ in sampled]
+    normals = [n for _, n in sampled]
+    labels = [np.full(len(p), index, dtype=np.int32) for index, p in enumerate(points)]
     return VirtualCloud(
         points=np.concatenate(points),
         labels=np.concatenate(labels),

@@ -653,16 +653,26 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+GC_THRESHOLD = 10_000  # objects allocated between young-generation collections (default 700)
+
+
 def main(argv: list[str] | None = None) -> int:
     # At exit the interpreter collects every object still tracked (~0.4 M after a run: Dagster's, pandas',
     # matplotlib's; ~1 s); frozen, they are freed with the process instead, unexamined.
     atexit.register(gc.freeze)
+    # A run allocates millions of small containers (Dagster's events, pandas', matplotlib's): at the default
+    # first threshold (700) the cyclic collector ran ~1,200 times in a 6 M-point `run --export`, 1.45 s in all,
+    # holding the lock; at 10,000, ~90 times, 0.75 s (measured). Restored on return (tests call ``main``).
+    thresholds = gc.get_threshold()
+    gc.set_threshold(GC_THRESHOLD, *thresholds[1:])
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except PipelineError as err:
         print(f"progress-pipeline: {err}", file=sys.stderr)
         return 2
+    finally:
+        gc.set_threshold(*thresholds)
 
 
 if __name__ == "__main__":

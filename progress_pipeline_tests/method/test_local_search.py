@@ -5,6 +5,8 @@ scanned as the same surfaces resampled with 1 cm noise on open ground, the scan 
 from __future__ import annotations
 
 import dataclasses
+import threading
+import types
 
 import numpy as np
 import pytest
@@ -277,3 +279,23 @@ def test_a_pose_lining_the_scan_up_with_unbuilt_elements_does_not_win_over_the_b
     assert error < 0.02 and degrees < 0.1
     assert registration.figures["gate_fine_vs_other_start_m"] > 0.2  # the two fits did land apart
     assert registration.figures["gate_fine_net"] > registration.figures["gate_other_start_net"]
+
+
+def test_the_fit_from_the_coarse_pose_is_made_while_the_search_runs(monkeypatch):
+    # It is needed whatever the search finds (the fit itself, or the second opinion), so it runs on the other
+    # core beside the search; the search waits here until it has begun (sequentially it never would).
+    started, calls = threading.Event(), []
+
+    def fit(start, give_up):
+        calls.append(give_up)
+        started.set()
+        return None  # slid beyond its reach: ``register`` fits again from the search's start without giving up
+
+    def search(design, scan, start, cfg, keep_start):
+        assert started.wait(5), "the search ran before the fit from the coarse pose began"
+        return types.SimpleNamespace(start=start)
+
+    monkeypatch.setattr(local_search, "search", search)
+    monkeypatch.setattr(local_search, "basin_design", lambda virtual, cfg: None)
+    out = local_search.register(None, np.zeros((0, 3)), np.eye(4), BasinConfig(), GateConfig(), "d", fit, 0.15, True)
+    assert out is None and calls == [True, False]

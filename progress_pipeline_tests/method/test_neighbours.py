@@ -55,6 +55,27 @@ def test_nearest_tracker_equals_fresh_queries(bound):
     assert tracker.queries < 12 * len(moving)  # it did save queries
 
 
+def test_nearest_tracker_through_narrowing_bounds_equals_fresh_queries_without_querying_anew():
+    # ICP's stages: the bound shrinks 0.30 -> 0.15 -> 0.10 -> 0.07 m while the cloud settles. The reference of
+    # the wider bound serves the narrower one: one full query for the four stages, the answers unchanged.
+    rng = np.random.default_rng(11)
+    fixed, moving = cloud(40_000, 12), cloud(30_000, 13)
+    tree = Tree(fixed)
+    tracker = NearestTracker(tree, morton_order(moving))
+    transform, full = np.eye(4), 0
+    for stage, bound in enumerate((0.30, 0.15, 0.10, 0.07)):
+        for step in range(4):
+            transform = small_motion(rng, 0.002, 0.0002) @ transform
+            current = apply(transform, moving)
+            before = tracker.queries
+            d, i = tracker.query(current, bound, transform=transform)
+            full += tracker.queries - before >= len(moving)
+            d_ref, i_ref = tree.query(current, k=1, distance_upper_bound=bound)
+            assert np.array_equal(i, i_ref), (stage, step)
+            np.testing.assert_allclose(d, d_ref, rtol=1e-12)
+    assert full == 1  # the first query only (before the narrowing: one per stage)
+
+
 def test_rigid_nearest_equals_fresh_queries_and_reports_changes():
     rng = np.random.default_rng(6)
     fixed, moving = cloud(40_000, 7), cloud(30_000, 8)
@@ -91,6 +112,21 @@ def test_estimate_normals_match_eigh():
     planar = planarity > 0.05
     dots = np.abs(np.einsum("ij,ij->i", normals[planar], eigvec[planar, :, 0]))
     assert np.all(dots > 1 - 1e-9)
+
+
+def test_estimate_normals_are_the_same_whatever_the_blocks_and_threads(monkeypatch):
+    # Blocks run on two threads: each point's normal must come out bit for bit as from one block.
+    import progress_pipeline.method.point_to_plane as ptp
+
+    rng = np.random.default_rng(10)
+    xy = rng.random((90_000, 2)) * 10
+    points = np.column_stack([xy, np.sin(xy[:, 0]) + rng.normal(0, 0.01, len(xy))])
+    subset = np.sort(rng.choice(len(points), 70_000, replace=False))
+    together = estimate_normals(points, subset=subset)
+    monkeypatch.setattr(ptp, "NORMALS_CHUNK", 7_000)
+    monkeypatch.setattr(ptp, "PARALLEL_BLOCK", 1_000)
+    apart = estimate_normals(points, subset=subset)
+    assert np.array_equal(together[0], apart[0]) and np.array_equal(together[1], apart[1])
 
 
 def test_rotation_angle_is_accurate_for_tiny_angles():

@@ -499,8 +499,15 @@ class RawPoints:
 
     def points(self) -> np.ndarray:
         out = np.empty(self.xyz.shape, dtype=np.float64)
+        # The reader keeps the passes in order, each one block of rows: slices then, not index arrays.
+        starts = np.searchsorted(self.pass_of, np.arange(len(self.passes) + 1)) if _ascending(self.pass_of) else None
         for p, (scales, shift) in enumerate(self.passes):
-            rows = np.flatnonzero(self.pass_of == p) if len(self.passes) > 1 else slice(None)
+            if len(self.passes) == 1:
+                rows = slice(None)
+            elif starts is not None:
+                rows = slice(int(starts[p]), int(starts[p + 1]))
+            else:
+                rows = np.flatnonzero(self.pass_of == p)
             for k in range(3):  # the reader's operations, in its order (``_read_las_into``)
                 col = np.multiply(self.xyz[rows, k], scales[k])
                 col += shift[k]
@@ -508,6 +515,10 @@ class RawPoints:
                     col *= self.unit_scale
                 out[rows, k] = col
         return out
+
+
+def _ascending(values: np.ndarray) -> bool:
+    return bool(len(values) < 2 or np.all(values[1:] >= values[:-1]))
 
 
 def read_epoch_within(

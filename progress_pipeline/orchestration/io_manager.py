@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import json
 import re
 from collections import OrderedDict
 from collections.abc import Mapping
@@ -37,7 +38,9 @@ from . import codec
 from .jobs import WRITES_INPUTS
 
 PROJECT_KEY = "progress_pipeline/project"  # definition metadata of every asset: its landing project name
-CACHED_VALUES = 4
+# Decoded values a run keeps: every input of a date run at once (settings, design, virtual cloud, scan,
+# registration, segments: at 4 the scan was evicted before raw_poc read it again, 0.66 s at 6 M points).
+CACHED_VALUES = 8
 # Decoded across the runs of one process (``run``, ``backfill`` and ``demo`` execute a run per date): the
 # virtual cloud, whose derived structures (KD-trees, surface cells, the registration's thinned design; 2-3 s
 # at 6 M points) are built once per cloud object, so every date of the process reuses them. Same identity as
@@ -48,8 +51,17 @@ _shared: OrderedDict = OrderedDict()
 # Assets whose every version is kept under archive/ (results and the small per-date tables); the clouds are
 # derived from landing files, which the lake keeps (withdrawn ones too), and are large.
 HISTORY = frozenset(codec.CODECS) - {"as_built_cloud", "virtual_cloud", "segments"}
+# Clouds the same run (the virtual cloud: the same process) reads next: kept as written, decoded from the table
+# just encoded (the file's columns, exactly) and the metadata as the file holds it (JSON), instead of reading
+# the file back (a 6 M-point epoch: 0.19 s to read and unzip the scan's 13 MB, 0.15 s the virtual cloud's 7 MB).
+DECODED_ON_WRITE = frozenset({"virtual_cloud", "as_built_cloud", "segments"})
 INPUT_ASSETS = ("design_elements", "schedule", "precedence", "registration_settings")
 RUN_LOCK_WAIT_S = 6 * 3600.0  # a daemon run waits this long for a command-line run of its project
+
+
+def _json_round_trip(value) -> dict:
+    """``value`` as read back from an asset file's key-value metadata (``Lake.write_asset`` writes ``to_json``)."""
+    return json.loads(to_json(value or {}))
 
 
 class Dated(Mapping):
@@ -160,21 +172,23 @@ class LakeIOManager(dg.ConfigurableIOManager):
         if key in self._cache:
             self._cache.move_to_end(key)
             return self._cache[key]
-        shared = asset in SHARED_ACROSS_RUNS
-        if shared and key in _shared:
+        if asset in SHARED_ACROSS_RUNS and key in _shared:
             _shared.move_to_end(key)
             stored, value = _shared[key]
         else:
             stored = self._checked(rel, self._written.get(key))
             value = codec.CODECS[asset][1](stored.table, stored.data)
-        if shared:
+        self._keep(key, asset, stored, value)
+        return stored, value
+
+    def _keep(self, key: tuple, asset: str, stored: StoredAsset, value) -> None:
+        if asset in SHARED_ACROSS_RUNS:
             _shared[key] = (stored, value)
             while len(_shared) > SHARED_VALUES:
                 _shared.popitem(last=False)
         self._cache[key] = (stored, value)
         while len(self._cache) > CACHED_VALUES:
             self._cache.popitem(last=False)
-        return stored, value
 
     def _step_inputs(self, run_id: str, step_key: str) -> _StepInputs:
         return self._reads.setdefault((run_id, step_key), _StepInputs())
@@ -275,7 +289,13 @@ class LakeIOManager(dg.ConfigurableIOManager):
         }
         rel = lake.asset_rel(project, asset, partition)
         written = lake.record_asset(rel, table, provenance, data, row, keep_version=asset in HISTORY)
-        self._written[lake.file_key(written.rel)] = written.sha256
+        file_key = lake.file_key(written.rel)
+        self._written[file_key] = written.sha256
+        if asset in DECODED_ON_WRITE:  # what a read of the file gives, without reading it back
+            stored = StoredAsset(
+                written.rel, written.sha256, table, _json_round_trip(provenance), _json_round_trip(data)
+            )
+            self._keep(file_key, asset, stored, codec.CODECS[asset][1](table, stored.data))
         context.add_output_metadata(
             {
                 "path": dg.MetadataValue.path(lake.uri(written.rel)),

@@ -439,6 +439,25 @@ def test_the_virtual_cloud_is_decoded_once_per_process_while_its_file_is_unchang
         LakeIOManager(root=str(lake.root))._read(rel)
 
 
+def test_a_date_run_reads_none_of_the_clouds_it_wrote_back_from_their_files(copy, monkeypatch):
+    """The scan and its segments are kept as written (decoded from the table just encoded, the metadata as the
+    file holds it), not read back from their files (a 6 M-point epoch: 0.2 s to read and unzip the scan). What
+    the run measures is what the run that read them back measured."""
+    _root, lake = copy
+    before = lake.read_asset(lake.asset_rel(NAME, "raw_poc", DATE)).to_pandas()
+    read, original = [], Lake.read_asset
+
+    def recording(self, rel, *args, **kwargs):
+        read.append(rel)
+        return original(self, rel, *args, **kwargs)
+
+    monkeypatch.setattr(Lake, "read_asset", recording)
+    assert materialize_in_process(lake, lambda pa: pa.date_keys, partition_key=DATE).success
+    assert not [r for r in read if "/as_built_cloud/" in r or "/segments/" in r], read
+    after = original(lake, lake.asset_rel(NAME, "raw_poc", DATE)).to_pandas()
+    pd.testing.assert_frame_equal(after, before)
+
+
 # ------------------------------------------------------------------------------- tampering, verify
 
 

@@ -48,13 +48,20 @@ def link_or_clone(src: Path, dest: Path) -> str:
 
 
 def clone_tree(src: Path, dest: Path) -> int:
-    """Every file under ``src`` (hidden ones left out) cloned into the same place under ``dest``. Returns the
-    number of files."""
+    """Every file under ``src`` (hidden ones left out) cloned into the same place under ``dest``, with its
+    modification time; one already there with the same size and modification time (cloned by an earlier call,
+    untouched since) is left as it is, as ``rsync`` does. Returns the number of files."""
     src, dest = Path(src), Path(dest)
     n = 0
     for path in sorted(src.rglob("*")):
         rel = path.relative_to(src)
         if path.is_file() and not any(part.startswith(".") for part in rel.parts):
-            clone(path, dest / rel)
             n += 1
+            st, target = path.stat(), dest / rel
+            with contextlib.suppress(OSError):
+                there = target.stat()
+                if (there.st_size, there.st_mtime_ns) == (st.st_size, st.st_mtime_ns):
+                    continue
+            clone(path, target)
+            os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns))
     return n

@@ -378,17 +378,33 @@ class Lake:
         """The file's sha256, remembered in the lake (``.cache/sha256.json``) by what identifies its content
         without reading it: size, mtime, inode and ctime (which only the kernel sets, on any change). A scan
         is read once to be hashed, not on every run that uses it."""
-        path = Path(path)
+        digest, hashed = self._sha256(Path(path))
+        if hashed:
+            self._save_hash_cache()
+        return digest
+
+    def sha256_files(self, paths: Iterable[Path]) -> list[str]:
+        """``sha256`` of each file, the cache written once at the end (not once per file read)."""
+        digests, hashed = [], False
+        for path in paths:
+            digest, read = self._sha256(Path(path))
+            digests.append(digest)
+            hashed |= read
+        if hashed:
+            self._save_hash_cache()
+        return digests
+
+    def _sha256(self, path: Path) -> tuple[str, bool]:
+        """(the file's sha256, whether its bytes were read: the cache did not hold it)."""
         st = path.stat()
         key = f"{path.resolve()}"
         ident = [st.st_size, st.st_mtime_ns, st.st_ino, st.st_ctime_ns]
         cache = self._hash_cache()
         if cache.get(key, (None,))[:4] == ident:
-            return cache[key][4]
+            return cache[key][4], False
         digest = sha256_file(path)
         cache[key] = [*ident, digest]
-        self._save_hash_cache()
-        return digest
+        return digest, True
 
     _HASHES = HASH_CACHE
 
@@ -789,7 +805,7 @@ class Lake:
     def lineage_files(self, project: str | None = None, assets: list[str] | None = None) -> list[Path]:
         """The lineage files (of one project, of some assets), in the order they were written."""
         out = []
-        for name in sorted(self.storage.list(LINEAGE)):
+        for name in self.storage.names(LINEAGE):  # names only: a stat of every row file per call added up
             m = _LINEAGE_NAME_RE.match(name)
             if not m or (project is not None and m["project"] != project):
                 continue

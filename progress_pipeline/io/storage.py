@@ -144,6 +144,16 @@ class Storage:
                 out[name] = self._stat_of(info)
         return dict(sorted(out.items()))
 
+    def names(self, rel_dir: str) -> list[str]:
+        """The names of ``list(rel_dir)``, sorted, without a stat of each file (a local folder: one scandir)."""
+        if not self.is_local:
+            return list(self.list(rel_dir))
+        try:
+            with os.scandir(self.path(rel_dir)) as entries:
+                return sorted(e.name for e in entries if e.is_file() and not _is_temp(e.name))
+        except (FileNotFoundError, NotADirectoryError):
+            return []
+
     def list_dirs(self, rel_dir: str) -> list[str]:
         return sorted(
             info["name"].rstrip("/").rsplit("/", 1)[-1] for info in self._ls(rel_dir) if info.get("type") == "directory"

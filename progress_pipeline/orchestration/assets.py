@@ -637,10 +637,12 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
             # every file under the report folder, named ones first (verify checks each against this listing)
             named = {Path(path).resolve(): name for name, path in files.items()}
             others = sorted(p for p in report_dir.rglob("*") if p.is_file() and not is_temp(p))  # its cache too
+            ordered = sorted(files.items())
+            hashes = lk.sha256_files(Path(path) for _, path in ordered)  # the hash cache written once
             listing = pd.DataFrame(
                 [
-                    {"name": name, "file": lk.relpath(Path(path)), "sha256": lk.hash_source(Path(path))[1]}
-                    for name, path in sorted(files.items())
+                    {"name": name, "file": lk.relpath(Path(path)), "sha256": sha}
+                    for (name, path), sha in zip(ordered, hashes, strict=True)
                 ]
                 + [
                     {"name": p.relative_to(report_dir).as_posix(), "file": lk.relpath(p), "sha256": sha256_file(p)}

@@ -150,9 +150,7 @@ def write_project_pictures(
         path = out / f"{name}.png"
         source = previous.holds(f"{name}.png", digest) if previous is not None else None
         if source is not None:
-            with atomic_output(path) as f:
-                f.write(source.read_bytes())
-            files[name] = path
+            files[name] = _copy(source, path)
         else:
             files[name] = Path(draw(path))
     files["schedule_variance_png"] = plots.schedule_variance_png(table, out / "schedule_variance.png")
@@ -266,6 +264,7 @@ def write_date_report(
     nav: tuple[tuple[str, str], ...] = (("project index", "index.html"),),
     transform: np.ndarray | None = None,
     cache: RenderCache | None = None,
+    project_pictures: Mapping[str, Path] | None = None,
 ) -> dict[str, Path]:
     """One date's page into ``out`` (``out/<date>.html`` and ``out/<date>/``): its element table with status
     and plan, registration, the POC pictures up to that date, the design meshes coloured by status, and the
@@ -273,7 +272,10 @@ def write_date_report(
 
     ``table``: ``element_table`` of all dates (the heat map shows the dates up to this one). ``transform``:
     the date's ``Registration.transform``; by default parsed from ``registration_row`` (9 significant digits).
-    ``cache``: pictures whose inputs did not change since they were drawn are not drawn again."""
+    ``cache``: pictures, and the page itself, whose inputs did not change since they were drawn are not drawn
+    again. ``project_pictures``: ``write_project_pictures``'s files of the same ``table``; on the last date the
+    pictures so far show the whole table, so its ``heat_map`` and ``difference_map`` are copied, byte for byte
+    what drawing them again gives."""
     out = Path(out)
     date = str(date)[:10]
     folder = out / date
@@ -291,13 +293,19 @@ def write_date_report(
     images["Plan vs as-built POC on this date (bar colour = status, black tick = plan)"] = cache.draw(
         folder / "plan_vs_actual.png", (day, date), lambda p: plots.plan_vs_actual_png(table, date, p)
     )
-    images["As-built POC up to this date"] = cache.draw(
-        folder / "heat_map_so_far.png", (so_far,), lambda p: plots.heat_map_png(so_far, p)
-    )
-    if so_far["planned_poc"].notna().any():
-        images["As-built \u2212 planned up to this date"] = cache.draw(
-            folder / "difference_map_so_far.png", (so_far,), lambda p: plots.difference_map_png(so_far, p)
+    whole = (project_pictures or {}) if len(so_far) == len(table) else {}  # the last date: so far = everything
+
+    def so_far_picture(name: str, draw) -> Path:
+        source = whole.get(name)
+        return cache.draw(
+            folder / f"{name}_so_far.png",
+            (so_far,),
+            (lambda p: _copy(source, p)) if source is not None else (lambda p: draw(so_far, p)),
         )
+
+    images["As-built POC up to this date"] = so_far_picture("heat_map", plots.heat_map_png)
+    if so_far["planned_poc"].notna().any():
+        images["As-built \u2212 planned up to this date"] = so_far_picture("difference_map", plots.difference_map_png)
     files.update({f"image:{path.stem}": path for path in images.values()})
 
     status = dict(zip(day["element"], day["status"]))
@@ -311,18 +319,35 @@ def write_date_report(
     )
     downloads["design meshes coloured by status (PLY, scan frame)"] = f"{date}/{MESH_NAME}"
     downloads["status of each mesh (JSON)"] = f"{date}/{Path(MESH_NAME).stem}.elements.json"
-    files["report"] = html.write_scan_report(
-        out / f"{date}.html",
+    notes = clouds_of_date.notes if clouds_of_date is not None else ()
+    row = dict(registration_row)
+    # The page embeds its pictures: it is drawn again when one of their bytes, a value it shows, a link (a date
+    # added after it) or the code that writes pages changed, and kept otherwise.
+    page_inputs = (
+        html.code_digest(),
         date,
-        dict(registration_row),
+        sorted(row.items()),
         day,
-        images,
+        [(caption, hashlib.sha256(Path(path).read_bytes()).hexdigest()) for caption, path in images.items()],
         project.config.name,
-        nav=nav,
-        downloads=downloads,
-        notes=clouds_of_date.notes if clouds_of_date is not None else (),
+        list(nav),
+        sorted(downloads.items()),
+        list(notes),
+    )
+    files["report"] = cache.draw(
+        out / f"{date}.html",
+        page_inputs,
+        lambda p: html.write_scan_report(
+            p, date, row, day, images, project.config.name, nav=nav, downloads=downloads, notes=notes
+        ),
     )
     return files
+
+
+def _copy(source: Path, path: Path) -> Path:
+    with atomic_output(path) as f:
+        f.write(Path(source).read_bytes())
+    return path
 
 
 def write_index_page(
@@ -401,6 +426,7 @@ def write_reports(
     cache = RenderCache(out)
     table = element_table(result.poc, project.schedule)
     files = write_project_pictures(table, project, out, weights_by=weights_by, drawn=drawn)
+    pictures = dict(files)  # the pages read these while this thread adds the pages' files to ``files``
     registration = result.registration
     rows = {str(r["scan_date"])[:10]: r.to_dict() for _, r in registration.iterrows()}
     transforms = dict(transforms or {})
@@ -428,7 +454,7 @@ def write_reports(
             )  # fmt: skip
         return write_date_report(
             out, project, table, rows.get(date, {"scan_date": date}), date, clouds_of_date, tuple(nav),
-            transform=transforms.get(date), cache=cache,
+            transform=transforms.get(date), cache=cache, project_pictures=pictures,
         )  # fmt: skip
 
     # The dates' pages are independent (each its own pictures, meshes and HTML): drawn side by side.

@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import datetime as dt
 import functools
+import hashlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -36,6 +37,18 @@ def _templates() -> jinja2.Environment:
         undefined=jinja2.StrictUndefined,
         trim_blocks=False,
     )
+
+
+@functools.cache
+def code_digest() -> str:
+    """sha256 of the code that shapes a page besides its values: this module, the colours and labels it takes
+    from ``plots`` and ``status``, and the templates (a page the render cache kept is drawn again when any
+    changed)."""
+    here = Path(__file__).parent
+    h = hashlib.sha256()
+    for path in [here / "html.py", here / "plots.py", here / "status.py", *sorted((here / "templates").iterdir())]:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
 
 
 def _render(template: str, path: Path, **values) -> Path:

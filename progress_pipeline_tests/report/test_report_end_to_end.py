@@ -247,3 +247,39 @@ def test_a_second_report_on_the_same_folder_redraws_nothing_and_a_new_date_only_
     assert {p: p.stat().st_mtime_ns for p in drawn} == drawn  # the first date's pictures kept
     assert (report / DATES[1] / "heat_map_so_far.png").is_file()
     assert "next scan" in (report / f"{DATES[0]}.html").read_text()  # its page links the new date
+
+
+def test_a_date_after_the_last_redraws_only_its_page_and_the_link_on_the_one_before(reported, tmp_path, monkeypatch):
+    """A third date after the two: the first page stays as it was (its file untouched), the second is written
+    again for its new "next" link only (its pictures kept), and the new date's heat map and difference map so
+    far are the project's (the whole table), copied byte for byte rather than drawn again. A value a kept page
+    shows, once changed, draws that page again."""
+    from progress_pipeline.report import plots
+    from progress_pipeline.stages import ProjectResult
+
+    project, result, _, _, _, _, _ = reported
+    third = "2018-07-29"
+    poc = pd.concat([result.poc, result.poc[result.poc["scan_date"] == DATES[1]].assign(scan_date=third)])
+    reg = pd.concat(
+        [result.registration, result.registration[result.registration["scan_date"] == DATES[1]].assign(scan_date=third)]
+    )
+    write_reports(ProjectResult(poc=result.poc, registration=result.registration), project, tmp_path)
+    report = tmp_path / "report"
+    first, second = report / f"{DATES[0]}.html", report / f"{DATES[1]}.html"
+    before = {p: (p.stat().st_mtime_ns, p.stat().st_ino) for p in (first, second, *(report / DATES[1]).glob("*.png"))}
+    drawn = []
+    for name in ("heat_map_png", "difference_map_png"):
+        real = getattr(plots, name)
+        monkeypatch.setattr(plots, name, lambda *a, real=real, name=name, **k: drawn.append(name) or real(*a, **k))
+    files = write_reports(ProjectResult(poc=poc, registration=reg), project, tmp_path)
+    assert sorted(drawn) == ["difference_map_png", "heat_map_png"]  # the project's two; the new date's copied
+    for name in ("heat_map", "difference_map"):
+        assert (report / third / f"{name}_so_far.png").read_bytes() == files[name].read_bytes()
+    assert (first.stat().st_mtime_ns, first.stat().st_ino) == before.pop(first)  # not written again
+    assert (second.stat().st_mtime_ns, second.stat().st_ino) != before.pop(second)
+    assert f"next scan ({third})" in second.read_text() and f"next scan ({third})" not in first.read_text()
+    assert {p: (p.stat().st_mtime_ns, p.stat().st_ino) for p in before} == before  # its pictures kept
+    assert IMAGE_DATA.search((report / f"{third}.html").read_text())
+    reg.loc[reg["scan_date"] == DATES[0], "rmse_m"] = 0.0123
+    write_reports(ProjectResult(poc=poc, registration=reg), project, tmp_path)
+    assert "0.012 m" in first.read_text()  # a value it shows changed: drawn again

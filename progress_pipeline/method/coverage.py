@@ -40,7 +40,7 @@ from ..model import (
 )
 from . import local_search
 from .coarse import CoarseRegistration
-from .neighbours import Tree, morton_order, radius_index
+from .neighbours import MORTON_MIN, Tree, morton_order, radius_index
 from .point_to_plane import estimate_normals, plane_residual, point_to_plane_icp
 from .registration import Registration, check_registration
 from .sampling import voxel_downsample
@@ -120,7 +120,28 @@ NEAREST_KEPT = 3  # answers of ``design_nearest`` kept per cloud (a date's scan,
 
 
 def _nearest_key(points: np.ndarray, bound: float) -> tuple:
-    return float(bound), points.shape, hashlib.sha256(points.data).hexdigest() if points.size else ""
+    return float(bound), points.shape, _digest(points)
+
+
+def _digest(points: np.ndarray) -> str:
+    return hashlib.sha256(points.data).hexdigest() if points.size else ""
+
+
+def scan_order(virtual: VirtualCloud, points: np.ndarray) -> np.ndarray:
+    """``morton_order`` of ``points`` (a date's scan in the design frame), kept with the cloud like the nearest
+    answers, keyed by the points' bytes: the labelled cloud's query and segment's both visit the scan in it
+    (0.45 s for 3 M points)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    key = (points.shape, _digest(points))
+    memo = virtual.derived("morton", OrderedDict)
+    if key not in memo:
+        order = morton_order(points)
+        order.flags.writeable = False
+        memo[key] = order
+        while len(memo) > NEAREST_KEPT:
+            memo.popitem(last=False)
+    memo.move_to_end(key)
+    return memo[key]
 
 
 def _remember_nearest(virtual: VirtualCloud, key: tuple, answer: tuple[np.ndarray, np.ndarray]) -> None:
@@ -149,6 +170,8 @@ def design_nearest(
         memo.move_to_end(key)
         return memo[key]
     tree = design_tree(virtual)
+    if order is None and len(points) >= MORTON_MIN:  # as ``Tree.query`` would sort them, kept for the next caller
+        order = scan_order(virtual, points)
     answer = tree.query(points, 1, bound) if order is None else tree.query_in_order(points, order, 1, bound)
     _remember_nearest(virtual, key, answer)
     return answer
@@ -473,7 +496,7 @@ def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float,
     The scan's local normals (12 nearest scan points) are the cost; they are computed only for the points
     that pass the cheap tests first (near a face, over it), and every query runs on the scan sorted in
     Morton order once (cache-friendly)."""
-    perm = morton_order(scan_in_design)
+    perm = scan_order(virtual, scan_in_design)
     in_order = scan_in_design[perm]
     d, j = design_nearest(virtual, scan_in_design, threshold, order=perm)  # in scan order
     near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, nearest=(d[perm], j[perm]))

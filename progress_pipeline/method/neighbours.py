@@ -36,6 +36,7 @@ def radius_index(points: np.ndarray, sliding_midpoint: bool = False) -> cKDTree:
     return cKDTree(points)
 
 
+MORTON_MIN = 50_000  # fewer queries than this go in the caller's order (sorting them would cost more)
 _MORTON_BITS = 16  # per axis; the finest grid used is extent / 2^16 (a few mm over a bridge site)
 
 
@@ -98,7 +99,7 @@ class Tree:
         shape = (m,) if k == 1 else (m, k)
         if self._tree is None or m == 0:
             return np.full(shape, np.inf), np.full(shape, self.n, dtype=np.intp)
-        if ordered or m < 50_000:
+        if ordered or m < MORTON_MIN:
             return self._raw_query(query, k, distance_upper_bound)
         return self.query_in_order(query, morton_order(query), k, distance_upper_bound)
 

@@ -321,6 +321,33 @@ def test_segment_and_measure_ask_the_design_tree_once_and_get_what_a_fresh_query
     assert len(queried) == 2
 
 
+def test_the_labelled_cloud_and_segment_sort_the_scan_once(monkeypatch):
+    """Both visit the date's scan (design frame) in Morton order: the order is kept with the cloud beside the
+    nearest answers, so the labelled cloud's query sorts it and segment reuses it (0.45 s at 3 M points); the
+    segments are those of a process that sorted it again."""
+    from progress_pipeline.method import neighbours
+    from progress_pipeline.report.labels import label_asbuilt
+
+    design = [ElementMesh(n, *map(np.asarray, box_mesh(*b))) for n, b in {SLAB_C: SLAB, WALL_C: WALL}.items()]
+    points = scan([mesh(SLAB_C, *SLAB), mesh(WALL_C, *WALL), ground()])
+    method = coverage.CoverageMethod(CONFIG)
+    registration = method.register(virtual_cloud(design, CONFIG.sampling.spacing), points, identity(), "small scene")
+    alone = method.segment(virtual_cloud(design, CONFIG.sampling.spacing), registration, points)
+    virtual = virtual_cloud(design, CONFIG.sampling.spacing)
+    sorted_rows, original = [], coverage.morton_order
+
+    def counting(query, *args, **kwargs):
+        sorted_rows.append(len(query))
+        return original(query, *args, **kwargs)
+
+    monkeypatch.setattr(coverage, "morton_order", counting)
+    monkeypatch.setattr(neighbours, "morton_order", counting)  # where ``Tree.query`` sorts its queries
+    label_asbuilt(points, virtual, registration.transform, CONFIG.thresholds.match)
+    segments = method.segment(virtual, registration, points)
+    assert sorted_rows.count(len(points)) == 1
+    assert np.array_equal(segments.points, alone.points) and np.array_equal(segments.labels, alone.labels)
+
+
 # A phase of the scan's thinning grid (in the frame, as since issue 19) at which the demo's 08-22 fit collapses
 # unless the fit from the start as given is tried too: without ``fit_min_share`` the fit lands 0.21 m from the
 # search's pose and the date is refused; with it, 2.2 mm from the truth (the only one of 12 random phases, seed

@@ -4,6 +4,7 @@ dagster.yaml (never overwritten); that configuration loads without a warning and
 
 from __future__ import annotations
 
+import gc
 import logging
 import warnings
 from pathlib import Path
@@ -34,8 +35,12 @@ def test_a_new_instance_gets_the_shipped_configuration_and_keeps_an_edited_one(t
     home = inst.prepare_home(tmp_path / "lake" / ".dagster")
     assert (home / "dagster.yaml").read_text() == inst.SHIPPED_CONFIG.read_text()
     assert "location_name: progress_pipeline" in (home / "workspace.yaml").read_text()
+    # Earlier tests' garbage (an ephemeral instance's temporary folder) warns when collected ("Implicitly
+    # cleaning up <TemporaryDirectory>", a ResourceWarning): collected first, and that category is not the question.
+    gc.collect()
     with warnings.catch_warnings(record=True) as caught, caplog.at_level(logging.WARNING):
         warnings.simplefilter("always")
+        warnings.simplefilter("ignore", ResourceWarning)
         with inst.open_instance(tmp_path / "lake") as instance:
             coordinator = instance.run_coordinator
             assert instance.is_persistent and Path(instance.root_directory) == home

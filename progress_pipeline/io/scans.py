@@ -502,12 +502,7 @@ class RawPoints:
         # The reader keeps the passes in order, each one block of rows: slices then, not index arrays.
         starts = np.searchsorted(self.pass_of, np.arange(len(self.passes) + 1)) if _ascending(self.pass_of) else None
         for p, (scales, shift) in enumerate(self.passes):
-            if len(self.passes) == 1:
-                rows = slice(None)
-            elif starts is not None:
-                rows = slice(int(starts[p]), int(starts[p + 1]))
-            else:
-                rows = np.flatnonzero(self.pass_of == p)
+            rows = np.flatnonzero(self.pass_of == p) if starts is None else slice(int(starts[p]), int(starts[p + 1]))
             for k in range(3):  # the reader's operations, in its order (``_read_las_into``)
                 col = np.multiply(self.xyz[rows, k], scales[k])
                 col += shift[k]

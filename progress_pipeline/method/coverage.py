@@ -119,62 +119,60 @@ def design_tree(virtual: VirtualCloud) -> Tree:
 NEAREST_KEPT = 3  # answers of ``design_nearest`` kept per cloud (a date's scan, its segments, one spare)
 
 
-def _nearest_key(points: np.ndarray, bound: float) -> tuple:
-    return float(bound), points.shape, _digest(points)
-
-
-def _digest(points: np.ndarray) -> str:
+def points_digest(points: np.ndarray) -> str:
+    """sha256 of a cloud's bytes (60 ms for 3 M points): what the answers kept with the cloud are keyed by."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
     return hashlib.sha256(points.data).hexdigest() if points.size else ""
 
 
-def scan_order(virtual: VirtualCloud, points: np.ndarray) -> np.ndarray:
-    """``morton_order`` of ``points`` (a date's scan in the design frame), kept with the cloud like the nearest
-    answers, keyed by the points' bytes: the labelled cloud's query and segment's both visit the scan in it
-    (0.45 s for 3 M points)."""
-    points = np.ascontiguousarray(points, dtype=np.float64)
-    key = (points.shape, _digest(points))
-    memo = virtual.derived("morton", OrderedDict)
+def _kept(virtual: VirtualCloud, name: str, key: tuple, build):
+    """``build()`` (arrays, made read-only: every caller asking the same question shares them) kept with the
+    cloud under ``name``, the last ``NEAREST_KEPT`` keys."""
+    memo = virtual.derived(name, OrderedDict)
     if key not in memo:
-        order = morton_order(points)
-        order.flags.writeable = False
-        memo[key] = order
+        value = build()
+        for array in value if isinstance(value, tuple) else (value,):
+            array.flags.writeable = False
+        memo[key] = value
         while len(memo) > NEAREST_KEPT:
             memo.popitem(last=False)
     memo.move_to_end(key)
     return memo[key]
 
 
-def _remember_nearest(virtual: VirtualCloud, key: tuple, answer: tuple[np.ndarray, np.ndarray]) -> None:
-    memo = virtual.derived("nearest", OrderedDict)
-    for a in answer:
-        a.flags.writeable = False  # shared by every caller that asks the same question
-    memo[key] = answer
-    memo.move_to_end(key)
-    while len(memo) > NEAREST_KEPT:
-        memo.popitem(last=False)
+def scan_order(virtual: VirtualCloud, points: np.ndarray, digest: str | None = None) -> np.ndarray:
+    """``morton_order`` of ``points`` (a date's scan in the design frame), kept with the cloud like the nearest
+    answers: the labelled cloud's query and segment's both visit the scan in it (0.45 s for 3 M points).
+    ``digest``: ``points_digest(points)``, when the caller has it."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    key = (points.shape, digest or points_digest(points))
+    return _kept(virtual, "morton", key, lambda: morton_order(points))
 
 
 def design_nearest(
-    virtual: VirtualCloud, points: np.ndarray, bound: float, order: np.ndarray | None = None
+    virtual: VirtualCloud,
+    points: np.ndarray,
+    bound: float,
+    order: np.ndarray | None = None,
+    digest: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(distance, index) of the nearest design point of each of ``points`` (design frame) within ``bound``,
     as ``Tree.query`` answers it (read-only arrays). The last answers are kept with the cloud, keyed by the
-    bound and the points' exact bytes (sha256: 60 ms for 3 M points): the steps of one process that ask the
-    same question (a date's segment, its labelled cloud, its measure) pay one query (1-2 s at 6 M points).
-    A nearest neighbour depends on its query point alone, so a kept answer is the one a new query would give.
-    ``order``: the points' Morton order, when the caller has it."""
+    bound and the points' exact bytes (``points_digest``): the steps of one process that ask the same question
+    (a date's segment, its labelled cloud, its measure) pay one query (1-2 s at 6 M points). A nearest
+    neighbour depends on its query point alone, so a kept answer is the one a new query would give.
+    ``order``: the points' Morton order, when the caller has it (else, for as many points as ``Tree.query``
+    sorts, ``scan_order``'s); ``digest``: ``points_digest(points)``, when the caller has it."""
     points = np.ascontiguousarray(points, dtype=np.float64)
-    key = _nearest_key(points, bound)
-    memo = virtual.derived("nearest", OrderedDict)
-    if key in memo:
-        memo.move_to_end(key)
-        return memo[key]
-    tree = design_tree(virtual)
-    if order is None and len(points) >= MORTON_MIN:  # as ``Tree.query`` would sort them, kept for the next caller
-        order = scan_order(virtual, points)
-    answer = tree.query(points, 1, bound) if order is None else tree.query_in_order(points, order, 1, bound)
-    _remember_nearest(virtual, key, answer)
-    return answer
+    digest = digest or points_digest(points)
+
+    def query():
+        tree, by = design_tree(virtual), order
+        if by is None and len(points) >= MORTON_MIN:
+            by = scan_order(virtual, points, digest)
+        return tree.query(points, 1, bound) if by is None else tree.query_in_order(points, by, 1, bound)
+
+    return _kept(virtual, "nearest", (float(bound), points.shape, digest), query)
 
 
 def cells_of(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) -> SurfaceCells:
@@ -486,7 +484,14 @@ def fine_fit(
     return registration
 
 
-def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float, spacing: float, cfg: CoverageConfig):
+def support(
+    virtual: VirtualCloud,
+    scan_in_design: np.ndarray,
+    threshold: float,
+    spacing: float,
+    cfg: CoverageConfig,
+    digest: str | None = None,
+):
     """Scan points that support a design surface: (scan index, design point index, signed offset).
 
     A supporting point lies within ``threshold`` of the face along its normal, over the face (its nearest
@@ -495,10 +500,11 @@ def support(virtual: VirtualCloud, scan_in_design: np.ndarray, threshold: float,
 
     The scan's local normals (12 nearest scan points) are the cost; they are computed only for the points
     that pass the cheap tests first (near a face, over it), and every query runs on the scan sorted in
-    Morton order once (cache-friendly)."""
-    perm = scan_order(virtual, scan_in_design)
+    Morton order once (cache-friendly). ``digest``: ``points_digest(scan_in_design)``, when the caller has it."""
+    digest = digest or points_digest(scan_in_design)
+    perm = scan_order(virtual, scan_in_design, digest)
     in_order = scan_in_design[perm]
-    d, j = design_nearest(virtual, scan_in_design, threshold, order=perm)  # in scan order
+    d, j = design_nearest(virtual, scan_in_design, threshold, order=perm, digest=digest)  # in scan order
     near, design_index, offset = _near_faces(virtual, in_order, threshold, spacing, nearest=(d[perm], j[perm]))
     normals, planarity = estimate_normals(in_order, subset=near, presorted=True)
     agree = np.abs(np.einsum("ij,ij->i", normals, virtual.normals[design_index])) >= cfg.min_normal_agreement
@@ -538,14 +544,15 @@ def segment(
     to_design = np.linalg.inv(registration.transform)
     in_design = apply(to_design, scan)
     match = config.thresholds.match
-    keep, design_index, _ = support(virtual, in_design, match, config.sampling.spacing, config.coverage)
+    digest = points_digest(in_design)
+    keep, design_index, _ = support(virtual, in_design, match, config.sampling.spacing, config.coverage, digest)
     points = scan[keep]
     # ``measure`` asks the nearest design point of these points again (from the stored segments, in the same
     # process when run in one): its answer is the scan's, row for row, when the points come out the same.
     again = apply(to_design, points)
     if np.array_equal(again, in_design[keep]):
-        d, j = design_nearest(virtual, in_design, match)  # kept by ``support``
-        _remember_nearest(virtual, _nearest_key(again, match), (d[keep], j[keep]))
+        d, j = design_nearest(virtual, in_design, match, digest=digest)  # kept by ``support``
+        _kept(virtual, "nearest", (float(match), again.shape, points_digest(again)), lambda: (d[keep], j[keep]))
     return Segments(points=points, labels=virtual.labels[design_index].astype(np.int32))
 
 

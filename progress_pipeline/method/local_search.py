@@ -500,18 +500,18 @@ def register(
         registration = None if moved or from_coarse is None else from_coarse.result()
         if registration is None:  # moved, no second opinion, or the fit from the coarse pose slid beyond its reach
             registration = fit(found.start, False)
-        if registration is None or not np.isfinite(registration.rmse):
-            return registration
-        fine = np.linalg.inv(registration.transform)
-        second = None
-        if second_opinion and moved:
-            other = from_coarse.result()
-            if other is not None and np.isfinite(other.rmse):
-                pose = np.linalg.inv(other.transform)
-                nets = net_of(found, fine), net_of(found, pose)
-                second = (pose, nets[0], nets[1])
-                if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
-                    registration, fine, second = other, pose, (fine, nets[1], nets[0])
+    if registration is None or not np.isfinite(registration.rmse):
+        return registration
+    fine = np.linalg.inv(registration.transform)
+    second = None
+    if second_opinion and moved:
+        other = from_coarse.result()
+        if other is not None and np.isfinite(other.rmse):
+            pose = np.linalg.inv(other.transform)
+            nets = net_of(found, fine), net_of(found, pose)
+            second = (pose, nets[0], nets[1])
+            if nets[1] >= gate.min_lead * max(nets[0], 1):  # the fit from the coarse pose clearly explains more
+                registration, fine, second = other, pose, (fine, nets[1], nets[0])
     corners = basin_design(virtual, basin).corners
     figures = judge(found, fine, corners, basin, gate, where, second=second, fine_travels=fine_travels)
     return dataclasses.replace(registration, figures=figures)

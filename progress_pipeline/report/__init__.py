@@ -36,6 +36,7 @@ import pandas as pd
 
 from ..config import ProjectConfig
 from ..io._atomic import atomic_output
+from ..io._links import clone
 from ..io.tables import write_csv_atomic
 from ..method.transforms import parse_matrix
 from ..model import ElementMesh, Project, VirtualCloud
@@ -345,8 +346,7 @@ def write_date_report(
 
 
 def _copy(source: Path, path: Path) -> Path:
-    with atomic_output(path) as f:
-        f.write(Path(source).read_bytes())
+    clone(source, path)  # atomic, by reflink where the file system allows
     return path
 
 

@@ -661,8 +661,9 @@ def main(argv: list[str] | None = None) -> int:
     # matplotlib's; ~1 s); frozen, they are freed with the process instead, unexamined.
     atexit.register(gc.freeze)
     # A run allocates millions of small containers (Dagster's events, pandas', matplotlib's): at the default
-    # first threshold (700) the cyclic collector ran ~1,200 times in a 6 M-point `run --export`, 1.45 s in all,
-    # holding the lock; at 10,000, ~90 times, 0.75 s (measured). Restored on return (tests call ``main``).
+    # first threshold (700) the cyclic collector ran ~1,240 times in a 6 M-point `run --export`, 1.45 s in all,
+    # holding the lock; at 10,000, ~90 times, ~0.75 s (measured with gc.callbacks). Restored on return (tests
+    # call ``main``).
     thresholds = gc.get_threshold()
     gc.set_threshold(GC_THRESHOLD, *thresholds[1:])
     args = build_parser().parse_args(argv)

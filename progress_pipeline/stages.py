@@ -29,6 +29,7 @@ from .io.scans import RawPoints, read_epoch, read_epoch_within
 from .method import Method, auto_registration, planning, rules, sampling, visibility
 from .method import coarse as coarse_step
 from .method import units as units_check
+from .method.arrays import column_max, column_min
 from .method.coarse import CoarseRegistration
 from .method.registration import Registration, crop_box
 from .method.transforms import apply, rotation_angle_deg
@@ -115,7 +116,7 @@ def scan_box(virtual: VirtualCloud, coarse: CoarseRegistration) -> tuple[np.ndar
     """The box of the coarse-aligned virtual cloud (scan frame), which ``ingest`` crops around: computed once
     per project, so a date's ingest needs neither the cloud nor its transform."""
     moved = apply(coarse.transform, virtual.points)
-    return moved.min(axis=0), moved.max(axis=0)
+    return column_min(moved), column_max(moved)
 
 
 def ingest(

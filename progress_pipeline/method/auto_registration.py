@@ -32,6 +32,7 @@ from scipy import fft, ndimage
 
 from ..config import AutoRegistrationConfig
 from ..errors import RegistrationError
+from .arrays import column_max, column_min
 from .neighbours import Tree
 from .point_to_plane import estimate_normals, point_to_plane_icp
 from .sampling import voxel_downsample
@@ -93,8 +94,8 @@ def heading_candidates(design_walls: np.ndarray, scan_walls: np.ndarray, cfg: Au
     strongest ``cfg.headings`` distinct ones, each followed by its half-turn twin."""
     centre = design_walls[:, :2].mean(axis=0)
     radius = float(np.max(np.linalg.norm(design_walls[:, :2] - centre, axis=1))) + 2 * cfg.cell
-    low = scan_walls[:, :2].min(axis=0) - radius
-    high = scan_walls[:, :2].max(axis=0) + radius
+    low = column_min(scan_walls[:, :2]) - radius
+    high = column_max(scan_walls[:, :2]) + radius
     shape = tuple(int(s) for s in np.ceil((high - low) / cfg.cell))
     scan_spectrum = fft.rfft2(_plan_image(scan_walls[:, :2], low, shape, cfg.cell), workers=-1)
     anchor = low + np.ceil(radius / cfg.cell) * cfg.cell
@@ -141,8 +142,8 @@ class TranslationSearch:
         self.cfg = cfg
         # Padding (cells): the design's plan radius across, its height up (a turn about z keeps the height).
         pad = np.ceil(np.array([design_radius, design_radius, design_height]) / cfg.grid).astype(int) + 2
-        self.low = scan.min(axis=0) - pad * cfg.grid
-        self.shape = tuple(int(v) for v in np.ceil((scan.max(axis=0) - self.low) / cfg.grid).astype(int) + pad + 2)
+        self.low = column_min(scan) - pad * cfg.grid
+        self.shape = tuple(int(v) for v in np.ceil((column_max(scan) - self.low) / cfg.grid).astype(int) + pad + 2)
         occupied = ndimage.maximum_filter(np.minimum(_voxel_counts(scan, self.low, self.shape, cfg.grid), 1.0), size=2)
         self.spectrum = fft.rfftn(occupied, workers=-1)
 
@@ -201,7 +202,7 @@ class _Surface:
     def near(self, design: np.ndarray, margin: float) -> _Surface:
         """The points within ``margin`` of the box around ``design`` (the rest cannot take part in a fit)."""
         inside = np.all(
-            (self.points >= design.min(axis=0) - margin) & (self.points <= design.max(axis=0) + margin), axis=1
+            (self.points >= column_min(design) - margin) & (self.points <= column_max(design) + margin), axis=1
         )
         return _Surface(self.points[inside], self.normals[inside])
 

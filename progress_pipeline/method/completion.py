@@ -9,6 +9,8 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, Delaunay, QhullError
 
+from .arrays import column_min
+
 
 def top_slice(points: np.ndarray, thickness: float) -> np.ndarray:
     """Points within ``thickness`` below the highest point. (The appendix's strict ``z < max`` would drop a
@@ -29,7 +31,7 @@ def plan_clusters(xy: np.ndarray, distance: float) -> np.ndarray:
     if n == 0:
         return np.zeros(0, dtype=np.int64)
     cell = distance / 20.0
-    keys = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+    keys = np.floor((xy - column_min(xy)) / cell).astype(np.int64)
     keys = keys[:, 0] * (keys[:, 1].max() + 1) + keys[:, 1]
     _, representative, member_of = np.unique(keys, return_index=True, return_inverse=True)
     reps = xy[representative]

@@ -39,6 +39,7 @@ from ..model import (
     VirtualCloud,
 )
 from . import local_search
+from .arrays import column_max, column_min
 from .coarse import CoarseRegistration
 from .neighbours import MORTON_MIN, Tree, morton_order, radius_index
 from .point_to_plane import estimate_normals, plane_residual, point_to_plane_icp
@@ -67,7 +68,7 @@ class SurfaceCells:
 def _cell_keys(virtual: VirtualCloud, size: float, subset: np.ndarray | None = None) -> np.ndarray:
     """One int64 key per (element, face orientation, voxel of ``size``) of each virtual point (of ``subset``
     only, when given: the same keys, the grid still anchored on the whole cloud)."""
-    lo, hi = virtual.points.min(axis=0), virtual.points.max(axis=0)
+    lo, hi = column_min(virtual.points), column_max(virtual.points)
     points, normals, labels = virtual.points, virtual.normals, virtual.labels
     if subset is not None:
         points, normals, labels = points[subset], normals[subset], labels[subset]

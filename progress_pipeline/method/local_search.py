@@ -44,6 +44,7 @@ from scipy import fft, ndimage
 from ..config import BasinConfig, GateConfig
 from ..errors import RegistrationError
 from ..model import VirtualCloud
+from .arrays import column_max, column_min
 from .neighbours import Tree
 from .point_to_plane import estimate_normals
 from .registration import Registration
@@ -89,8 +90,8 @@ def correlation_peaks(design: np.ndarray, scan: np.ndarray, cfg: BasinConfig) ->
     grid = cfg.grid
     w = int(np.ceil(cfg.window / grid))
     centre = design.mean(axis=0)
-    low = design.min(axis=0) - (w + 2) * grid
-    shape = tuple(int(v) for v in np.ceil((design.max(axis=0) + (w + 2) * grid - low) / grid).astype(int))
+    low = column_min(design) - (w + 2) * grid
+    shape = tuple(int(v) for v in np.ceil((column_max(design) + (w + 2) * grid - low) / grid).astype(int))
     target = ndimage.maximum_filter(_occupancy(design, low, shape, grid), size=2)
     spectrum = np.conj(fft.rfftn(target, workers=-1))
     out = []
@@ -119,9 +120,9 @@ def ground(points: np.ndarray, normals: np.ndarray, cfg: BasinConfig) -> np.ndar
     of the scan as the true pose). A slab built on the ground stands its thickness above the ground beside it
     and is kept. Pose-independent: the mask is the scan's, whatever the pose."""
     cell = cfg.ground_cell
-    low = points[:, :2].min(axis=0)
+    low = column_min(points[:, :2])
     ij = np.floor((points[:, :2] - low) / cell).astype(np.int64)
-    dims = ij.max(axis=0) + 1
+    dims = column_max(ij) + 1
     keys = ij[:, 0] * dims[1] + ij[:, 1]
     # Robust lows (a lidar leaves stray returns below the ground: 0.8 % of a small scene's, to 1.5 m down): per
     # cell the tenth percentile of its heights, over the neighbourhood the tenth percentile of the cells'.

@@ -22,6 +22,7 @@ except ImportError:  # pragma: no cover
     _PyKDTree = None
 from scipy.spatial import cKDTree
 
+from .arrays import column_max, column_min
 from .transforms import apply, rotation_angle
 
 BACKEND = "pykdtree" if _PyKDTree is not None else "scipy.cKDTree"
@@ -57,8 +58,8 @@ def morton_order(points: np.ndarray, cell: float = 0.05) -> np.ndarray:
     more than 16 bits per axis). Only query locality depends on it, never a result."""
     if len(points) == 0:
         return np.zeros(0, dtype=np.intp)
-    lo = points.min(axis=0)
-    extent = float(np.max(points.max(axis=0) - lo))
+    lo = column_min(points)
+    extent = float(np.max(column_max(points) - lo))
     cell = max(cell, extent / ((1 << _MORTON_BITS) - 1), 1e-12)
     code = np.zeros(len(points), dtype=np.uint64)
     for axis in range(3):

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import RegistrationError
+from .arrays import column_max, column_min
 from .coarse import CoarseRegistration
 from .icp import point_to_point_icp
 from .matching import NeighbourIndex
@@ -36,7 +37,7 @@ class Registration:
 
 def crop_box(design_in_scan_frame: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
     """The design's bounding box grown by ``margin``: (low, high)."""
-    return design_in_scan_frame.min(axis=0) - margin, design_in_scan_frame.max(axis=0) + margin
+    return column_min(design_in_scan_frame) - margin, column_max(design_in_scan_frame) + margin
 
 
 def check_registration(registration: Registration, min_matches: int, max_rmse: float, where: str) -> Registration:

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 from ..model import ElementMesh, VirtualCloud
+from .arrays import column_max, column_min
 
 
 def sample_triangles(vertices: np.ndarray, faces: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
@@ -96,9 +97,9 @@ def voxel_downsample(points: np.ndarray, voxel: float, phase=0.0, in_frame: bool
     if len(points) == 0:
         return np.zeros(0, dtype=np.intp)
     phase = np.asarray(phase, dtype=np.float64)
-    cells = np.floor((points - (phase if in_frame else points.min(axis=0) - phase)) / voxel).astype(np.int64)
-    cells -= cells.min(axis=0)
-    dims = cells.max(axis=0) + 1
+    cells = np.floor((points - (phase if in_frame else column_min(points) - phase)) / voxel).astype(np.int64)
+    cells -= column_min(cells)
+    dims = column_max(cells) + 1
     keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
     return np.flatnonzero(~pd.Series(keys, copy=False).duplicated(keep="first").to_numpy())
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import column_max, column_min
+
 
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4x4 rigid transform to (N, 3) points.
@@ -71,5 +73,5 @@ def pose_gap(a: np.ndarray, b: np.ndarray, vertices: np.ndarray, shift=0.0) -> t
 
 def box_corners(points: np.ndarray) -> np.ndarray:
     """The eight corners of the points' axis-aligned bounding box (what ``pose_gap`` measures a pose by)."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
+    lo, hi = column_min(points), column_max(points)
     return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])

@@ -15,6 +15,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..config import ScannerModel
+from .arrays import column_max, column_min
 
 VISIBILITY_THREADS = 2  # stations looked from at once
 
@@ -30,9 +31,9 @@ def estimate_trajectory(
     density-weighted centre gives its lateral position; the sensor rides ``sensor_height`` above the
     ground there. An approximation: one line per date, whatever the passes."""
     xy = points[:, :2]
-    lo = xy.min(axis=0)
+    lo = column_min(xy)
     ij = np.floor((xy - lo) / cell).astype(np.int64)
-    dims = ij.max(axis=0) + 1
+    dims = column_max(ij) + 1
     keys = ij[:, 0] * dims[1] + ij[:, 1]
     n_cells = dims[0] * dims[1]
     floor = np.full(n_cells, np.inf)

@@ -52,6 +52,12 @@ class Thresholds(Section):
     successor_complete: float = Field(
         80.0, ge=0, le=100, description="precedence: a successor above this (%) sets its predecessors to 100 %"
     )
+    predecessor_started: float = Field(
+        10.0,
+        ge=0,
+        le=100,
+        description="rule (f): a never-seen element resting on one below this (%) that date is not started",
+    )
     min_matches: int = Field(500, gt=0, description="fewer matched pairs than this fails the date's registration")
     max_rmse: float = _m(0.05, "fine-registration RMSE above this fails the date (noise is 3-4 cm 1 sigma)", le=0.5)
 

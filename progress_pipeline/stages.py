@@ -26,7 +26,7 @@ from .config import ProjectConfig
 from .errors import InputError
 from .io.crs import ScanCRS, check_crs_units, unit_family
 from .io.scans import RawPoints, read_epoch, read_epoch_within
-from .method import Method, auto_registration, planning, rules, sampling, visibility
+from .method import Method, auto_registration, planning, resting, rules, sampling, visibility
 from .method import coarse as coarse_step
 from .method import units as units_check
 from .method.arrays import column_max, column_min
@@ -239,9 +239,15 @@ def roll_up(
     precedence: Sequence[tuple[str, str]],
     schedule: pd.DataFrame,
     config: ProjectConfig,
+    elements: Sequence[ElementMesh] = (),
 ) -> pd.DataFrame:
-    """Steps 7-8: the rules across dates, then planned POC and differences (contract columns first)."""
-    final = rules.apply_rules(raw, element_names, precedence, config.thresholds.successor_complete)
+    """Steps 7-8: the rules across dates, then planned POC and differences (contract columns first). With the
+    design ``elements`` the precedence pairs along the load path (``resting.resting_pairs``) get rule (f)."""
+    supports = resting.resting_pairs(elements, precedence, gap=config.coverage.bearing_gap) if elements else []
+    t = config.thresholds
+    final = rules.apply_rules(
+        raw, element_names, precedence, t.successor_complete, t.predecessor_started, supports=supports
+    )
     compared = planning.compare_with_plan(final, schedule)
     return compared[POC_COLUMNS + [c for c in compared.columns if c not in POC_COLUMNS]]
 

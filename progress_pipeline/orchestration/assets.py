@@ -533,7 +533,12 @@ def project_assets(project: str, owners: tuple[str, ...] = DEFAULT_OWNERS) -> Pr
         if dates:
             raw = pd.concat([raw_poc[d] for d in dates], ignore_index=True)
             poc = stages.roll_up(
-                raw, design_elements.names, precedence.pairs, schedule.table, registration_settings.config
+                raw,
+                design_elements.names,
+                precedence.pairs,
+                schedule.table,
+                registration_settings.config,
+                design_elements.elements,
             )
         else:
             poc = pd.DataFrame({c: pd.Series([], dtype=object) for c in POC_COLUMNS})

@@ -249,7 +249,7 @@ def child_rollup(spec: dict) -> dict:
     times = []
     for _ in range(spec["repeat"]):
         t0 = time.perf_counter()
-        out = P.roll_up(raw, names, project.precedence, project.schedule, project.config)
+        out = P.roll_up(raw, names, project.precedence, project.schedule, project.config, project.elements)
         times.append(time.perf_counter() - t0)
     return {
         "dates": spec["dates"],

@@ -178,7 +178,7 @@ def run_case(folder: Path, method: str, virtual=None):
     registration = stages.register(m, virtual, scan, coarse)
     segments = stages.segment(m, virtual, registration, scan)
     raw = stages.measure(m, virtual, registration, segments, scan, project.elements)
-    poc = stages.roll_up(raw, virtual.names, project.precedence, project.schedule, config)
+    poc = stages.roll_up(raw, virtual.names, project.precedence, project.schedule, config, project.elements)
     return stages.registration_row(scan, registration, coarse), poc
 
 

@@ -153,3 +153,53 @@ def test_difference_is_built_minus_planned():
     schedule = pd.DataFrame({"element": ["Deck"], "date": [dt.date(2018, 7, 6)], "planned_poc": [30.0]})
     out = compare_with_plan(final, schedule)
     assert out.difference.item() == 4 and out.planned_poc.item() == 30
+
+
+# ----------------------------------------------------------------------------------- rule (f): the load path
+
+
+def _occluded_where_none(rows):
+    table_ = raw(rows)
+    table_["status"] = ["occluded" if p is None else ("not-started" if p == 0 else "in-progress") for _, _, p in rows]
+    table_.loc[table_["poc_raw"] == 0, "detected"] = False
+    return table_
+
+
+def test_a_never_seen_element_resting_on_one_not_started_is_not_started_that_date_only():
+    rows = [
+        ("Deck", DATES[0], 0),  # seen, nothing of it built
+        ("Sidewalk", DATES[0], None),  # never seen
+        ("Parapet", DATES[0], None),  # rests on the sidewalk: not started by the chain
+        ("Deck", DATES[1], 100),
+        ("Sidewalk", DATES[1], None),  # on a finished deck, still unseen: nobody knows
+        ("Parapet", DATES[1], None),
+    ]
+    supports = [("Deck", "Sidewalk"), ("Sidewalk", "Parapet")]
+    result = apply_rules(_occluded_where_none(rows), ["Deck", "Sidewalk", "Parapet"], supports, 80.0, 10.0, supports)
+    assert table(result, "Sidewalk")[0] == 0 and np.isnan(table(result, "Sidewalk")[1])
+    assert table(result, "Parapet")[0] == 0 and np.isnan(table(result, "Parapet")[1])
+    first = result[result.scan_date == DATES[0]].set_index("element")["status"]
+    assert first["Sidewalk"] == first["Parapet"] == "not-started"
+
+
+def test_rule_f_needs_the_load_path_a_predecessor_below_the_threshold_and_no_forms():
+    rows = [
+        ("Wingwall", DATES[0], 0),
+        ("Approach", DATES[0], None),
+        ("Girders", DATES[0], 12),
+        ("Deck", DATES[0], None),
+    ]
+    elements = ["Wingwall", "Approach", "Girders", "Deck"]
+    precedence = [("Wingwall", "Approach"), ("Girders", "Deck")]
+    # the approach slab is beside the wingwall, not on it; girders at 12 % can carry a first deck pour
+    result = apply_rules(_occluded_where_none(rows), elements, precedence, 80.0, 10.0, [("Girders", "Deck")])
+    assert np.isnan(table(result, "Approach")[0]) and np.isnan(table(result, "Deck")[0])
+    in_forms = _occluded_where_none([("Deck", DATES[0], 0), ("Sidewalk", DATES[0], None)])
+    in_forms.loc[in_forms.element == "Sidewalk", "status"] = "in-forms"  # forms on it: something is being built
+    result = apply_rules(in_forms, ["Deck", "Sidewalk"], [("Deck", "Sidewalk")], 80.0, 10.0, [("Deck", "Sidewalk")])
+    assert np.isnan(table(result, "Sidewalk")[0])
+    # without the threshold (spr811's tables, the report's rules) nothing is inferred
+    rows = [("Deck", DATES[0], 0), ("Sidewalk", DATES[0], None)]
+    assert np.isnan(
+        table(apply_rules(_occluded_where_none(rows), ["Deck", "Sidewalk"], [("Deck", "Sidewalk")]), "Sidewalk")[0]
+    )

@@ -689,7 +689,9 @@ def element_poc(
         face = UP if share(UP) <= share(SIDE) else SIDE
     elif up_works:
         face = UP
-    elif side_works:
+    elif side_works and (sides_matter or not groups[UP][3]):
+        # A slab's top seen well and empty is not overruled by its edges: they lie on its neighbours' faces (an
+        # approach slab's sides on the wingwalls, its end on the backwall), which support them when built.
         face = SIDE
     elif groups[UP][3] or groups[SIDE][3]:
         face = UP if groups[UP][1] >= groups[SIDE][1] else SIDE

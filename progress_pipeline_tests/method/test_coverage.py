@@ -181,6 +181,17 @@ def test_noisy_slab_edges_do_not_overrule_its_top():
     assert parapet.poc_raw == 60, parapet
 
 
+def test_a_slab_top_seen_well_and_empty_is_not_started_whatever_its_edges_show():
+    """An approach slab not yet cast, its top (610 cells) seen and empty; its edges lie on the wingwalls' and the
+    backwall's faces, which are built, so 39 % of its seen edges look covered (dev bridge 104, 2019-12-08: read 39
+    from the edges). The top decides: not started. A wall poured part way, its top empty and its sides most of
+    what is seen, still reads from its sides."""
+    slab = coverage.element_poc(*_cells(746, 200, seen_up=642, seen_side=80, built_side=31), 0, "ApproachSlab", CFG)
+    assert slab.status == "not-started" and not slab.detected, slab
+    wall = coverage.element_poc(*_cells(36, 680, seen_up=30, seen_side=600, built_side=300), 0, "Wall", CFG)
+    assert wall.poc_raw == 50, wall
+
+
 # ------------------------------------------------------------------ the fine step against forms
 
 

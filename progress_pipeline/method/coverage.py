@@ -141,6 +141,11 @@ def _kept(virtual: VirtualCloud, name: str, key: tuple, build):
     return memo[key]
 
 
+def _nearest_key(bound: float, points: np.ndarray, digest: str) -> tuple:
+    """What ``design_nearest``'s answers are kept under: the bound, the points' shape and bytes."""
+    return float(bound), points.shape, digest
+
+
 def scan_order(virtual: VirtualCloud, points: np.ndarray, digest: str | None = None) -> np.ndarray:
     """``morton_order`` of ``points`` (a date's scan in the design frame), kept with the cloud like the nearest
     answers: the labelled cloud's query and segment's both visit the scan in it (0.45 s for 3 M points).
@@ -173,7 +178,7 @@ def design_nearest(
             by = scan_order(virtual, points, digest)
         return tree.query(points, 1, bound) if by is None else tree.query_in_order(points, by, 1, bound)
 
-    return _kept(virtual, "nearest", (float(bound), points.shape, digest), query)
+    return _kept(virtual, "nearest", _nearest_key(bound, points, digest), query)
 
 
 def cells_of(virtual: VirtualCloud, spacing: float, cfg: CoverageConfig) -> SurfaceCells:
@@ -553,7 +558,7 @@ def segment(
     again = apply(to_design, points)
     if np.array_equal(again, in_design[keep]):
         d, j = design_nearest(virtual, in_design, match, digest=digest)  # kept by ``support``
-        _kept(virtual, "nearest", (float(match), again.shape, points_digest(again)), lambda: (d[keep], j[keep]))
+        _kept(virtual, "nearest", _nearest_key(match, again, points_digest(again)), lambda: (d[keep], j[keep]))
     return Segments(points=points, labels=virtual.labels[design_index].astype(np.int32))
 
 

@@ -163,6 +163,13 @@ class BasinConfig(Section):
     stages: tuple[float, ...] = Field((0.6, 0.4, 0.25, 0.15), min_length=1, description="m, the search's ICP")
     iterations: int = Field(8, gt=0, description="ICP iterations per stage of the search")
     candidates: int = Field(2, gt=0, description="best correlation peaks refined (beside the coarse pose)")
+    starts_off: tuple[float, ...] = Field(
+        (0.3,),
+        description="m: the default method's search also starts its ICP this far from the coarse pose, either way "
+        "along x, y and z (from a start a quarter metre off it can settle farther off still: the sweep's 06-22 "
+        "x +0.25 m; spr811's start moves only to a correlation peak's pose, its 7 cm pairs refining no start the "
+        "search places to a decimetre)",
+    )
     near: float = _m(0.5, "m: scan points this close to the design are judged explained or not", le=10.0)
     explain: float = _m(0.07, "m: a scan point this close to a face (normals agreeing) is explained", le=1.0)
     distinct: float = _m(0.3, "m: a pose placing the design this far from the best is a competitor", le=20.0)

@@ -312,8 +312,9 @@ def register(
     def fit(start: np.ndarray, give_up: bool) -> Registration | None:
         return fine_fit(virtual, scan, coarse, config, where, start=start, give_up=give_up)
 
+    basin = config.basin
     registration = local_search.register(
-        virtual, scan, coarse.transform, config.basin, config.gate, where, fit, config.basin.keep_start, True
+        virtual, scan, coarse.transform, basin, config.gate, where, fit, basin.keep_start, True, True, basin.starts_off
     )
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 

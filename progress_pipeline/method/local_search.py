@@ -7,8 +7,10 @@ the right one's. Before the fine step, this module searches every pose within ``
 steps, a 3-D FFT cross-correlation of voxel occupancy (the design's surfaces against the date's scan, both
 thinned to ``cfg.voxel``) scores every translation on a ``cfg.grid`` lattice (the same correlation
 ``coarse = "auto"`` runs over a whole site, here local to the coarse pose and to one date). The best poses
-(distinct by ``cfg.distinct`` metres) are refined by a robust point-to-plane ICP on the thinned clouds
-(correspondences narrowing ``cfg.stages``) and scored by the share of the scan near the design they explain.
+(distinct by ``cfg.distinct`` metres), the coarse pose, and (default method) the coarse pose moved
+``cfg.starts_off`` either way along x, y and z are refined by a robust point-to-plane ICP on the thinned
+clouds (correspondences narrowing ``cfg.stages``) and scored by the share of the scan near the design they
+explain.
 
 What it returns is used twice:
 
@@ -66,7 +68,7 @@ class SearchResult:
     runner_up: float  # ... the best pose distinct from it (0: none)
     at_edge: bool  # the best pose came from a correlation peak on the edge of the searched range, or lies beyond it
     peak_at_edge: bool  # the strongest correlation peak lies on that edge (the scan's best overlap may lie beyond)
-    peak_led: bool  # the best pose came from a correlation peak (not from the coarse pose refined)
+    peak_led: bool  # a correlation peak's fit reaches the best pose (not only the coarse pose refined, moved or not)
     fit: _Fit  # the thinned scan the search fitted (in the coarse frame), to judge poses by
     frame: np.ndarray  # the coarse pose: ``fit``'s points are the scan under it
 
@@ -168,23 +170,25 @@ class _Fit:
         keep = (planarity > 0.5) & ~ground(thin, normals, cfg)
         self.scan, self.scan_normals = thin[keep], normals[keep]
 
-    def refine(self, start: np.ndarray) -> np.ndarray:
+    def refine(self, start: np.ndarray, every: int = 1) -> np.ndarray:
         """Robust point-to-plane ICP from ``start`` (scan -> design) in heading and translation only: both
         frames are levelled (a GNSS/IMU drift is a shift and a heading; tilts are hundredths of a degree), and
-        on an early date, with little built, a free tilt follows the terrain (measured: 1.3 deg)."""
+        on an early date, with little built, a free tilt follows the terrain (measured: 1.3 deg). ``every``:
+        fit every so many scan points only (a rough fit)."""
         cfg = self.cfg
         pose = start.copy()
         centre = self.points.mean(axis=0)
+        moving, moving_normals = self.scan[::every], self.scan_normals[::every]
         for distance in cfg.stages:
             kernel = distance / 3.0
             for _ in range(cfg.iterations):
-                current = apply(pose, self.scan)
+                current = apply(pose, moving)
                 d, j = self.tree.query(current, k=1, distance_upper_bound=distance)
                 ok = np.flatnonzero(np.isfinite(d))
                 if len(ok) < 10:
                     return pose
                 n = self.normals[j[ok]]
-                agree = np.abs(np.einsum("ij,ij->i", self.scan_normals[ok] @ pose[:3, :3].T, n)) >= 0.8
+                agree = np.abs(np.einsum("ij,ij->i", moving_normals[ok] @ pose[:3, :3].T, n)) >= 0.8
                 ok, n = ok[agree], n[agree]
                 if len(ok) < 10:
                     return pose
@@ -283,11 +287,21 @@ class _Fit:
         return float(np.linalg.eigvalsh(n.T @ n / len(n))[0])
 
 
+NEARBY_EVERY = 3  # the rough fit from a nearby start uses every third scan point (``search``)
+
+
 def search(
-    design: BasinDesign, scan: np.ndarray, start: np.ndarray, cfg: BasinConfig, keep_start: float
+    design: BasinDesign,
+    scan: np.ndarray,
+    start: np.ndarray,
+    cfg: BasinConfig,
+    keep_start: float,
+    starts_off: tuple[float, ...] = (),
 ) -> SearchResult:
     """The local search around ``start`` (scan -> design): see the module's docstring. ``keep_start``: a best
-    pose this close to the start (m, over the design's box corners) leaves the start as it was."""
+    pose this close to the start (m, over the design's box corners) leaves the start as it was. ``starts_off``:
+    the search's ICP also starts this far from ``start`` either way along x, y and z (``cfg.starts_off`` for
+    the default method)."""
     in_design = apply(start, scan)
     lo = design.corners.min(axis=0) - cfg.window - 1.0
     hi = design.corners.max(axis=0) + cfg.window + 1.0
@@ -296,6 +310,15 @@ def search(
     peaks = correlation_peaks(design.points, fit.scan, cfg)
     corners = design.corners
     # The best few peaks (distinct headings or translations) refined; the coarse pose itself competes too.
+    # ... and the coarse pose moved a few decimetres each way: on a date with little built the correlation's
+    # peaks lie metres off and the ICP from the coarse pose alone can settle in a minimum farther off than it
+    # started (the sweep's 06-22 x +0.25 m: from the coarse pose 0.44 m off, from 0.3 m up or across 0.14 m).
+    nearby = [
+        from_rotation_translation(np.eye(3), s * d * axis)
+        for d in starts_off
+        for axis in np.eye(3)
+        for s in (-1.0, 1.0)
+    ]
     candidates = [np.eye(4)] + [c for _, c, _ in peaks[: cfg.candidates]]
     edges = [False] + [e for _, _, e in peaks[: cfg.candidates]]
     refined, scores = [], []
@@ -303,6 +326,17 @@ def search(
         pose = fit.refine(c)
         refined.append(pose)
         scores.append(fit.explained(pose))
+    # A nearby start is fitted roughly first (every third point: six full fits made the search 1.6 s slower on
+    # the 6 M epoch); one that comes back to the coarse pose's fit says nothing new and drops out, one that
+    # lands elsewhere is fitted again on every point (finished from the rough pose with the last stage only it
+    # landed 10 cm from the truth on the sweep's 06-22 z +0.5 m, fitted again 1 cm).
+    for c in nearby:
+        if pose_gap(fit.refine(c, every=NEARBY_EVERY), refined[0], corners)[0] <= cfg.explain:
+            continue
+        pose = fit.refine(c)
+        refined.append(pose)
+        scores.append(fit.explained(pose))
+        edges.append(False)
     order = np.argsort(scores)[::-1]
     best = refined[order[0]]
     runner_up = 0.0
@@ -314,9 +348,12 @@ def search(
     moved, degrees = pose_gap(np.eye(4), best, corners)
     # On the edge: the best pose came from a peak on the edge of the searched range, or lies beyond it.
     at_edge = edges[order[0]] or moved >= cfg.window or degrees >= cfg.heading_range
-    # The start moves only to a pose a correlation peak led to: the coarse pose refined by the search's ICP
-    # alone is no independent evidence (on a slab whose bottom sits on the ground it slid 0.4 m down onto it).
+    # The start moves only to a pose another start led to: the coarse pose refined by the search's ICP alone
+    # is no independent evidence (on a slab whose bottom sits on the ground it slid 0.4 m down onto it).
     chosen = np.eye(4) if moved <= keep_start or order[0] == 0 else best
+    # Led by a correlation peak: one of the peaks' fits reaches the best pose (explains as much; a peak and the
+    # coarse pose often refine to the same pose), independent evidence the fine step must then agree with.
+    from_peak = any(scores[i] >= scores[order[0]] for i in range(1, 1 + min(cfg.candidates, len(peaks))))
     return SearchResult(
         start=chosen @ start,
         best=best @ start,
@@ -328,7 +365,7 @@ def search(
         runner_up=float(runner_up),
         at_edge=bool(at_edge),
         peak_at_edge=bool(peaks[0][2]) if peaks else False,
-        peak_led=bool(order[0] != 0),
+        peak_led=bool(from_peak),
         fit=fit,
         frame=start,
     )
@@ -471,6 +508,16 @@ def judge(
     raise error
 
 
+def _unless_lost(fit_from_coarse) -> Registration | None:
+    """The second opinion's fit, or None where it found no scan surface near the design from the coarse pose: a
+    metre off in height every face starts out of the fine step's reach (the sweep's 06-22 z +1 m), while the search
+    led the fit to where the scan lies. The date is then judged on the search's evidence alone."""
+    try:
+        return fit_from_coarse.result()
+    except RegistrationError:
+        return None
+
+
 def register(
     virtual: VirtualCloud,
     scan: np.ndarray,
@@ -482,21 +529,24 @@ def register(
     keep_start: float,
     second_opinion: bool,
     fine_travels: bool = True,
+    starts_off: tuple[float, ...] = (),
 ) -> Registration:
     """The basin, a method's fine step, the gate, for both methods. Every pose within ``basin`` of the coarse one
     is searched first (``search``); ``fit(start, give_up)`` (the method's fine step from ``start``, scan ->
     design; with ``give_up``, None for a fit that slides beyond its reach) starts from the search's best when
-    that is farther than ``keep_start`` from the coarse pose and a correlation peak led there, else from the
-    coarse pose. With ``second_opinion`` the fit from the coarse pose is made too when the start was moved: the
-    one of the two that explains ``gate.min_lead`` times the other's net (``_Fit.net``) is taken, and the gate
-    (``judge``) refuses the date when neither does and they land apart. ``fine_travels``: see ``judge``."""
+    that is farther than ``keep_start`` from the coarse pose and a start other than the coarse pose (a
+    correlation peak, or the coarse pose moved ``starts_off``) led there, else from the coarse pose. With
+    ``second_opinion`` the fit from the coarse pose is made too when the start was moved: the one of the two
+    that explains ``gate.min_lead`` times the other's net (``_Fit.net``) is taken, and the gate (``judge``)
+    refuses the date when neither does and they land apart. ``fine_travels``: see ``judge``; ``starts_off``:
+    see ``search``."""
     coarse_start = np.linalg.inv(coarse_transform)
     # The fit from the coarse pose is needed whatever the search finds when there is a second opinion (it is the
     # fit, or the second opinion): made beside the search, on the other core (numpy and the KD-tree release the
     # lock; the same arithmetic, so the same pose).
     with ThreadPoolExecutor(max_workers=1) as pool:
         from_coarse = pool.submit(fit, coarse_start, True) if second_opinion else None
-        found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start)
+        found = search(basin_design(virtual, basin), scan, coarse_start, basin, keep_start, starts_off)
         moved = not np.array_equal(found.start, coarse_start)
         registration = None if moved or from_coarse is None else from_coarse.result()
         if registration is None:  # moved, no second opinion, or the fit from the coarse pose slid beyond its reach
@@ -506,7 +556,7 @@ def register(
     fine = np.linalg.inv(registration.transform)
     second = None
     if second_opinion and moved:
-        other = from_coarse.result()
+        other = _unless_lost(from_coarse)
         if other is not None and np.isfinite(other.rmse):
             pose = np.linalg.inv(other.transform)
             nets = net_of(found, fine), net_of(found, pose)

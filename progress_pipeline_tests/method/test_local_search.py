@@ -291,7 +291,7 @@ def test_the_fit_from_the_coarse_pose_is_made_while_the_search_runs(monkeypatch)
         started.set()
         return None  # slid beyond its reach: ``register`` fits again from the search's start without giving up
 
-    def search(design, scan, start, cfg, keep_start):
+    def search(design, scan, start, cfg, keep_start, starts_off=()):
         assert started.wait(5), "the search ran before the fit from the coarse pose began"
         return types.SimpleNamespace(start=start)
 

@@ -114,22 +114,76 @@ def test_a_scan_2_m_off_is_refused_with_one_line(scene, tmp_path):
     assert scene[1] in message and "date not measured" in message
 
 
-def test_spr811_refuses_a_demo_date_shifted_farther_than_its_pairs_reach(tmp_path):
-    """The demo's 2018-06-22 (test preset) with its scans 0.25 m off in x: no correlation peak leads away from the
-    coarse pose, so the report's ICP starts there and, with 7 cm pairs, cannot move 25 cm; the search's own fit
-    lands 0.17 m from it. That pose was taken unchecked (accepted 26.7 cm from the truth, POC up to 8 points off:
-    docs/accuracy.md, spr811's capped sweep); it must be refused with the one line instead."""
-    from progress_pipeline.errors import RegistrationError
+@pytest.fixture(scope="module")
+def early_demo(tmp_path_factory) -> Path:
+    """The demo's 2018-06-22 (test preset): abutments, deck and end panels a third built, little that faces along
+    the bridge."""
     from progress_pipeline.simulate import generate_demo_project
+
+    return generate_demo_project(tmp_path_factory.mktemp("early") / "demo", preset="test", dates=["2018-06-22"])
+
+
+def test_spr811_refuses_a_demo_date_shifted_farther_than_its_pairs_reach(early_demo, tmp_path):
+    """The demo's 2018-06-22 with its scans 0.25 m off in x: the report's ICP, with 7 cm pairs, cannot move
+    25 cm from where it starts. That pose was taken unchecked (accepted 26.7 cm from the truth, POC up to 8 points
+    off: docs/accuracy.md, spr811's capped sweep); it must be refused with the one line instead."""
+    from progress_pipeline.errors import RegistrationError
     from progress_pipeline.tools.offset_sweep import run_case
 
-    base = generate_demo_project(tmp_path / "demo", preset="test", dates=["2018-06-22"])
-    folder = make_case(base, "2018-06-22", Case(shift=(0.25, 0.0, 0.0)), tmp_path / "x")
+    folder = make_case(early_demo, "2018-06-22", Case(shift=(0.25, 0.0, 0.0)), tmp_path / "x")
     with pytest.raises(RegistrationError) as refused:
         run_case(folder, "spr811")
     message = str(refused.value)
     assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
-    assert "from the pose the correlation search found" in message
+
+
+def test_an_early_demo_date_a_quarter_metre_off_along_the_bridge_is_not_accepted_off(early_demo, tmp_path):
+    """The same date, default method: the ICP from the coarse pose (0.26 m off) settled 0.47 m off, its walls
+    pinning it (7.3 %), and the date was accepted with POC up to 98 points off. Started also 0.3 m away each way,
+    the search finds the pose that explains more (66 % of the scan near the design against 64 %), 0.14 m from
+    the truth; the fit from it and the fit from the coarse pose land 0.45 m apart, and the scan does not pin the
+    pose along the bridge: refused with the one line (or, were it pinned, within 2 cm)."""
+    from progress_pipeline.errors import RegistrationError
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    folder = make_case(early_demo, "2018-06-22", Case(shift=(0.25, 0.0, 0.0)), tmp_path / "x")
+    try:
+        row, _ = run_case(folder, "coverage")
+    except RegistrationError as refused:
+        message = str(refused)
+        assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
+    else:
+        assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
+
+
+def test_an_early_demo_date_half_a_metre_high_is_recovered(early_demo, tmp_path):
+    """The same date with its scans 0.5 m up: the search's ICP from the coarse pose settled elsewhere and the date
+    was refused; from the start 0.3 m down it reaches the truth's basin, and the fine step lands within 2 cm."""
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    folder = make_case(early_demo, "2018-06-22", Case(shift=(0.0, 0.0, 0.5)), tmp_path / "z")
+    row, _ = run_case(folder, "coverage")
+    assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
+
+
+def test_a_date_whose_fit_from_the_coarse_pose_finds_no_surface_is_judged_by_the_gate(early_demo, tmp_path):
+    """The same date 1 m up: from the coarse pose every face starts beyond the fine step's reach, and that fit
+    failed the date with "no scan surface lies near the design" although the search had moved the start. The gate
+    now judges the date on the search's evidence (here the search's best lies beyond its range, the correlation
+    peaks of this date lying metres off, and the date is refused with the gate's line and figures; recovered, it
+    must lie within 2 cm)."""
+    from progress_pipeline.errors import RegistrationError
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    folder = make_case(early_demo, "2018-06-22", Case(shift=(0.0, 0.0, 1.0)), tmp_path / "z")
+    try:
+        row, _ = run_case(folder, "coverage")
+    except RegistrationError as refused:
+        message = str(refused)
+        assert "\n" not in message and "date not measured" in message and "no scan surface" not in message
+        assert "gate_search_moved_m" in refused.figures
+    else:
+        assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
 
 
 @pytest.fixture(scope="module")

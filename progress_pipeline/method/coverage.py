@@ -314,7 +314,16 @@ def register(
 
     basin = config.basin
     registration = local_search.register(
-        virtual, scan, coarse.transform, basin, config.gate, where, fit, basin.keep_start, True, True, basin.starts_off
+        virtual,
+        scan,
+        coarse.transform,
+        basin,
+        config.gate,
+        where,
+        fit,
+        basin.keep_start,
+        second_opinion=True,
+        starts_off=basin.starts_off,
     )
     return check_registration(registration, t.min_matches, t.max_rmse, where)
 

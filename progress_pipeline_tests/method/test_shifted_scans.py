@@ -114,6 +114,27 @@ def test_a_scan_2_m_off_is_refused_with_one_line(scene, tmp_path):
     assert scene[1] in message and "date not measured" in message
 
 
+def _error_m(folder: Path, row: dict) -> float:
+    """How far an accepted case's pose lies from the truth (m, over the design's vertices)."""
+    return registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"]
+
+
+def _refused_or_within_2_cm(folder: Path):
+    """Run the case with the default method: refused with one line saying "date not measured" (the
+    ``RegistrationError`` is returned), or accepted within 2 cm of the truth (None)."""
+    from progress_pipeline.errors import RegistrationError
+    from progress_pipeline.tools.offset_sweep import run_case
+
+    try:
+        row, _ = run_case(folder, "coverage")
+    except RegistrationError as refused:
+        message = str(refused)
+        assert "\n" not in message and "date not measured" in message
+        return refused
+    assert _error_m(folder, row) < 0.02
+    return None
+
+
 @pytest.fixture(scope="module")
 def early_demo(tmp_path_factory) -> Path:
     """The demo's 2018-06-22 (test preset): abutments, deck and end panels a third built, little that faces along
@@ -135,6 +156,7 @@ def test_spr811_refuses_a_demo_date_shifted_farther_than_its_pairs_reach(early_d
         run_case(folder, "spr811")
     message = str(refused.value)
     assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
+    assert "from the pose the correlation search found" in message
 
 
 def test_an_early_demo_date_a_quarter_metre_off_along_the_bridge_is_not_accepted_off(early_demo, tmp_path):
@@ -143,17 +165,9 @@ def test_an_early_demo_date_a_quarter_metre_off_along_the_bridge_is_not_accepted
     the search finds the pose that explains more (66 % of the scan near the design against 64 %), 0.14 m from
     the truth; the fit from it and the fit from the coarse pose land 0.45 m apart, and the scan does not pin the
     pose along the bridge: refused with the one line (or, were it pinned, within 2 cm)."""
-    from progress_pipeline.errors import RegistrationError
-    from progress_pipeline.tools.offset_sweep import run_case
-
     folder = make_case(early_demo, "2018-06-22", Case(shift=(0.25, 0.0, 0.0)), tmp_path / "x")
-    try:
-        row, _ = run_case(folder, "coverage")
-    except RegistrationError as refused:
-        message = str(refused)
-        assert "\n" not in message and "2018-06-22" in message and "date not measured" in message
-    else:
-        assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
+    refusal = _refused_or_within_2_cm(folder)
+    assert refusal is None or "2018-06-22" in str(refusal)
 
 
 def test_an_early_demo_date_half_a_metre_high_is_recovered(early_demo, tmp_path):
@@ -163,7 +177,7 @@ def test_an_early_demo_date_half_a_metre_high_is_recovered(early_demo, tmp_path)
 
     folder = make_case(early_demo, "2018-06-22", Case(shift=(0.0, 0.0, 0.5)), tmp_path / "z")
     row, _ = run_case(folder, "coverage")
-    assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
+    assert _error_m(folder, row) < 0.02
 
 
 def test_a_date_whose_fit_from_the_coarse_pose_finds_no_surface_is_judged_by_the_gate(early_demo, tmp_path):
@@ -172,18 +186,10 @@ def test_a_date_whose_fit_from_the_coarse_pose_finds_no_surface_is_judged_by_the
     now judges the date on the search's evidence (here the search's best lies beyond its range, the correlation
     peaks of this date lying metres off, and the date is refused with the gate's line and figures; recovered, it
     must lie within 2 cm)."""
-    from progress_pipeline.errors import RegistrationError
-    from progress_pipeline.tools.offset_sweep import run_case
-
     folder = make_case(early_demo, "2018-06-22", Case(shift=(0.0, 0.0, 1.0)), tmp_path / "z")
-    try:
-        row, _ = run_case(folder, "coverage")
-    except RegistrationError as refused:
-        message = str(refused)
-        assert "\n" not in message and "date not measured" in message and "no scan surface" not in message
-        assert "gate_search_moved_m" in refused.figures
-    else:
-        assert registration_errors(load_project(folder), pd.DataFrame([row])).iloc[0]["registration_error_m"] < 0.02
+    refusal = _refused_or_within_2_cm(folder)
+    if refusal is not None:
+        assert "no scan surface" not in str(refusal) and "gate_search_moved_m" in refusal.figures
 
 
 @pytest.fixture(scope="module")
